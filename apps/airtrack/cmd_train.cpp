@@ -1,0 +1,40 @@
+// `airtrack train align|detect|classify`.
+#include "apps/airtrack/cli.hpp"
+#include "core/error.hpp"
+
+namespace airtrack::cli {
+namespace {
+
+struct TrainArgs {
+  ConfigArgs config;
+  std::string data, out;
+  bool resume = false;
+};
+
+void add_trainer(CLI::App& train, const std::string& name, const std::string& about,
+                 const std::string& presets, const std::string& issue) {
+  auto args = std::make_shared<TrainArgs>();
+  CLI::App* cmd = train.add_subcommand(name, about);
+  args->config.add_to(*cmd, presets);
+  cmd->add_option("--data", args->data, "AOT-layout dataset root (or a mined bank for classify)");
+  cmd->add_option("--out", args->out, "run folder for checkpoints, logs and plots");
+  cmd->add_flag("--resume", args->resume, "continue from the last checkpoint in --out");
+  on_run(*cmd, [name, issue]() -> int {
+    runtime_error("train " + name + " is not in this build yet (" + issue + ")");
+  });
+}
+
+}  // namespace
+
+void add_train_commands(CLI::App& app) {
+  CLI::App* train = app.add_subcommand("train", "train one of the three networks");
+  train->require_subcommand(1);
+  add_trainer(*train, "align", "train the ResNet-34 frame-alignment network (paper III-A)",
+              "configs/align/*.json", "issue 4");
+  add_trainer(*train, "detect", "train a primary or secondary HRNet detector (paper III-B)",
+              "configs/detect/*.json", "issue 5");
+  add_trainer(*train, "classify", "train the ResNet-18 secondary classifier (paper III-D)",
+              "configs/classify/*.json", "issue 6");
+}
+
+}  // namespace airtrack::cli

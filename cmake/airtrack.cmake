@@ -1,0 +1,42 @@
+# Helpers shared by the layer CMakeLists.
+
+# The third-party dependencies and one precompiled header with their heavy includes (LibTorch
+# alone costs ~15 s a translation unit). Every airtrack target links `airtrack_thirdparty` and
+# reuses its header, so all of them compile with identical flags.
+add_library(airtrack_thirdparty STATIC ${PROJECT_SOURCE_DIR}/cmake/pch.cpp)
+target_link_libraries(airtrack_thirdparty PUBLIC
+  ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen nlohmann_json::nlohmann_json spdlog::spdlog
+  Threads::Threads)
+target_precompile_headers(airtrack_thirdparty PUBLIC ${PROJECT_SOURCE_DIR}/cmake/pch.hpp)
+
+function(airtrack_target_setup target)
+  target_include_directories(${target} PUBLIC ${PROJECT_SOURCE_DIR})
+  target_link_libraries(${target} PUBLIC airtrack_thirdparty)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-unused-parameter)
+  target_precompile_headers(${target} REUSE_FROM airtrack_thirdparty)
+endfunction()
+
+# airtrack_library(<name> DEPS <targets...>): a static library from every .cpp in the calling
+# folder. Sources are globbed so a new file needs no CMake edit; CONFIGURE_DEPENDS re-runs the
+# glob on each build.
+function(airtrack_library name)
+  cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+  add_library(${name} STATIC ${sources})
+  airtrack_target_setup(${name})
+  target_link_libraries(${name} PUBLIC ${ARG_DEPS})
+endfunction()
+
+# airtrack_test(<file.cpp> DEPS <targets...>): one GoogleTest executable per test file, named
+# after the file, registered with CTest.
+function(airtrack_test file)
+  cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
+  get_filename_component(name ${file} NAME_WE)
+  add_executable(${name} ${file})
+  airtrack_target_setup(${name})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
+  set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+                       PROPERTIES ENVIRONMENT "AIRTRACK_BIN=${CMAKE_BINARY_DIR}/airtrack"
+                       DISCOVERY_TIMEOUT 60)
+endfunction()

@@ -1,0 +1,95 @@
+#include "core/fs.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "core/error.hpp"
+
+namespace airtrack {
+namespace {
+
+std::string errno_text() { return std::strerror(errno); }
+
+// Temporary names are unique per process and call, so concurrent writers never collide.
+fs::path temporary_name(const fs::path& path) {
+  static std::atomic<unsigned> counter{0};
+  return path.parent_path() / ("." + path.filename().string() + ".tmp" +
+                               std::to_string(::getpid()) + "-" + std::to_string(counter++));
+}
+
+void fsync_dir(const fs::path& dir) {
+  const int fd = ::open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd < 0) return;  // best effort: not every filesystem allows it
+  ::fsync(fd);
+  ::close(fd);
+}
+
+}  // namespace
+
+void write_file_atomic(const fs::path& path, std::string_view content, bool durable) {
+  const fs::path tmp = temporary_name(path);
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) runtime_error(path.string() + ": cannot write: " + errno_text());
+  const char* p = content.data();
+  std::size_t left = content.size();
+  while (left > 0) {
+    const ssize_t n = ::write(fd, p, left);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const std::string why = errno_text();
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      runtime_error(path.string() + ": write failed: " + why);
+    }
+    p += n;
+    left -= std::size_t(n);
+  }
+  if ((durable && ::fsync(fd) != 0) || ::close(fd) != 0) {
+    const std::string why = errno_text();
+    ::unlink(tmp.c_str());
+    runtime_error(path.string() + ": write failed: " + why);
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string why = errno_text();
+    ::unlink(tmp.c_str());
+    runtime_error(path.string() + ": cannot replace: " + why);
+  }
+  if (durable) fsync_dir(path.parent_path());
+}
+
+void write_json_atomic(const fs::path& path, const Json& json, int indent) {
+  write_file_atomic(path, json.dump(indent) + "\n");
+}
+
+std::string read_file(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) input_error(path.string() + ": cannot open: " + errno_text());
+  std::ostringstream s;
+  s << in.rdbuf();
+  if (in.bad()) input_error(path.string() + ": read failed");
+  return s.str();
+}
+
+void prepare_output_dir(const fs::path& dir, bool overwrite) {
+  std::error_code ec;
+  if (fs::exists(dir, ec)) {
+    if (!fs::is_directory(dir, ec)) usage_error(dir.string() + ": exists and is not a folder");
+    if (!overwrite && !fs::is_empty(dir, ec))
+      usage_error(dir.string() + ": folder exists and is not empty (pass --overwrite)");
+    return;
+  }
+  fs::create_directories(dir, ec);
+  if (ec) runtime_error(dir.string() + ": cannot create folder: " + ec.message());
+}
+
+void write_resolved_config(const fs::path& dir, const Json& resolved) {
+  write_json_atomic(dir / "config.resolved.json", resolved);
+}
+
+}  // namespace airtrack

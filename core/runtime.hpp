@@ -1,0 +1,29 @@
+#pragma once
+// Process-wide runtime settings every subcommand accepts: threads, device, seed, log level.
+
+#include <cstdint>
+#include <string>
+
+#include <torch/types.h>
+
+namespace airtrack {
+
+struct RuntimeOptions {
+  int threads = 0;             ///< intra-op threads; 0 = all hardware threads
+  std::string device = "cpu";  ///< cpu | cuda | cuda:N
+  std::uint64_t seed = 0;
+  std::string log_level = "info";
+};
+
+/// "cpu", "cuda", "cuda:N" -> a torch::Device. A usage Error for anything else, and for CUDA
+/// when this LibTorch build or machine has no CUDA device.
+torch::Device parse_device(const std::string& text);
+
+/// Applies the options: logging, LibTorch's thread count (it starts with one here, see
+/// DESIGN.md section 6), the global seeds; checks the device. Logs what it chose.
+void apply_runtime(const RuntimeOptions& options);
+
+/// The number of hardware threads (at least 1).
+int hardware_threads();
+
+}  // namespace airtrack

@@ -1,0 +1,1 @@
+airtrack_library(airtrack_data DEPS airtrack_core)

@@ -1,0 +1,18 @@
+# One executable per test file: tests/<layer>/<name>_test.cpp links that layer's library.
+file(GLOB core_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/core/*_test.cpp)
+foreach(t ${core_tests})
+  airtrack_test(${t} DEPS airtrack_core)
+endforeach()
+
+file(GLOB data_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/data/*_test.cpp)
+foreach(t ${data_tests})
+  airtrack_test(${t} DEPS airtrack_data)
+endforeach()
+
+# Tests of the command itself run build/airtrack as a subprocess.
+file(GLOB app_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/apps/*_test.cpp)
+foreach(t ${app_tests})
+  airtrack_test(${t} DEPS airtrack_core)
+  get_filename_component(name ${t} NAME_WE)
+  add_dependencies(${name} airtrack)
+endforeach()

@@ -1,29 +1,49 @@
 # Helpers shared by the layer CMakeLists.
 
-# The third-party dependencies and one precompiled header with their heavy includes (LibTorch
-# alone costs ~15 s a translation unit). Every airtrack target links `airtrack_thirdparty` and
-# reuses its header, so all of them compile with identical flags.
-add_library(airtrack_thirdparty STATIC ${PROJECT_SOURCE_DIR}/cmake/pch.cpp)
-target_link_libraries(airtrack_thirdparty PUBLIC
+# The third-party dependencies, linked by every airtrack target so that all of them compile
+# with identical flags and can share precompiled headers.
+add_library(airtrack_thirdparty INTERFACE)
+target_link_libraries(airtrack_thirdparty INTERFACE
   ${TORCH_LIBRARIES} ${OpenCV_LIBS} Eigen3::Eigen nlohmann_json::nlohmann_json spdlog::spdlog
   Threads::Threads)
-target_precompile_headers(airtrack_thirdparty PUBLIC ${PROJECT_SOURCE_DIR}/cmake/pch.hpp)
+
+# Two precompiled headers, each built once: `pch.hpp` (json, OpenCV, spdlog, std) for every
+# target, `pch_torch.hpp` (+ LibTorch, ~15 s a translation unit without it) for the tensor layers.
+add_library(airtrack_pch STATIC ${PROJECT_SOURCE_DIR}/cmake/pch.cpp)
+target_link_libraries(airtrack_pch PUBLIC airtrack_thirdparty)
+target_include_directories(airtrack_pch PUBLIC ${PROJECT_SOURCE_DIR})
+target_precompile_headers(airtrack_pch PRIVATE ${PROJECT_SOURCE_DIR}/cmake/pch.hpp)
 
 function(airtrack_target_setup target)
+  cmake_parse_arguments(ARG "TORCH" "" "" ${ARGN})
   target_include_directories(${target} PUBLIC ${PROJECT_SOURCE_DIR})
   target_link_libraries(${target} PUBLIC airtrack_thirdparty)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-unused-parameter)
-  target_precompile_headers(${target} REUSE_FROM airtrack_thirdparty)
+  if(ARG_TORCH)
+    if(NOT TARGET airtrack_pch_torch)
+      add_library(airtrack_pch_torch STATIC ${PROJECT_SOURCE_DIR}/cmake/pch.cpp)
+      target_link_libraries(airtrack_pch_torch PUBLIC airtrack_thirdparty)
+      target_include_directories(airtrack_pch_torch PUBLIC ${PROJECT_SOURCE_DIR})
+      target_precompile_headers(airtrack_pch_torch PRIVATE ${PROJECT_SOURCE_DIR}/cmake/pch_torch.hpp)
+    endif()
+    target_precompile_headers(${target} REUSE_FROM airtrack_pch_torch)
+  else()
+    target_precompile_headers(${target} REUSE_FROM airtrack_pch)
+  endif()
 endfunction()
 
-# airtrack_library(<name> DEPS <targets...>): a static library from every .cpp in the calling
+# airtrack_library(<name> [TORCH] DEPS <targets...>): a static library from every .cpp in the calling
 # folder. Sources are globbed so a new file needs no CMake edit; CONFIGURE_DEPENDS re-runs the
 # glob on each build.
 function(airtrack_library name)
-  cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
+  cmake_parse_arguments(ARG "TORCH" "" "DEPS" ${ARGN})
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
   add_library(${name} STATIC ${sources})
-  airtrack_target_setup(${name})
+  if(ARG_TORCH)
+    airtrack_target_setup(${name} TORCH)
+  else()
+    airtrack_target_setup(${name})
+  endif()
   target_link_libraries(${name} PUBLIC ${ARG_DEPS})
 endfunction()
 

@@ -149,15 +149,15 @@ class Reader {
           (v > 0 && std::uint64_t(v) > std::uint64_t(std::numeric_limits<T>::max())))
         fail(source_, path, "integer out of range: " + j.dump());
       value = T(v);
-      constrain(path, value, check);
+      constrain(j, path, value, check);
     } else if constexpr (std::is_floating_point_v<T>) {
       if (!j.is_number()) fail(source_, path, "expected a number, got " + describe(j));
       value = j.get<T>();
-      constrain(path, value, check);
+      constrain(j, path, value, check);
     } else if constexpr (std::is_same_v<T, std::string>) {
       if (!j.is_string()) fail(source_, path, "expected a string, got " + describe(j));
       value = j.get<std::string>();
-      constrain(path, value, check);
+      constrain(j, path, value, check);
     } else {
       read_vector(j, path, value, check);
     }
@@ -173,9 +173,9 @@ class Reader {
   }
 
   template <class T, class C>
-  void constrain(const std::string& path, const T& value, const C& check) {
+  void constrain(const Json& j, const std::string& path, const T& value, const C& check) {
     const std::string problem = check.check(value);
-    if (!problem.empty()) fail(source_, path, problem + ", got " + describe(Json(value)));
+    if (!problem.empty()) fail(source_, path, problem + ", got " + describe(j));
   }
 
   const Json& object_;

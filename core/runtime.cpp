@@ -12,7 +12,7 @@
 
 namespace airtrack {
 
-torch::Device parse_device(const std::string& text) {
+c10::Device parse_device(const std::string& text) {
   if (text == "cpu") return torch::kCPU;
   if (text.rfind("cuda", 0) != 0)
     usage_error("--device " + text + ": expected cpu, cuda or cuda:N");
@@ -45,7 +45,7 @@ void apply_runtime(const RuntimeOptions& options) {
   const int threads = options.threads == 0 ? hardware_threads() : options.threads;
   at::set_num_threads(threads);
   torch::manual_seed(options.seed);
-  const torch::Device device = parse_device(options.device);
+  const c10::Device device = parse_device(options.device);
   spdlog::debug("runtime: {} intra-op threads, device {}, seed {}", threads, device.str(),
                 options.seed);
 }

@@ -4,7 +4,7 @@
 #include <cstdint>
 #include <string>
 
-#include <torch/types.h>
+#include <c10/core/Device.h>
 
 namespace airtrack {
 
@@ -15,9 +15,9 @@ struct RuntimeOptions {
   std::string log_level = "info";
 };
 
-/// "cpu", "cuda", "cuda:N" -> a torch::Device. A usage Error for anything else, and for CUDA
-/// when this LibTorch build or machine has no CUDA device.
-torch::Device parse_device(const std::string& text);
+/// "cpu", "cuda", "cuda:N" -> a c10::Device (= torch::Device). A usage Error for anything else, and
+/// for CUDA when this LibTorch build or machine has no CUDA device.
+c10::Device parse_device(const std::string& text);
 
 /// Applies the options: logging, LibTorch's thread count (it starts with one here, see
 /// DESIGN.md section 6), the global seeds; checks the device. Logs what it chose.

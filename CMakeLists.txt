@@ -35,7 +35,9 @@ include(cmake/airtrack.cmake)
 # Layers, lowest first; a layer links only the layers below it (STYLE.md, "Layers").
 add_subdirectory(core)
 add_subdirectory(data)
+add_subdirectory(workflow)
 add_subdirectory(apps/airtrack)
+add_subdirectory(bench)
 
 if(AIRTRACK_BUILD_TESTS)
   enable_testing()

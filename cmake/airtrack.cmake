@@ -56,7 +56,7 @@ function(airtrack_test file)
   airtrack_target_setup(${name})
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
   set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-  gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+  gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} TEST_PREFIX "${name}."
                        PROPERTIES ENVIRONMENT "AIRTRACK_BIN=${CMAKE_BINARY_DIR}/airtrack"
                        DISCOVERY_TIMEOUT 60)
 endfunction()

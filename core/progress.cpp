@@ -88,8 +88,11 @@ void Progress::draw(bool final) {
   }
   // Not a terminal: a log line at each new decile or after 30 s of silence, and at the end.
   const std::int64_t decile = total_ > 0 ? done_ * 10 / total_ : 0;
-  if (final || decile > last_logged_decile_ || now - last_draw_ > std::chrono::seconds(30)) {
+  const bool changed = done_ != last_logged_done_;
+  if ((final && changed) || decile > last_logged_decile_ ||
+      (changed && now - last_draw_ > std::chrono::seconds(30))) {
     last_logged_decile_ = decile;
+    last_logged_done_ = done_;
     last_draw_ = now;
     spdlog::info("{}", line());
   }

@@ -39,7 +39,7 @@ class Progress {
   std::string label_, unit_, status_;
   std::int64_t total_, done_ = 0;
   Clock::time_point start_, last_draw_;
-  std::int64_t last_logged_decile_ = 0;
+  std::int64_t last_logged_decile_ = 0, last_logged_done_ = -1;
   bool tty_, finished_ = false;
   mutable std::mutex mutex_;
 };

@@ -3,6 +3,8 @@
 
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
+#include "data/generator.hpp"
+#include "workflow/demo.hpp"
 
 namespace airtrack::cli {
 namespace {
@@ -12,14 +14,23 @@ struct Kind {
   std::function<Json(const ConfigArgs&)> resolve;
 };
 
+// A config kind whose resolved value also passes its cross-field `validate`.
 template <class C>
 Kind kind(std::string name, std::string about) {
-  return {std::move(name), std::move(about),
-          [](const ConfigArgs& a) { return config::to_json(a.load<C>()); }};
+  return {std::move(name), std::move(about), [](const ConfigArgs& a) {
+            const C c = a.load<C>();
+            validate(c);
+            return config::to_json(c);
+          }};
 }
 
 // Every config the command reads; `config show` and the tests walk this list.
-std::vector<Kind> kinds() { return {}; }
+std::vector<Kind> kinds() {
+  return {
+      kind<data::GenerateConfig>("generate", "airtrack generate"),
+      kind<workflow::DemoConfig>("demo", "airtrack demo"),
+  };
+}
 
 }  // namespace
 

@@ -1,13 +1,26 @@
 // `airtrack demo`: the whole chain on its embedded default dataset.
 #include "apps/airtrack/cli.hpp"
-#include "core/error.hpp"
+#include "workflow/demo.hpp"
 
 namespace airtrack::cli {
 
 void add_demo_command(CLI::App& app) {
-  CLI::App* cmd =
-      app.add_subcommand("demo", "generate a small dataset and run the whole chain on it");
-  on_run(*cmd, []() -> int { runtime_error("demo: not wired yet"); });
+  struct Args {
+    ConfigArgs config;
+    std::string out = "runs/demo";
+    bool overwrite = false;
+  };
+  auto args = std::make_shared<Args>();
+  CLI::App* cmd = app.add_subcommand(
+      "demo", "generate a small synthetic dataset and run every stage of the chain on it");
+  args->config.add_to(*cmd, "none needed: the defaults are the embedded demo");
+  cmd->add_option("--out", args->out, "output folder")->capture_default_str();
+  cmd->add_flag("--overwrite", args->overwrite, "reuse a non-empty output folder");
+  on_run(*cmd, [args] {
+    workflow::run_demo(args->config.load<workflow::DemoConfig>(), args->out, args->overwrite,
+                       runtime_options().seed);
+    return 0;
+  });
 }
 
 }  // namespace airtrack::cli

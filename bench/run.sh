@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Runs every speed benchmark of the project, each against what users would otherwise use on the
+# same machine in the same run, and writes docs/BENCHMARKS.md. Each bench/<name>.sh writes its
+# own section to docs/bench/<name>.md; this script runs them in order and joins the sections.
+#   bench/run.sh            all benchmarks
+#   bench/run.sh reader     only the named ones (the other sections are kept as they are)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+make -s build
+
+all=(reader generator)
+selected=("$@")
+[ ${#selected[@]} -eq 0 ] && selected=("${all[@]}")
+mkdir -p docs/bench
+for name in "${selected[@]}"; do
+  [ -x "bench/$name.sh" ] || { echo "bench/run.sh: no benchmark bench/$name.sh" >&2; exit 2; }
+  echo "== bench/$name.sh"
+  "bench/$name.sh"
+done
+
+tmp=$(mktemp docs/.BENCHMARKS.md.XXXXXX)
+{
+  echo "# Benchmarks"
+  echo
+  echo "Written by \`bench/run.sh\` (each section by its \`bench/<name>.sh\`). Ratios against the"
+  echo "baseline come first: these machines are noisy, absolute times are for orientation only."
+  echo
+  for name in "${all[@]}"; do
+    if [ -f "docs/bench/$name.md" ]; then cat "docs/bench/$name.md"; echo; fi
+  done
+} >"$tmp"
+mv "$tmp" docs/BENCHMARKS.md
+echo "wrote docs/BENCHMARKS.md"

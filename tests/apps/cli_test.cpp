@@ -1,0 +1,135 @@
+// The command's contract: exit codes, one-line errors, --help everywhere, resolved configs.
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "core/fs.hpp"
+
+namespace airtrack {
+namespace {
+
+struct Result {
+  int code;
+  std::string out, err;
+};
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const char* bin = std::getenv("AIRTRACK_BIN");
+    bin_ = bin ? bin : "build/airtrack";
+    dir_ = fs::temp_directory_path() / ("airtrack_cli_test_" + std::to_string(::getpid()));
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  Result run(const std::string& args) {
+    const std::string out = (dir_ / "stdout").string(), err = (dir_ / "stderr").string();
+    const int status =
+        std::system((bin_ + " " + args + " >" + out + " 2>" + err + " </dev/null").c_str());
+    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(out), slurp(err)};
+  }
+  static std::string slurp(const std::string& p) {
+    std::ifstream in(p);
+    std::stringstream s;
+    s << in.rdbuf();
+    return s.str();
+  }
+  static int lines(const std::string& s) { return int(std::count(s.begin(), s.end(), '\n')); }
+
+  std::string bin_;
+  fs::path dir_;
+};
+
+TEST_F(Cli, HelpListsEverySubcommand) {
+  const Result r = run("--help");
+  EXPECT_EQ(r.code, 0);
+  for (const char* sub :
+       {"generate", "data", "train", "mine", "export", "track", "eval", "config", "demo"})
+    EXPECT_NE(r.out.find(std::string("\n  ") + sub + " "), std::string::npos) << sub;
+}
+
+TEST_F(Cli, EverySubcommandHasHelp) {
+  for (const char* sub :
+       {"generate", "data", "data stats", "train", "train align", "train detect", "train classify",
+        "mine", "export", "track", "eval", "config", "config show", "demo"}) {
+    const Result r = run(std::string(sub) + " --help");
+    EXPECT_EQ(r.code, 0) << sub;
+    EXPECT_NE(r.out.find("Usage: airtrack " + std::string(sub)), std::string::npos) << sub;
+  }
+}
+
+TEST_F(Cli, UsageErrorsExitTwoWithOneLine) {
+  for (const char* args :
+       {"--threads nope generate", "frobnicate", "--device tpu config show generate",
+        "--device cuda:x config show generate"}) {
+    const Result r = run(args);
+    EXPECT_EQ(r.code, 2) << args;
+    EXPECT_EQ(lines(r.err), 1) << args << ": " << r.err;
+    EXPECT_EQ(r.err.rfind("airtrack: error: ", 0), 0u) << r.err;
+  }
+}
+
+TEST_F(Cli, MisspelledConfigKeyExitsTwoNamingIt) {
+  const fs::path cfg = dir_ / "bad.json";
+  write_file_atomic(cfg, R"({"version": 1, "trian": {}})");
+  const Result r = run("config show generate --config " + cfg.string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("trian: unknown key"), std::string::npos) << r.err;
+  EXPECT_TRUE(r.out.empty());
+}
+
+TEST_F(Cli, WrongTypeNamesPathAndType) {
+  const fs::path cfg = dir_ / "bad.json";
+  write_file_atomic(cfg, R"({"version": 1, "frames_per_flight": "many"})");
+  const Result r = run("config show generate --config " + cfg.string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("frames_per_flight: expected an integer, got \"many\""), std::string::npos)
+      << r.err;
+}
+
+TEST_F(Cli, ConfigShowAppliesOverrides) {
+  const Result r = run("config show generate --set frames_per_flight=7");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(Json::parse(r.out)["frames_per_flight"], 7);
+  const Result bad = run("config show generate --set frames_per_fligt=7");
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_NE(bad.err.find("did you mean 'frames_per_flight'"), std::string::npos) << bad.err;
+}
+
+TEST_F(Cli, GenerateWritesResolvedConfigWithOverridesAndStatsReadsItBack) {
+  const fs::path out = dir_ / "gen";
+  const Result r = run("generate --config configs/generate/smoke.json --out " + out.string() +
+                       " --set flights=1 --set frames_per_flight=3 --threads 2");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const Json resolved = Json::parse(read_file(out / "config.resolved.json"));
+  EXPECT_EQ(resolved["flights"], 1);
+  EXPECT_EQ(resolved["frames_per_flight"], 3);
+  EXPECT_TRUE(fs::exists(out / "ImageSets" / "groundtruth.json"));
+
+  const fs::path stats = dir_ / "stats.json";
+  const Result s = run("data stats " + out.string() + " --json " + stats.string());
+  ASSERT_EQ(s.code, 0) << s.err;
+  const Json j = Json::parse(read_file(stats));
+  EXPECT_EQ(j["flights"], 1);
+  EXPECT_EQ(j["frames"], 3);
+
+  // A second run into the same, now non-empty, folder needs --overwrite.
+  const Result again = run("generate --config configs/generate/smoke.json --out " + out.string());
+  EXPECT_EQ(again.code, 2);
+  EXPECT_NE(again.err.find("--overwrite"), std::string::npos) << again.err;
+}
+
+TEST_F(Cli, RuntimeFailuresExitOne) {
+  const Result r = run("train detect");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+}
+
+}  // namespace
+}  // namespace airtrack

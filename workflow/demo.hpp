@@ -1,0 +1,37 @@
+#pragma once
+// `airtrack demo`: the whole chain on its embedded default, a small synthetic dataset generated
+// on the spot. It grows stage by stage (generate -> train -> mine -> export -> evaluate) as the
+// stages land; each stage writes into its own folder under the demo's output folder.
+
+#include <filesystem>
+
+#include "core/config.hpp"
+#include "data/aot.hpp"
+#include "data/generator.hpp"
+
+namespace airtrack::workflow {
+
+struct DemoConfig {
+  static constexpr int kVersion = 1;
+  int version = kVersion;
+  data::GenerateConfig generate;  ///< the embedded dataset: the generator's defaults
+  data::ReaderConfig reader;
+
+  template <class V>
+  void fields(V& v) {
+    v("version", version);
+    v("generate", generate);
+    v("reader", reader);
+  }
+};
+
+/// Cross-field checks of every stage's config, before anything is written.
+void validate(const DemoConfig& config);
+
+/// Runs every stage into `out` (layout: `data/` the generated AOT dataset, `stats.json`,
+/// `preview.png`, `config.resolved.json`, `log.txt`) and prints each stage's table to stdout.
+/// `seed` replaces a generator seed of -1.
+void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
+              std::uint64_t seed);
+
+}  // namespace airtrack::workflow

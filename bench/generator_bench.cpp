@@ -3,6 +3,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <string>
 #include <thread>
@@ -16,6 +17,14 @@
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
+
+/// CPU seconds of this process, all threads: unlike wall time, hardly affected by other jobs on
+/// a shared machine.
+double cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+}
 
 int main(int argc, char** argv) {
   if (argc < 3) {
@@ -32,7 +41,9 @@ int main(int argc, char** argv) {
   c.intruders.min_per_flight = 2, c.intruders.max_per_flight = 3;
   c.distractors.birds_per_flight = 2;
   fs::remove_all(out);
+  const double c_gen0 = cpu_seconds();
   const auto summary = airtrack::data::generate_dataset(c, out / "gen", false);
+  const double c_gen = cpu_seconds() - c_gen0;
 
   // The same frames, decoded into memory, then only encoded and written.
   std::vector<fs::path> files;
@@ -44,6 +55,7 @@ int main(int argc, char** argv) {
   fs::create_directories(out / "imwrite");
   cv::setNumThreads(1);
   std::atomic<int> next{0};
+  const double c_write0 = cpu_seconds();
   const auto t0 = Clock::now();
   std::vector<std::thread> pool;
   for (int t = 0; t < c.output.threads; ++t)
@@ -54,9 +66,11 @@ int main(int argc, char** argv) {
     });
   for (auto& th : pool) th.join();
   const double t_write = std::chrono::duration<double>(Clock::now() - t0).count();
+  const double c_write = cpu_seconds() - c_write0;
   // And exactly the generator's own output path: cv::imencode + write_file_atomic.
   fs::create_directories(out / "encode");
   next = 0;
+  const double c_encode0 = cpu_seconds();
   const auto t1 = Clock::now();
   pool.clear();
   for (int t = 0; t < c.output.threads; ++t)
@@ -72,14 +86,15 @@ int main(int argc, char** argv) {
     });
   for (auto& th : pool) th.join();
   const double t_encode = std::chrono::duration<double>(Clock::now() - t1).count();
+  const double c_encode = cpu_seconds() - c_encode0;
   std::uintmax_t bytes = 0;
   for (const auto& f : files) bytes += fs::file_size(f);
   // One machine-readable line for the script.
   std::printf(
       "frames=%lld width=%d height=%d threads=%d png=%d gen_s=%.3f imwrite_s=%.3f "
-      "encode_s=%.3f mb_per_frame=%.2f\n",
+      "encode_s=%.3f gen_cpu_s=%.3f imwrite_cpu_s=%.3f encode_cpu_s=%.3f mb_per_frame=%.2f\n",
       static_cast<long long>(summary.frames), c.camera.width, c.camera.height, c.output.threads,
-      c.output.png_compression, summary.seconds, t_write, t_encode,
+      c.output.png_compression, summary.seconds, t_write, t_encode, c_gen, c_write, c_encode,
       bytes / 1e6 / double(files.size()));
   fs::remove_all(out);
   return 0;

@@ -414,7 +414,7 @@ struct FrameResult {
 };
 
 struct Buffers {
-  cv::Mat clean, scratch, out8;
+  cv::Mat clean, out8;
   std::vector<uchar> png;
 };
 
@@ -455,8 +455,7 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
   const cv::Vec3d hor = horizon_line(K, pose);
   const cv::Size size(cam.width(), cam.height());
   compose_background(reference, rotation_homography(seg.K, seg.pose, K, pose),
-                     ground_homography(seg.K, seg.pose, K, pose), hor, size, buf.clean,
-                     buf.scratch);
+                     ground_homography(seg.K, seg.pose, K, pose), hor, size, buf.clean);
 
   FrameResult r;
   r.gt.index = k;

@@ -3,12 +3,13 @@
 // textured ground plane (fields, roads, forest, clutter) fading into haze, plus the sensor model
 // (shot + read noise, vignetting, hot pixels).
 //
-// Why a reference canvas: procedural texture costs ~100 ns a pixel, too much per 5 MP frame. The
-// scene is rendered once per segment of frames into a wider "reference" view (same rotation as a
-// key frame, principal point shifted so that every frame of the segment fits), and each frame is
-// two cv::warpPerspective of that canvas: the sky part by the rotation homography (sky and clouds
-// are at infinity), the ground part by the ground-plane-induced homography. Frame pixels are
-// therefore exactly consistent with the homographies written to the sidecar.
+// Why a reference canvas: procedural texture costs ~60 ns a pixel even with the row
+// interpolation of its slow terms (render_scene.cpp), too much per 5 MP frame. The scene is
+// rendered once per segment of frames into a wider "reference" view (same rotation as a key
+// frame, principal point shifted so that every frame of the segment fits), and each frame is a
+// projective warp of that canvas: the sky part by the rotation homography (sky and clouds are at
+// infinity), the ground part by the ground-plane-induced homography. Frame pixels are therefore
+// exactly consistent with the homographies written to the sidecar.
 
 #include <cstdint>
 #include <vector>
@@ -58,10 +59,11 @@ cv::Mat render_reference(const SceneParams& scene, const cv::Matx33d& K, const P
 
 /// The background of one frame: the reference canvas warped by `H_sky` (reference pixel ->
 /// frame pixel) above the horizon `horizon` (horizon_line of the frame) and by `H_ground` below.
-/// `scratch` is reused between calls. Result CV_16U, frame size.
+/// One pass: each pixel is sampled (bilinear, 1/128 px, replicated border) by the one mapping
+/// of its side of the horizon. Result CV_16U, frame size.
 void compose_background(const cv::Mat& reference, const cv::Matx33d& H_sky,
                         const cv::Matx33d& H_ground, const cv::Vec3d& horizon, cv::Size size,
-                        cv::Mat& out, cv::Mat& scratch);
+                        cv::Mat& out);
 
 /// The sensor: photon shot noise (variance shot_gain * level) plus Gaussian read noise,
 /// vignetting (relative fall-off at the corners) and hot pixels.

@@ -7,7 +7,7 @@
 #   bench/generator.sh [BUILD_DIR] [FRAMES] [THREADS] [RUNS]
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
-build="${1:-$root/build-gen}"
+build="${1:-$root/build}"
 frames="${2:-40}"
 threads="${3:-2}"
 runs="${4:-3}"

@@ -47,13 +47,17 @@ function(airtrack_library name)
   target_link_libraries(${name} PUBLIC ${ARG_DEPS})
 endfunction()
 
-# airtrack_test(<file.cpp> DEPS <targets...>): one GoogleTest executable per test file, named
+# airtrack_test(<file.cpp> [TORCH] DEPS <targets...>): one GoogleTest executable per test file, named
 # after the file, registered with CTest.
 function(airtrack_test file)
-  cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
+  cmake_parse_arguments(ARG "TORCH" "" "DEPS" ${ARGN})
   get_filename_component(name ${file} NAME_WE)
   add_executable(${name} ${file})
-  airtrack_target_setup(${name})
+  if(ARG_TORCH)
+    airtrack_target_setup(${name} TORCH)
+  else()
+    airtrack_target_setup(${name})
+  endif()
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
   set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
   gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} TEST_PREFIX "${name}."

@@ -9,6 +9,14 @@ foreach(t ${data_tests})
   airtrack_test(${t} DEPS airtrack_data)
 endforeach()
 
+# Tensor layers: tests/<layer>/*_test.cpp link that layer's library.
+foreach(layer models losses train pipeline)
+  file(GLOB layer_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cpp)
+  foreach(t ${layer_tests})
+    airtrack_test(${t} TORCH DEPS airtrack_${layer})
+  endforeach()
+endforeach()
+
 # Tests of the command itself run build/airtrack as a subprocess.
 file(GLOB app_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/apps/*_test.cpp)
 foreach(t ${app_tests})

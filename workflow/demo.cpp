@@ -11,10 +11,30 @@
 
 namespace airtrack::workflow {
 
-void validate(const DemoConfig& config) { data::validate(config.generate); }
+train::AlignConfig DemoConfig::demo_align() {
+  train::AlignConfig c;
+  c.batch_size = 4;
+  c.data.val_fraction = 0.34;  // one of the three demo flights
+  c.data.val_samples = 8;
+  c.sample.patch_width = c.sample.patch_height = 128;
+  c.sample.translation_sigma_px = 4;
+  c.model.trunk.blocks = {1, 1, 1, 1};
+  c.model.trunk.widths = {8, 16, 16, 32};
+  c.model.trunk.stem_channels = 8;
+  c.model.head_channels = 16;
+  c.trainer.steps = 20;
+  c.trainer.steps_per_epoch = 10;
+  c.trainer.log_every = 5;
+  return c;
+}
+
+void validate(const DemoConfig& config) {
+  data::validate(config.generate);
+  train::validate(config.align);
+}
 
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
-              std::uint64_t seed) {
+              std::uint64_t seed, c10::Device device) {
   if (config.generate.seed == -1) config.generate.seed = std::int64_t(seed);
   validate(config);
   prepare_output_dir(out, overwrite);
@@ -41,7 +61,18 @@ void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrit
                   " frames, the generator wrote " + std::to_string(g.frames));
 
   std::cout << data::format_stats(stats) << "\n";
-  std::cout << "demo outputs: " << out.string() << " (data/, stats.json, preview.png, log.txt)\n";
+
+  // Stage 3: the frame-alignment network (paper III-A), trained on the generated flights.
+  const fs::path align_dir = out / "align";
+  if (overwrite && fs::exists(align_dir)) fs::remove_all(align_dir);  // a fresh run, not a resume
+  const train::AlignTrainSummary a =
+      train::train_align(config.align, data_dir, align_dir, /*resume=*/false, device);
+  std::cout << "train align: " << a.steps << " steps in " << a.seconds << " s, final loss "
+            << a.final_loss << ", best val loss " << a.best_val << " (" << a.synthetic
+            << " synthetic, " << a.real << " real pairs, " << a.rejected << " LK rejects) -> "
+            << align_dir.string() << "\n";
+  std::cout << "demo outputs: " << out.string()
+            << " (data/, stats.json, preview.png, align/, log.txt)\n";
 }
 
 }  // namespace airtrack::workflow

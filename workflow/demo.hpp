@@ -8,6 +8,7 @@
 #include "core/config.hpp"
 #include "data/aot.hpp"
 #include "data/generator.hpp"
+#include "train/align_job.hpp"
 
 namespace airtrack::workflow {
 
@@ -16,22 +17,28 @@ struct DemoConfig {
   int version = kVersion;
   data::GenerateConfig generate;  ///< the embedded dataset: the generator's defaults
   data::ReaderConfig reader;
+  train::AlignConfig align = demo_align();  ///< `train align`, CPU smoke size
 
   template <class V>
   void fields(V& v) {
     v("version", version);
     v("generate", generate);
     v("reader", reader);
+    v("align", align);
   }
+
+  /// The alignment job at the size of configs/align/smoke.json: seconds on a CPU.
+  static train::AlignConfig demo_align();
 };
 
 /// Cross-field checks of every stage's config, before anything is written.
 void validate(const DemoConfig& config);
 
 /// Runs every stage into `out` (layout: `data/` the generated AOT dataset, `stats.json`,
-/// `preview.png`, `config.resolved.json`, `log.txt`) and prints each stage's table to stdout.
+/// `preview.png`, `align/` the FlowNet run, `config.resolved.json`, `log.txt`) and prints each
+/// stage's table to stdout.
 /// `seed` replaces a generator seed of -1.
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
-              std::uint64_t seed);
+              std::uint64_t seed, c10::Device device);
 
 }  // namespace airtrack::workflow

@@ -18,7 +18,7 @@ void add_demo_command(CLI::App& app) {
   cmd->add_flag("--overwrite", args->overwrite, "reuse a non-empty output folder");
   on_run(*cmd, [args] {
     workflow::run_demo(args->config.load<workflow::DemoConfig>(), args->out, args->overwrite,
-                       runtime_options().seed);
+                       runtime_options().seed, parse_device(runtime_options().device));
     return 0;
   });
 }

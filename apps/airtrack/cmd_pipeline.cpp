@@ -1,6 +1,13 @@
 // `airtrack mine|export|track|eval`: the stages after training.
+#include <iostream>
+
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
+#include "core/fs.hpp"
+#include "data/aot.hpp"
+#include "pipeline/align_eval.hpp"
+#include "pipeline/aligner.hpp"
+#include "train/align_job.hpp"
 
 namespace airtrack::cli {
 namespace {
@@ -24,6 +31,44 @@ CLI::App* add_stage(CLI::App& app, const std::string& name, const std::string& a
   return cmd;
 }
 
+struct EvalAlignArgs {
+  std::string checkpoint, data, json;
+  int max_pairs = 200;
+  double confidence_threshold = -1;
+};
+
+/// `airtrack eval align`: corner error vs the sidecar homography for FlowNet, LK and identity.
+void add_eval_align(CLI::App& eval) {
+  auto args = std::make_shared<EvalAlignArgs>();
+  CLI::App* cmd = eval.add_subcommand(
+      "align", "alignment benchmark: corner error (px) vs the generator's true homography");
+  cmd->add_option("--checkpoint", args->checkpoint, "a `train align` checkpoint")->required();
+  cmd->add_option("--data", args->data, "AOT-layout dataset root with Sidecar/")->required();
+  cmd->add_option("--json", args->json, "also write the results as JSON to this file");
+  cmd->add_option("--max-pairs", args->max_pairs, "pairs to evaluate, spread evenly (0 = all)")
+      ->capture_default_str();
+  cmd->add_option("--confidence-threshold", args->confidence_threshold,
+                  "cell confidence threshold (default: the checkpoint config's)");
+  on_run(*cmd, [args]() {
+    const c10::Device device = parse_device(runtime_options().device);
+    train::AlignConfig config;
+    models::FlowNet net = train::load_flownet(args->checkpoint, device, &config);
+    pipeline::AlignerParams params;
+    params.confidence_threshold =
+        args->confidence_threshold >= 0 ? args->confidence_threshold : config.confidence_threshold;
+    params.lk = config.sample.lk;
+    const pipeline::Aligner aligner(params, net, device);
+    const data::Dataset dataset = data::read_aot(args->data, config.reader);
+    const pipeline::AlignEvalResult r =
+        pipeline::evaluate_alignment(dataset, aligner, args->max_pairs);
+    std::cout << pipeline::format_table(r);
+    if (r.pairs_without_truth)
+      std::cout << r.pairs_without_truth << " pairs skipped (no sidecar truth)\n";
+    if (!args->json.empty()) write_json_atomic(args->json, pipeline::to_json(r));
+    return 0;
+  });
+}
+
 }  // namespace
 
 void add_pipeline_commands(CLI::App& app) {
@@ -34,8 +79,9 @@ void add_pipeline_commands(CLI::App& app) {
             "issue 8");
   add_stage(app, "track", "run the onboard chain offline and write tracks and results.json",
             "issue 7");
-  add_stage(app, "eval", "score the chain or a results file: the paper's and the AOT metrics",
-            "issue 7");
+  CLI::App* eval = add_stage(
+      app, "eval", "score the chain or a results file: the paper's and the AOT metrics", "issue 7");
+  add_eval_align(*eval);
 }
 
 }  // namespace airtrack::cli

@@ -1,6 +1,9 @@
 // `airtrack train align|detect|classify`.
+#include <iostream>
+
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
+#include "train/align_job.hpp"
 
 namespace airtrack::cli {
 namespace {
@@ -11,16 +14,41 @@ struct TrainArgs {
   bool resume = false;
 };
 
+CLI::App* add_train_args(CLI::App& train, const std::string& name, const std::string& about,
+                         const std::string& presets, TrainArgs& args) {
+  CLI::App* cmd = train.add_subcommand(name, about);
+  args.config.add_to(*cmd, presets);
+  cmd->add_option("--data", args.data, "AOT-layout dataset root (or a mined bank for classify)");
+  cmd->add_option("--out", args.out, "run folder for checkpoints, logs and plots");
+  cmd->add_flag("--resume", args.resume, "continue from the last checkpoint in --out");
+  return cmd;
+}
+
 void add_trainer(CLI::App& train, const std::string& name, const std::string& about,
                  const std::string& presets, const std::string& issue) {
   auto args = std::make_shared<TrainArgs>();
-  CLI::App* cmd = train.add_subcommand(name, about);
-  args->config.add_to(*cmd, presets);
-  cmd->add_option("--data", args->data, "AOT-layout dataset root (or a mined bank for classify)");
-  cmd->add_option("--out", args->out, "run folder for checkpoints, logs and plots");
-  cmd->add_flag("--resume", args->resume, "continue from the last checkpoint in --out");
+  CLI::App* cmd = add_train_args(train, name, about, presets, *args);
   on_run(*cmd, [name, issue]() -> int {
     runtime_error("train " + name + " is not in this build yet (" + issue + ")");
+  });
+}
+
+void add_align_trainer(CLI::App& train) {
+  auto args = std::make_shared<TrainArgs>();
+  CLI::App* cmd =
+      add_train_args(train, "align", "train the ResNet-34 frame-alignment network (paper III-A)",
+                     "configs/align/{smoke,default,paper}.json", *args);
+  cmd->get_option("--data")->required();
+  cmd->get_option("--out")->required();
+  on_run(*cmd, [args]() {
+    const auto config = args->config.load<train::AlignConfig>();
+    const auto s = train::train_align(config, args->data, args->out, args->resume,
+                                      parse_device(runtime_options().device));
+    std::cout << "train align: " << s.steps << " steps in " << s.seconds << " s, final loss "
+              << s.final_loss << ", best val loss " << s.best_val << "; pairs: " << s.synthetic
+              << " synthetic, " << s.real << " real, " << s.rejected << " LK rejected -> "
+              << args->out << "\n";
+    return 0;
   });
 }
 
@@ -29,8 +57,7 @@ void add_trainer(CLI::App& train, const std::string& name, const std::string& ab
 void add_train_commands(CLI::App& app) {
   CLI::App* train = app.add_subcommand("train", "train one of the three networks");
   train->require_subcommand(1);
-  add_trainer(*train, "align", "train the ResNet-34 frame-alignment network (paper III-A)",
-              "configs/align/*.json", "issue 4");
+  add_align_trainer(*train);
   add_trainer(*train, "detect", "train a primary or secondary HRNet detector (paper III-B)",
               "configs/detect/*.json", "issue 5");
   add_trainer(*train, "classify", "train the ResNet-18 secondary classifier (paper III-D)",

@@ -1,0 +1,1 @@
+airtrack_library(airtrack_losses TORCH DEPS airtrack_core)

@@ -1,0 +1,1 @@
+airtrack_library(airtrack_models TORCH DEPS airtrack_core)

@@ -1,0 +1,72 @@
+#include "models/resnet.hpp"
+
+#include <string>
+
+#include <torch/nn/functional.h>
+#include <torch/nn/init.h>
+
+namespace airtrack::models {
+
+namespace nn = torch::nn;
+
+BasicBlockImpl::BasicBlockImpl(const BasicBlockOptions& o) : options(o) {
+  conv1 =
+      register_module("conv1", nn::Conv2d(nn::Conv2dOptions(o.in_channels(), o.out_channels(), 3)
+                                              .stride(o.stride())
+                                              .padding(1)
+                                              .bias(false)));
+  bn1 = register_module("bn1", nn::BatchNorm2d(o.out_channels()));
+  conv2 = register_module(
+      "conv2",
+      nn::Conv2d(nn::Conv2dOptions(o.out_channels(), o.out_channels(), 3).padding(1).bias(false)));
+  bn2 = register_module("bn2", nn::BatchNorm2d(o.out_channels()));
+  if (o.stride() != 1 || o.in_channels() != o.out_channels()) {
+    downsample = register_module(
+        "downsample",
+        nn::Sequential(nn::Conv2d(nn::Conv2dOptions(o.in_channels(), o.out_channels(), 1)
+                                      .stride(o.stride())
+                                      .bias(false)),
+                       nn::BatchNorm2d(o.out_channels())));
+  }
+}
+
+torch::Tensor BasicBlockImpl::forward(const torch::Tensor& x) {
+  torch::Tensor y = torch::relu(bn1(conv1(x)));
+  y = bn2(conv2(y));
+  return torch::relu(y + (downsample ? downsample->forward(x) : x));
+}
+
+ResNetImpl::ResNetImpl(const ResNetOptions& o) : options(o) {
+  TORCH_CHECK(!o.blocks.empty() && o.blocks.size() == o.widths.size(), "ResNet: blocks (",
+              o.blocks.size(), " stages) and widths (", o.widths.size(),
+              " stages) must be non-empty and of one length");
+  conv1 = register_module(
+      "conv1",
+      nn::Conv2d(
+          nn::Conv2dOptions(o.in_channels, o.stem_channels, 7).stride(2).padding(3).bias(false)));
+  bn1 = register_module("bn1", nn::BatchNorm2d(o.stem_channels));
+  std::int64_t in = o.stem_channels;
+  for (std::size_t s = 0; s < o.blocks.size(); ++s) {
+    nn::Sequential stage;
+    for (std::int64_t b = 0; b < o.blocks[s]; ++b) {
+      const std::int64_t stride = (s > 0 && b == 0) ? 2 : 1;
+      stage->push_back(BasicBlock(BasicBlockOptions(in, o.widths[s], stride)));
+      in = o.widths[s];
+    }
+    layers.push_back(register_module("layer" + std::to_string(s + 1), stage));
+  }
+  // Kaiming init for convs, BN weight 1 / bias 0 (as torchvision).
+  for (auto& m : modules(/*include_self=*/false)) {
+    if (auto* c = m->as<nn::Conv2d>())
+      nn::init::kaiming_normal_(c->weight, 0.0, torch::kFanOut, torch::kReLU);
+  }
+}
+
+torch::Tensor ResNetImpl::forward(const torch::Tensor& x) {
+  torch::Tensor y = torch::relu(bn1(conv1(x)));
+  y = torch::max_pool2d(y, 3, 2, 1);
+  for (auto& stage : layers) y = stage->forward(y);
+  return y;
+}
+
+}  // namespace airtrack::models

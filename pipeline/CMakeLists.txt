@@ -1,0 +1,1 @@
+airtrack_library(airtrack_pipeline TORCH DEPS airtrack_models airtrack_data airtrack_core)

@@ -1,0 +1,113 @@
+#include "pipeline/aligner.hpp"
+
+#include <cstring>
+
+#include <torch/torch.h>
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.hpp"
+
+namespace airtrack::pipeline {
+
+namespace {
+
+/// A crop-pixel affine in full-frame pixels: T(origin) A T(-origin).
+cv::Matx23d crop_to_frame(const cv::Matx23d& a, cv::Point o) {
+  cv::Matx23d f = a;
+  f(0, 2) = a(0, 2) + o.x - (a(0, 0) * o.x + a(0, 1) * o.y);
+  f(1, 2) = a(1, 2) + o.y - (a(1, 0) * o.x + a(1, 1) * o.y);
+  return f;
+}
+
+void check_pair(const cv::Mat& prev, const cv::Mat& cur) {
+  if (prev.type() != CV_8UC1 || cur.type() != CV_8UC1 || prev.size() != cur.size() || prev.empty())
+    input_error("Aligner: expected two CV_8UC1 frames of one size, got " +
+                std::to_string(prev.cols) + "x" + std::to_string(prev.rows) + " and " +
+                std::to_string(cur.cols) + "x" + std::to_string(cur.rows));
+}
+
+}  // namespace
+
+const char* method_name(AlignMethod m) {
+  switch (m) {
+    case AlignMethod::kFlowNet:
+      return "flownet";
+    case AlignMethod::kLucasKanade:
+      return "lk";
+    case AlignMethod::kIdentity:
+      return "identity";
+  }
+  return "?";
+}
+
+Aligner::Aligner(AlignerParams params, models::FlowNet net, c10::Device device)
+    : params_(std::move(params)), net_(std::move(net)), device_(device) {
+  if (!net_.is_empty()) {
+    net_->to(device_);
+    net_->eval();
+  }
+}
+
+std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv::Mat& cur,
+                                                   int* support) const {
+  check_pair(prev, cur);
+  if (support) *support = 0;
+  if (net_.is_empty()) return std::nullopt;
+  const cv::Rect crop = data::alignment_crop(prev.cols, prev.rows);
+  const cv::Mat c = cur(crop).clone(), p = prev(crop).clone();
+  torch::NoGradGuard no_grad;
+  auto to_t = [](const cv::Mat& m) {
+    return torch::from_blob(m.data, {m.rows, m.cols}, torch::kUInt8).to(torch::kFloat) / 255.0;
+  };
+  const torch::Tensor x = torch::stack({to_t(c), to_t(p)}).unsqueeze(0).to(device_);
+  const models::FlowNetOutput out = net_->forward(x);
+  // [1, 2, h, w] -> CV_32FC2 [h, w]; [1, 1, h, w] -> sigmoid CV_32FC1 [h, w].
+  const torch::Tensor f =
+      out.flow[0].permute({1, 2, 0}).contiguous().to(torch::kCPU).to(torch::kFloat);
+  const torch::Tensor w =
+      torch::sigmoid(out.confidence[0][0]).contiguous().to(torch::kCPU).to(torch::kFloat);
+  cv::Mat flow(int(f.size(0)), int(f.size(1)), CV_32FC2), conf(flow.size(), CV_32FC1);
+  std::memcpy(flow.data, f.data_ptr<float>(), f.numel() * sizeof(float));
+  std::memcpy(conf.data, w.data_ptr<float>(), w.numel() * sizeof(float));
+  const std::optional<cv::Matx23d> a =
+      data::fit_affine_to_cell_flow(flow, conf, params_.confidence_threshold,
+                                    params_.ransac_threshold_px, params_.min_cells, support);
+  if (!a) return std::nullopt;
+  return crop_to_frame(*a, crop.tl());
+}
+
+std::optional<cv::Matx23d> Aligner::lk_affine(const cv::Mat& prev, const cv::Mat& cur,
+                                              int* support) const {
+  check_pair(prev, cur);
+  const cv::Rect crop = data::alignment_crop(prev.cols, prev.rows);
+  const std::optional<cv::Matx23d> a = data::lk_affine(prev(crop), cur(crop), params_.lk, support);
+  if (!a) return std::nullopt;
+  return crop_to_frame(*a, crop.tl());
+}
+
+AlignResult Aligner::estimate(const cv::Mat& prev, const cv::Mat& cur) const {
+  AlignResult r;
+  if (auto a = flownet_affine(prev, cur, &r.support)) {
+    r.affine = *a;
+    r.method = AlignMethod::kFlowNet;
+    return r;
+  }
+  if (params_.lk_fallback)
+    if (auto a = lk_affine(prev, cur, &r.support)) {
+      r.affine = *a;
+      r.method = AlignMethod::kLucasKanade;
+      return r;
+    }
+  r.support = 0;
+  r.method = AlignMethod::kIdentity;
+  return r;
+}
+
+AlignResult Aligner::align(const cv::Mat& prev, const cv::Mat& cur) const {
+  AlignResult r = estimate(prev, cur);
+  cv::warpAffine(prev, r.warped_prev, r.affine, prev.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT,
+                 cv::Scalar(0));
+  return r;
+}
+
+}  // namespace airtrack::pipeline

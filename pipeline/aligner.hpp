@@ -1,0 +1,75 @@
+#pragma once
+// Frame alignment at inference (paper section III-A): FlowNet on the centre-bottom crop of
+// (I_t, I_{t-1}), cells under a confidence threshold dropped, a robust (RANSAC) affine fitted to
+// the remaining cell flows, I_{t-1} warped onto I_t. Falls back to the Lucas-Kanade + RANSAC
+// affine, then to identity, and says which it used. Conventions: data/align_samples.hpp.
+
+#include <optional>
+#include <string>
+
+#include <c10/core/Device.h>
+#include <opencv2/core.hpp>
+
+#include "core/config.hpp"
+#include "data/align_samples.hpp"
+#include "models/flownet.hpp"
+
+namespace airtrack::pipeline {
+
+struct AlignerParams {
+  double confidence_threshold = 0.5;  ///< sigmoid(confidence) a cell needs to enter the fit
+  double ransac_threshold_px = 2.0;   ///< estimateAffine2D threshold on cell flows
+  int min_cells = 6;                  ///< fewer inlier cells: FlowNet's estimate is not used
+  bool lk_fallback = true;            ///< try LK + RANSAC before identity
+  data::LkParams lk;
+
+  template <class V>
+  void fields(V& v) {
+    v("confidence_threshold", confidence_threshold, config::in_range(0.0, 1.0));
+    v("ransac_threshold_px", ransac_threshold_px, config::in_range(0.01, 1000.0));
+    v("min_cells", min_cells, config::in_range(3, 1000000));
+    v("lk_fallback", lk_fallback);
+    v("lk", lk);
+  }
+};
+
+enum class AlignMethod { kFlowNet, kLucasKanade, kIdentity };
+/// "flownet", "lk", "identity".
+const char* method_name(AlignMethod m);
+
+struct AlignResult {
+  cv::Matx23d affine = cv::Matx23d(1, 0, 0, 0, 1, 0);  ///< full-frame pixels, t-1 -> t
+  AlignMethod method = AlignMethod::kIdentity;
+  int support = 0;      ///< inlier cells (FlowNet) or inlier tracks (LK)
+  cv::Mat warped_prev;  ///< I_{t-1} warped onto I_t (CV_8UC1, frame size); only from `align`
+};
+
+class Aligner {
+ public:
+  /// `net` may be empty (`models::FlowNet(nullptr)`): then LK, then identity. The net is put in
+  /// eval mode; inference runs on `device`.
+  explicit Aligner(AlignerParams params, models::FlowNet net = models::FlowNet(nullptr),
+                   c10::Device device = c10::Device(c10::kCPU));
+
+  /// The affine mapping frame t-1 (`prev`) to frame t (`cur`), both CV_8UC1 of one size.
+  AlignResult estimate(const cv::Mat& prev, const cv::Mat& cur) const;
+  /// `estimate` plus `warped_prev` (cv::warpAffine, zero outside).
+  AlignResult align(const cv::Mat& prev, const cv::Mat& cur) const;
+
+  /// FlowNet's estimate alone, in full-frame pixels (nothing without a net or too few cells).
+  std::optional<cv::Matx23d> flownet_affine(const cv::Mat& prev, const cv::Mat& cur,
+                                            int* support = nullptr) const;
+  /// The LK + RANSAC estimate on the same crop, in full-frame pixels.
+  std::optional<cv::Matx23d> lk_affine(const cv::Mat& prev, const cv::Mat& cur,
+                                       int* support = nullptr) const;
+
+  const AlignerParams& params() const { return params_; }
+  bool has_net() const { return !net_.is_empty(); }
+
+ private:
+  AlignerParams params_;
+  mutable models::FlowNet net_;  // forward is not const; inference does not change it
+  c10::Device device_;
+};
+
+}  // namespace airtrack::pipeline

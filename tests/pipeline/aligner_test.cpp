@@ -1,0 +1,94 @@
+// The Aligner (paper III-A at inference): FlowNet path, LK fallback, identity fallback.
+#include "pipeline/aligner.hpp"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.hpp"
+
+namespace airtrack::pipeline {
+namespace {
+
+cv::Mat textured(int width, int height) {
+  cv::Mat img(height, width, CV_8UC1);
+  cv::RNG rng(7);
+  rng.fill(img, cv::RNG::UNIFORM, 0, 256);
+  cv::GaussianBlur(img, img, cv::Size(0, 0), 2.0);
+  cv::normalize(img, img, 0, 255, cv::NORM_MINMAX);
+  return img;
+}
+
+/// prev and prev shifted by (dx, dy): cur(x + d) = prev(x).
+std::pair<cv::Mat, cv::Mat> shifted_pair(double dx, double dy) {
+  const cv::Mat prev = textured(320, 256);
+  cv::Mat cur;
+  cv::warpAffine(prev, cur, cv::Matx23d(1, 0, dx, 0, 1, dy), prev.size(), cv::INTER_LINEAR,
+                 cv::BORDER_REFLECT);
+  return {prev, cur};
+}
+
+models::FlowNet tiny_net() {
+  models::FlowNetOptions o;
+  o.trunk.blocks = {1, 1, 1, 1};
+  o.trunk.widths = {4, 8, 8, 8};
+  o.trunk.stem_channels = 4;
+  o.head_channels = 8;
+  o.flow_scale = 1;
+  torch::manual_seed(0);
+  return models::FlowNet(o);
+}
+
+/// Makes the heads constant: flow (dx, dy) px and confidence logit `c` in every cell.
+void set_heads(models::FlowNet& net, double dx, double dy, double c) {
+  torch::NoGradGuard g;
+  auto flow = net->flow_head->ptr(2)->as<torch::nn::Conv2d>();
+  auto conf = net->confidence_head->ptr(2)->as<torch::nn::Conv2d>();
+  flow->weight.zero_();
+  flow->bias.copy_(torch::tensor({dx, dy}));
+  conf->weight.zero_();
+  conf->bias.fill_(c);
+}
+
+TEST(Aligner, FlowNetPathRecoversTranslationAndWarpsOntoCur) {
+  const auto [prev, cur] = shifted_pair(5, -3);
+  models::FlowNet net = tiny_net();
+  set_heads(net, 5, -3, 10);  // every cell confident, flow (5, -3)
+  const Aligner aligner(AlignerParams{}, net);
+  const AlignResult r = aligner.align(prev, cur);
+  EXPECT_EQ(r.method, AlignMethod::kFlowNet);
+  EXPECT_STREQ(method_name(r.method), "flownet");
+  EXPECT_EQ(r.support, 8 * 5);  // the 256x160 crop of a 320x256 frame: 8 x 5 cells
+  EXPECT_NEAR(r.affine(0, 2), 5, 1e-4);
+  EXPECT_NEAR(r.affine(1, 2), -3, 1e-4);
+  EXPECT_NEAR(r.affine(0, 0), 1, 1e-6);
+  // The warped previous frame equals the current frame away from the borders.
+  const cv::Rect inner(20, 20, 280, 216);
+  EXPECT_LE(cv::norm(r.warped_prev(inner), cur(inner), cv::NORM_INF), 1.0);
+}
+
+TEST(Aligner, UnconfidentNetFallsBackToLucasKanade) {
+  const auto [prev, cur] = shifted_pair(2.5, 1.5);
+  models::FlowNet net = tiny_net();
+  set_heads(net, 0, 0, -10);  // no cell passes the threshold
+  const Aligner aligner(AlignerParams{}, net);
+  const AlignResult r = aligner.estimate(prev, cur);
+  EXPECT_EQ(r.method, AlignMethod::kLucasKanade);
+  EXPECT_NEAR(r.affine(0, 2), 2.5, 0.1);
+  EXPECT_NEAR(r.affine(1, 2), 1.5, 0.1);
+  EXPECT_GE(r.support, 30);
+  // Without a net at all: LK as well.
+  EXPECT_EQ(Aligner(AlignerParams{}).estimate(prev, cur).method, AlignMethod::kLucasKanade);
+}
+
+TEST(Aligner, BlankFramesFallBackToIdentity) {
+  const cv::Mat blank(256, 320, CV_8UC1, cv::Scalar(90));
+  const AlignResult r = Aligner(AlignerParams{}).align(blank, blank);
+  EXPECT_EQ(r.method, AlignMethod::kIdentity);
+  EXPECT_EQ(r.affine, cv::Matx23d(1, 0, 0, 0, 1, 0));
+  EXPECT_EQ(r.warped_prev.size(), blank.size());
+  EXPECT_THROW(Aligner(AlignerParams{}).estimate(blank, cv::Mat(10, 10, CV_8UC1)), Error);
+}
+
+}  // namespace
+}  // namespace airtrack::pipeline

@@ -1,0 +1,1 @@
+airtrack_library(airtrack_train TORCH DEPS airtrack_models airtrack_losses airtrack_data airtrack_core)

@@ -1,0 +1,429 @@
+#include "train/align_job.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstring>
+#include <exception>
+#include <map>
+#include <mutex>
+#include <random>
+#include <thread>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "core/log.hpp"
+#include "data/image.hpp"
+#include "data/sidecar.hpp"
+#include "data/split.hpp"
+
+namespace airtrack::train {
+
+namespace {
+
+using data::AlignSample;
+
+/// Tensors of a batch of samples (same patch size): input [B, 2, H, W] in [0, 1] (I_t, I_{t-1}),
+/// flow [B, 2, H/32, W/32] px, valid [B, 1, H/32, W/32].
+struct AlignBatch {
+  torch::Tensor input, flow, valid;
+};
+
+torch::Tensor image_tensor(const cv::Mat& m) {
+  CV_Assert(m.type() == CV_8UC1 && m.isContinuous());
+  return torch::from_blob(const_cast<uchar*>(m.data), {m.rows, m.cols}, torch::kUInt8)
+      .to(torch::kFloat)
+      .div_(255.0);
+}
+
+AlignBatch to_batch(const std::vector<AlignSample>& samples) {
+  std::vector<torch::Tensor> in, fl, va;
+  for (const AlignSample& s : samples) {
+    if (s.cur.size() != samples.front().cur.size())
+      input_error("train align: frames of different sizes in one batch (" +
+                  std::to_string(s.cur.cols) + "x" + std::to_string(s.cur.rows) + " and " +
+                  std::to_string(samples.front().cur.cols) + "x" +
+                  std::to_string(samples.front().cur.rows) + "); set sample.patch_width/height");
+    in.push_back(torch::stack({image_tensor(s.cur), image_tensor(s.prev)}));
+    CV_Assert(s.flow.isContinuous() && s.valid.isContinuous());
+    fl.push_back(torch::from_blob(s.flow.data, {s.flow.rows, s.flow.cols, 2}, torch::kFloat)
+                     .permute({2, 0, 1})
+                     .clone());
+    va.push_back(
+        torch::from_blob(s.valid.data, {1, s.valid.rows, s.valid.cols}, torch::kFloat).clone());
+  }
+  return {torch::stack(in), torch::stack(fl), torch::stack(va)};
+}
+
+/// Frames and pairs of a set of flights, and the sampler drawing from them.
+class AlignSource {
+ public:
+  AlignSource(const data::Dataset& dataset, const AlignConfig& config)
+      : dataset_(dataset), config_(config), sampler_(config.sample), loader_(config.reader) {
+    for (int f = 0; f < int(dataset_.flights.size()); ++f)
+      for (int i = 0; i < int(dataset_.flights[f].frames.size()); ++i) frames_.push_back({f, i});
+    data::SequenceParams seq;
+    seq.max_frame_gap = config.data.max_frame_gap;
+    pairs_ = data::index_pairs(dataset_, {}, seq);
+  }
+
+  bool empty() const { return frames_.empty(); }
+
+  /// A decoded frame, from the cache when it holds it (thread-safe; empty when skipped).
+  cv::Mat load(int flight, int frame) {
+    const std::int64_t key = (std::int64_t(flight) << 32) | std::uint32_t(frame);
+    {
+      std::lock_guard<std::mutex> lock(cache_mutex_);
+      const auto it = cache_.find(key);
+      if (it != cache_.end()) return it->second;
+    }
+    const data::Flight& fl = dataset_.flights[flight];
+    cv::Mat m = loader_.load(fl, fl.frames[frame]);
+    const std::size_t bytes = m.total() * m.elemSize();
+    std::lock_guard<std::mutex> lock(cache_mutex_);
+    if (!m.empty() && cache_bytes_ + bytes <= std::size_t(config_.data.cache_mb) << 20 &&
+        cache_.emplace(key, m).second)
+      cache_bytes_ += bytes;
+    return m;  // Mats are shared read-only: samples clone what they keep
+  }
+
+  /// One sample: real with probability real_fraction (a rejected LK pair is counted and
+  /// replaced by another draw, never by an identity target), else synthetic.
+  AlignSample draw(std::mt19937_64& rng, data::FramePair* pair_out = nullptr) {
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    if (!pairs_.empty() && u(rng) < config_.sample.real_fraction) {
+      for (int attempt = 0; attempt < 4; ++attempt) {
+        const data::FramePair p =
+            pairs_[std::uniform_int_distribution<std::size_t>(0, pairs_.size() - 1)(rng)];
+        const cv::Mat prev = load(p.flight, p.prev), cur = load(p.flight, p.cur);
+        if (prev.empty() || cur.empty()) continue;
+        std::optional<AlignSample> s = sampler_.real(prev, cur, rng);
+        if (s) {
+          if (pair_out) *pair_out = p;
+          return std::move(*s);
+        }
+      }
+    }
+    for (int attempt = 0; attempt < 8; ++attempt) {
+      const auto [f, i] =
+          frames_[std::uniform_int_distribution<std::size_t>(0, frames_.size() - 1)(rng)];
+      const cv::Mat frame = load(f, i);
+      if (frame.empty()) continue;
+      if (pair_out) *pair_out = {f, -1, i};
+      return sampler_.synthetic(frame, rng);
+    }
+    input_error("train align: no readable frame image after 8 attempts (all skipped)");
+  }
+
+  const data::AlignSampler& sampler() const { return sampler_; }
+  const data::Dataset& dataset() const { return dataset_; }
+
+ private:
+  const data::Dataset& dataset_;
+  const AlignConfig& config_;
+  data::AlignSampler sampler_;
+  data::ImageLoader loader_;
+  std::vector<std::pair<int, int>> frames_;
+  std::vector<data::FramePair> pairs_;
+  std::mutex cache_mutex_;
+  std::map<std::int64_t, cv::Mat> cache_;
+  std::size_t cache_bytes_ = 0;
+};
+
+std::mt19937_64 step_rng(std::int64_t seed, std::int64_t step, std::int64_t stream) {
+  std::seed_seq seq{std::uint64_t(seed), std::uint64_t(step), std::uint64_t(stream)};
+  return std::mt19937_64(seq);
+}
+
+/// Background threads preparing the batches of steps first, first + 1, ... in order; thread k
+/// of n prepares the steps with step % n == k, at most `ahead` steps before the consumer.
+class Prefetcher {
+ public:
+  Prefetcher(AlignSource& source, const AlignConfig& config, std::int64_t first)
+      : source_(source), config_(config), next_(first) {
+    const int n = config.data.loader_threads;
+    for (int k = 0; k < n; ++k)
+      threads_.emplace_back([this, k, n, first] {
+        // Thread k's first step is the first s >= first with s % n == k.
+        std::int64_t s = first + ((k - first % n) % n + n) % n;
+        for (;; s += n) {
+          {
+            std::unique_lock<std::mutex> lock(mutex_);
+            cv_.wait(lock, [&] { return stop_ || s < next_ + config_.data.prefetch_batches; });
+            if (stop_) return;
+          }
+          AlignBatch b;
+          std::exception_ptr error;
+          try {
+            std::mt19937_64 rng = step_rng(config_.seed, s, 0);
+            std::vector<AlignSample> samples;
+            for (int i = 0; i < config_.batch_size; ++i) samples.push_back(source_.draw(rng));
+            b = to_batch(samples);
+          } catch (...) {
+            error = std::current_exception();
+          }
+          std::lock_guard<std::mutex> lock(mutex_);
+          ready_[s] = {std::move(b), error};
+          cv_.notify_all();
+          if (error) return;
+        }
+      });
+  }
+
+  ~Prefetcher() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    for (auto& t : threads_) t.join();
+  }
+
+  /// The batch of `step`, which must be the next one.
+  AlignBatch take(std::int64_t step) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    TORCH_CHECK(step == next_, "Prefetcher: expected step ", next_, ", got ", step);
+    cv_.wait(lock, [&] { return ready_.count(step) > 0; });
+    auto [batch, error] = std::move(ready_[step]);
+    ready_.erase(step);
+    ++next_;
+    cv_.notify_all();
+    if (error) std::rethrow_exception(error);
+    return batch;
+  }
+
+ private:
+  AlignSource& source_;
+  const AlignConfig& config_;
+  std::int64_t next_;
+  std::vector<std::thread> threads_;
+  std::map<std::int64_t, std::pair<AlignBatch, std::exception_ptr>> ready_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool stop_ = false;
+};
+
+cv::Mat flow_mat(const torch::Tensor& flow) {  // [2, h, w] -> CV_32FC2 [h, w]
+  const torch::Tensor t = flow.permute({1, 2, 0}).contiguous().to(torch::kCPU, torch::kFloat);
+  cv::Mat m(int(t.size(0)), int(t.size(1)), CV_32FC2);
+  std::memcpy(m.data, t.data_ptr<float>(), t.numel() * sizeof(float));
+  return m;
+}
+
+cv::Mat confidence_mat(const torch::Tensor& logits) {  // [1, h, w] -> CV_32FC1 [h, w]
+  const torch::Tensor t = torch::sigmoid(logits[0]).contiguous().to(torch::kCPU, torch::kFloat);
+  cv::Mat m(int(t.size(0)), int(t.size(1)), CV_32FC1);
+  std::memcpy(m.data, t.data_ptr<float>(), t.numel() * sizeof(float));
+  return m;
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+/// A validation pair with its truth: the exact affine (synthetic) and, for real pairs of
+/// generated data, the sidecar's homography in patch pixels.
+struct ValSample {
+  AlignSample sample;
+  std::optional<cv::Matx33d> truth;
+};
+
+class AlignTask : public Task {
+ public:
+  AlignTask(const AlignConfig& config, const data::Dataset& train, const data::Dataset& val,
+            c10::Device device)
+      : config_(config), train_(train, config), val_(val, config), device_(device) {
+    torch::manual_seed(std::uint64_t(config.seed));
+    model_ = models::FlowNet(config.model);
+    model_->to(device_);
+    if (train_.empty()) input_error("train align: the train split has no frames");
+    if (!val_.empty()) build_val();
+  }
+
+  std::shared_ptr<torch::nn::Module> model() override { return model_.ptr(); }
+  std::int64_t batch_size() const override { return config_.batch_size; }
+  std::string best_metric() const override { return "loss"; }
+
+  std::map<std::string, torch::Tensor> losses(std::int64_t step) override {
+    if (!prefetch_ || step != expected_) {
+      prefetch_.reset();
+      prefetch_ = std::make_unique<Prefetcher>(train_, config_, step);
+    }
+    expected_ = step + 1;
+    const AlignBatch b = prefetch_->take(step);
+    const models::FlowNetOutput out = model_->forward(b.input.to(device_));
+    const losses::FlowLoss l = losses::flow_loss(out.flow, out.confidence, b.flow.to(device_),
+                                                 b.valid.to(device_), config_.loss);
+    return {{"loss", l.total}, {"flow", l.flow}, {"confidence", l.confidence}};
+  }
+
+  std::map<std::string, double> evaluate() override {
+    if (val_samples_.empty()) return {};
+    double loss = 0, flow = 0, conf = 0;
+    std::vector<double> synth_err, real_err;
+    std::int64_t fit_failed = 0;
+    const std::size_t bs = std::size_t(config_.batch_size);
+    for (std::size_t i = 0; i < val_samples_.size(); i += bs) {
+      std::vector<AlignSample> chunk;
+      for (std::size_t k = i; k < std::min(val_samples_.size(), i + bs); ++k)
+        chunk.push_back(val_samples_[k].sample);
+      const AlignBatch b = to_batch(chunk);
+      const models::FlowNetOutput out = model_->forward(b.input.to(device_));
+      const losses::FlowLoss l = losses::flow_loss(out.flow, out.confidence, b.flow.to(device_),
+                                                   b.valid.to(device_), config_.loss);
+      const double w = double(chunk.size());
+      loss += l.total.item<double>() * w;
+      flow += l.flow.item<double>() * w;
+      conf += l.confidence.item<double>() * w;
+      for (std::size_t k = 0; k < chunk.size(); ++k) {
+        const ValSample& v = val_samples_[i + k];
+        const std::optional<cv::Matx23d> a = data::fit_affine_to_cell_flow(
+            flow_mat(out.flow[long(k)]), confidence_mat(out.confidence[long(k)]),
+            config_.confidence_threshold, 2.0, std::min(6, int(b.flow.size(2) * b.flow.size(3))));
+        if (!a) ++fit_failed;
+        const cv::Matx23d est = a ? *a : cv::Matx23d(1, 0, 0, 0, 1, 0);
+        const cv::Size size = v.sample.cur.size();
+        if (v.sample.kind == AlignSample::Kind::kSynthetic)
+          synth_err.push_back(data::corner_error(est, data::to_homography(v.sample.affine), size));
+        else if (v.truth)
+          real_err.push_back(data::corner_error(est, *v.truth, size));
+      }
+    }
+    const double n = double(val_samples_.size());
+    std::map<std::string, double> m{{"loss", loss / n},
+                                    {"flow", flow / n},
+                                    {"confidence", conf / n},
+                                    {"fit_failed", double(fit_failed)}};
+    if (!synth_err.empty()) m["synthetic_corner_error_px"] = median(synth_err);
+    if (!real_err.empty()) m["corner_error_px"] = median(real_err);
+    return m;
+  }
+
+  const AlignSource& train_source() const { return train_; }
+  const AlignSource& val_source() const { return val_; }
+
+ private:
+  void build_val() {
+    std::map<int, std::optional<data::FlightTruth>> truths;
+    std::mt19937_64 rng = step_rng(config_.seed, -1, 1);
+    for (int i = 0; i < config_.data.val_samples; ++i) {
+      data::FramePair p;
+      ValSample v{val_.draw(rng, &p), std::nullopt};
+      if (v.sample.kind == AlignSample::Kind::kReal) {
+        const data::Flight& fl = val_.dataset().flights[p.flight];
+        if (!truths.count(p.flight)) {
+          const auto root = fl.image_dir.parent_path().parent_path();
+          const auto file = data::sidecar_path(root, fl.id);
+          truths[p.flight] = std::filesystem::exists(file)
+                                 ? std::optional<data::FlightTruth>(data::read_sidecar(file))
+                                 : std::nullopt;
+        }
+        const auto& truth = truths[p.flight];
+        const int prev_index = fl.frames[p.prev].index, cur_index = fl.frames[p.cur].index;
+        if (truth && cur_index - prev_index == 1)
+          for (const data::FrameTruth& ft : truth->frames)
+            if (ft.frame == cur_index)
+              v.truth = data::homography_in_region(ft.homography, v.sample.origin);
+      }
+      val_samples_.push_back(std::move(v));
+    }
+  }
+
+  const AlignConfig& config_;
+  AlignSource train_, val_;
+  c10::Device device_;
+  models::FlowNet model_{nullptr};
+  std::unique_ptr<Prefetcher> prefetch_;
+  std::int64_t expected_ = -1;
+  std::vector<ValSample> val_samples_;
+};
+
+}  // namespace
+
+void validate(const AlignConfig& c) {
+  if (c.model.trunk.blocks.size() != 4)
+    config_error("model.trunk.blocks: FlowNet needs 4 stages (output stride 32), got " +
+                 std::to_string(c.model.trunk.blocks.size()));
+  if (c.model.trunk.widths.size() != c.model.trunk.blocks.size())
+    config_error("model.trunk.widths: expected " + std::to_string(c.model.trunk.blocks.size()) +
+                 " values (one per stage), got " + std::to_string(c.model.trunk.widths.size()));
+  if (c.model.trunk.in_channels != 2)
+    config_error("model.trunk.in_channels: FlowNet takes 2 channels (I_t, I_{t-1}), got " +
+                 std::to_string(c.model.trunk.in_channels));
+  for (const char* k : {"patch_width", "patch_height"}) {
+    const int v = std::string(k) == "patch_width" ? c.sample.patch_width : c.sample.patch_height;
+    if (v % data::kAlignCell)
+      config_error(std::string("sample.") + k + ": expected a multiple of " +
+                   std::to_string(data::kAlignCell) + ", got " + std::to_string(v));
+  }
+}
+
+AlignTrainSummary train_align(const AlignConfig& config, const std::filesystem::path& data_root,
+                              const std::filesystem::path& out, bool resume, c10::Device device) {
+  validate(config);
+  const auto t0 = std::chrono::steady_clock::now();
+  if (resume) {
+    if (!std::filesystem::exists(out / "checkpoint_last.pt"))
+      usage_error("--resume: " + (out / "checkpoint_last.pt").string() + " does not exist");
+  } else {
+    std::error_code ec;
+    if (std::filesystem::exists(out, ec) && std::filesystem::is_directory(out, ec) &&
+        !std::filesystem::is_empty(out, ec))
+      usage_error(out.string() +
+                  ": folder exists and is not empty (pass --resume to continue its run, or "
+                  "choose a new --out)");
+    prepare_output_dir(out, /*overwrite=*/false);
+  }
+  add_log_file(out / "log.txt");
+  const data::Dataset dataset = data::read_aot(data_root, config.reader);
+  data::SplitParams sp;
+  sp.val_fraction = config.data.val_fraction;
+  sp.seed = std::uint64_t(config.seed);
+  const data::Split split = data::split_flights(dataset, sp);
+  const data::Dataset train = data::subset(dataset, split.train);
+  const data::Dataset val = data::subset(dataset, split.val);
+  spdlog::info("train align: {} train flights ({} frames), {} val flights; device {}",
+               train.flights.size(), train.num_frames(), val.flights.size(), device.str());
+
+  AlignTask task(config, train, val, device);
+  Trainer trainer(config.trainer, task, out, "align", AlignConfig::kVersion,
+                  config::to_json(config));
+  if (resume) trainer.resume();
+  trainer.train();
+
+  AlignTrainSummary s;
+  s.steps = trainer.step();
+  s.final_loss = trainer.train_history.empty() ? std::nan("") : trainer.train_history.back().value;
+  s.best_val = trainer.best_metric() < 1e299 ? trainer.best_metric() : std::nan("");
+  for (const AlignSource* src : {&task.train_source(), &task.val_source()}) {
+    s.synthetic += src->sampler().synthetic_count();
+    s.real += src->sampler().real_count();
+    s.rejected += src->sampler().rejected();
+  }
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return s;
+}
+
+models::FlowNet load_flownet(const std::filesystem::path& checkpoint, c10::Device device,
+                             AlignConfig* config_out) {
+  const CheckpointInfo info = read_checkpoint_info(checkpoint);
+  if (info.kind != "align")
+    usage_error(checkpoint.string() + ": a '" + info.kind + "' checkpoint, expected 'align'");
+  const AlignConfig config = config::from_json<AlignConfig>(info.config, checkpoint.string());
+  models::FlowNet net(config.model);
+  net->to(device);
+  load_checkpoint_file(checkpoint, *net, nullptr);
+  net->eval();
+  if (config_out) *config_out = config;
+  return net;
+}
+
+}  // namespace airtrack::train

@@ -1,0 +1,429 @@
+#include "train/trainer.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include <spdlog/spdlog.h>
+#include <torch/nn/utils/clip_grad.h>
+#include <torch/serialize/input-archive.h>
+#include <torch/serialize/output-archive.h>
+#include <torch/utils.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "core/progress.hpp"
+
+namespace airtrack::train {
+
+namespace {
+
+constexpr const char* kFormat = "airtrack-checkpoint";
+constexpr std::int64_t kFormatVersion = 1;
+constexpr const char* kMetricsFile = "metrics.jsonl";
+
+}  // namespace
+
+double scheduled_lr(const OptimizerConfig& o, const ScheduleConfig& s, std::int64_t step,
+                    std::int64_t total_steps) {
+  if (step < s.warmup_steps) return o.lr * double(step + 1) / double(s.warmup_steps);
+  std::int64_t t = step - s.warmup_steps;
+  double cycle = double(
+      s.cycle_steps > 0 ? s.cycle_steps : std::max<std::int64_t>(1, total_steps - s.warmup_steps));
+  // Find the cycle that holds t (SGDR: T_i = T_0 * mult^i).
+  double pos = double(t);
+  while (pos >= cycle) {
+    pos -= cycle;
+    cycle *= s.cycle_mult;
+  }
+  const double lo = o.lr * s.min_lr_factor;
+  return lo + 0.5 * (o.lr - lo) * (1.0 + std::cos(M_PI * pos / cycle));
+}
+
+// ---- Checkpoints -------------------------------------------------------------------------
+
+void save_checkpoint(std::ostream& out, torch::nn::Module& model,
+                     torch::optim::Optimizer* optimizer, const CheckpointInfo& info) {
+  torch::serialize::OutputArchive a;
+  a.write("format", c10::IValue(std::string(kFormat)));
+  a.write("format_version", c10::IValue(kFormatVersion));
+  a.write("kind", c10::IValue(info.kind));
+  a.write("config_version", c10::IValue(std::int64_t(info.config_version)));
+  a.write("config", c10::IValue(info.config.dump()));
+  a.write("step", c10::IValue(info.step));
+  a.write("best_metric", c10::IValue(info.best_metric));
+  torch::serialize::OutputArchive m;
+  model.save(m);
+  a.write("model", m);
+  if (optimizer) {
+    torch::serialize::OutputArchive o;
+    optimizer->save(o);
+    a.write("optimizer", o);
+  }
+  a.save_to(out);
+}
+
+namespace {
+
+CheckpointInfo read_info(torch::serialize::InputArchive& a, const std::string& where) {
+  c10::IValue v;
+  if (!a.try_read("format", v) || !v.isString() || v.toStringRef() != kFormat)
+    runtime_error(where + ": not an airtrack checkpoint");
+  CheckpointInfo info;
+  try {
+    a.read("kind", v);
+    info.kind = v.toStringRef();
+    a.read("config_version", v);
+    info.config_version = int(v.toInt());
+    a.read("config", v);
+    info.config = Json::parse(v.toStringRef());
+    a.read("step", v);
+    info.step = v.toInt();
+    a.read("best_metric", v);
+    info.best_metric = v.toDouble();
+  } catch (const c10::Error& e) {
+    runtime_error(where + ": damaged checkpoint header: " + e.what_without_backtrace());
+  }
+  return info;
+}
+
+c10::Device device_of(torch::nn::Module& model) {
+  const auto p = model.parameters();
+  return p.empty() ? c10::Device(torch::kCPU) : p.front().device();
+}
+
+}  // namespace
+
+CheckpointInfo load_checkpoint(std::istream& in, torch::nn::Module& model,
+                               torch::optim::Optimizer* optimizer, const std::string& where) {
+  torch::serialize::InputArchive a;
+  try {
+    a.load_from(in, device_of(model));
+  } catch (const c10::Error& e) {
+    runtime_error(where + ": cannot read checkpoint: " + e.what_without_backtrace());
+  }
+  CheckpointInfo info = read_info(a, where);
+  try {
+    torch::serialize::InputArchive m;
+    a.read("model", m);
+    model.load(m);
+    if (optimizer) {
+      torch::serialize::InputArchive o;
+      a.read("optimizer", o);
+      optimizer->load(o);
+    }
+  } catch (const c10::Error& e) {
+    runtime_error(where + ": checkpoint does not fit this model: " + e.what_without_backtrace());
+  }
+  return info;
+}
+
+void save_checkpoint_file(const std::filesystem::path& file, torch::nn::Module& model,
+                          torch::optim::Optimizer* optimizer, const CheckpointInfo& info) {
+  std::stringstream s;
+  save_checkpoint(s, model, optimizer, info);
+  write_file_atomic(file, s.str());
+}
+
+CheckpointInfo load_checkpoint_file(const std::filesystem::path& file, torch::nn::Module& model,
+                                    torch::optim::Optimizer* optimizer) {
+  std::istringstream s(read_file(file));
+  return load_checkpoint(s, model, optimizer, file.string());
+}
+
+CheckpointInfo read_checkpoint_info(const std::filesystem::path& file) {
+  std::istringstream s(read_file(file));
+  torch::serialize::InputArchive a;
+  try {
+    a.load_from(s, c10::Device(torch::kCPU));
+  } catch (const c10::Error& e) {
+    runtime_error(file.string() + ": cannot read checkpoint: " + e.what_without_backtrace());
+  }
+  return read_info(a, file.string());
+}
+
+// ---- Loss plot ---------------------------------------------------------------------------
+
+std::string plot_loss_png(const std::vector<MetricPoint>& train,
+                          const std::vector<MetricPoint>& val, const std::string& title) {
+  const int W = 800, H = 500, left = 70, right = 20, top = 40, bottom = 50;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  std::int64_t max_step = 1;
+  double lo = 1e300, hi = -1e300;
+  for (const auto* series : {&train, &val})
+    for (const MetricPoint& p : *series) {
+      if (!(p.value > 0) || !std::isfinite(p.value)) continue;
+      max_step = std::max(max_step, p.step);
+      lo = std::min(lo, std::log10(p.value));
+      hi = std::max(hi, std::log10(p.value));
+    }
+  if (lo > hi) lo = -1, hi = 1;
+  lo = std::floor(lo), hi = std::max(std::ceil(hi), lo + 1);
+  auto px = [&](std::int64_t step, double value) {
+    const double x = left + double(step) / double(max_step) * (W - left - right);
+    const double y = top + (hi - std::log10(value)) / (hi - lo) * (H - top - bottom);
+    return cv::Point(int(std::lround(x)), int(std::lround(y)));
+  };
+  const cv::Scalar grey(200, 200, 200), black(0, 0, 0);
+  for (double d = lo; d <= hi + 1e-9; d += 1) {
+    const int y = px(0, std::pow(10.0, d)).y;
+    cv::line(img, {left, y}, {W - right, y}, grey, 1);
+    cv::putText(img, "1e" + std::to_string(int(d)), {5, y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
+                black, 1, cv::LINE_AA);
+  }
+  cv::rectangle(img, {left, top}, {W - right, H - bottom}, black, 1);
+  cv::putText(img, "0", {left - 5, H - bottom + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1,
+              cv::LINE_AA);
+  cv::putText(img, std::to_string(max_step) + " steps", {W - right - 90, H - bottom + 20},
+              cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
+  cv::putText(img, title, {left, 25}, cv::FONT_HERSHEY_SIMPLEX, 0.6, black, 1, cv::LINE_AA);
+  const cv::Scalar blue(200, 80, 0), red(0, 0, 220);
+  std::vector<cv::Point> line;
+  for (const MetricPoint& p : train)
+    if (p.value > 0 && std::isfinite(p.value)) line.push_back(px(p.step, p.value));
+  if (line.size() >= 2) cv::polylines(img, line, false, blue, 2, cv::LINE_AA);
+  for (const MetricPoint& p : val)
+    if (p.value > 0 && std::isfinite(p.value)) cv::circle(img, px(p.step, p.value), 4, red, -1);
+  cv::putText(img, "train loss", {W - 200, top + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, blue, 1,
+              cv::LINE_AA);
+  cv::putText(img, "val loss", {W - 200, top + 40}, cv::FONT_HERSHEY_SIMPLEX, 0.5, red, 1,
+              cv::LINE_AA);
+  std::vector<uchar> png;
+  cv::imencode(".png", img, png);
+  return std::string(png.begin(), png.end());
+}
+
+// ---- Hooks -------------------------------------------------------------------------------
+
+namespace {
+
+void append_line(const std::filesystem::path& file, const Json& line) {
+  std::ofstream out(file, std::ios::app);
+  out << line.dump() << "\n";
+  if (!out) runtime_error(file.string() + ": cannot append");
+}
+
+/// Sets the scheduled learning rate before every step.
+class LrScheduleHook : public HookBase {
+ public:
+  void before_step(Trainer& t) override {
+    t.set_lr(scheduled_lr(t.config().optimizer, t.config().schedule, t.step(), t.total_steps()));
+  }
+};
+
+/// Train lines of metrics.jsonl (losses averaged over `log_every` steps) and the progress bar.
+/// On resume, drops lines after the checkpoint's step and rebuilds the loss history.
+class MetricsHook : public HookBase {
+ public:
+  void before_train(Trainer& t) override {
+    const auto file = t.run_dir() / kMetricsFile;
+    t.train_history.clear();
+    t.val_history.clear();
+    std::string kept;
+    if (std::filesystem::exists(file)) {
+      std::istringstream in(read_file(file));
+      for (std::string line; std::getline(in, line);) {
+        if (line.empty()) continue;
+        Json j = Json::parse(line, nullptr, /*allow_exceptions=*/false);
+        if (j.is_discarded() || !j.contains("step") || j["step"].get<std::int64_t>() > t.step())
+          continue;
+        kept += line + "\n";
+        const bool val = j.value("split", "") == "val";
+        if (j.contains("loss") && j["loss"].is_number())
+          (val ? t.val_history : t.train_history)
+              .push_back({j["step"].get<std::int64_t>(), j["loss"].get<double>()});
+      }
+    }
+    write_file_atomic(file, kept);
+    start_ = Clock::now();
+    window_start_ = start_;
+    if (t.config().progress)
+      progress_ = std::make_unique<Progress>("train", t.total_steps() - t.step(), "steps");
+  }
+
+  void after_step(Trainer& t) override {
+    for (const auto& [k, v] : t.last_losses()) sums_[k] += v;
+    ++count_;
+    if (progress_) {
+      std::ostringstream s;
+      s.precision(4);
+      s << "loss " << t.last_losses().at("loss") << " lr " << t.lr();
+      progress_->set_status(s.str());
+      progress_->advance();
+    }
+    if (t.step() % t.config().log_every != 0 && t.step() != t.total_steps()) return;
+    const auto now = Clock::now();
+    const double window = std::chrono::duration<double>(now - window_start_).count();
+    Json line = Json::object();
+    line["split"] = "train";
+    line["step"] = t.step();
+    line["epoch"] = (t.step() - 1) / t.config().steps_per_epoch;
+    line["lr"] = t.lr();
+    for (const auto& [k, v] : sums_) line[k] = v / double(count_);
+    line["samples_per_s"] = window > 0 ? double(count_ * t.task().batch_size()) / window : 0.0;
+    line["elapsed_s"] = std::chrono::duration<double>(now - start_).count();
+    append_line(t.run_dir() / kMetricsFile, line);
+    t.train_history.push_back({t.step(), line["loss"].get<double>()});
+    sums_.clear();
+    count_ = 0;
+    window_start_ = now;
+  }
+
+  void after_train(Trainer&) override {
+    if (progress_) progress_->finish();
+  }
+
+ private:
+  using Clock = std::chrono::steady_clock;
+  std::unique_ptr<Progress> progress_;
+  std::map<std::string, double> sums_;
+  std::int64_t count_ = 0;
+  Clock::time_point start_, window_start_;
+};
+
+/// After every epoch: checkpoint_last.pt first (a failing evaluation still leaves a
+/// checkpoint, as detectron2 orders it), then validation (a val line in metrics.jsonl), then
+/// checkpoint_best.pt when the task's best metric improved.
+class EvalCheckpointHook : public HookBase {
+ public:
+  void after_step(Trainer& t) override {
+    if (!t.epoch_end()) return;
+    t.save(false);
+    const std::shared_ptr<torch::nn::Module> model = t.task().model();
+    model->eval();
+    std::map<std::string, double> metrics;
+    {
+      torch::NoGradGuard no_grad;
+      metrics = t.task().evaluate();
+    }
+    model->train();
+    if (metrics.empty()) return;
+    Json line = Json::object();
+    line["split"] = "val";
+    line["step"] = t.step();
+    line["epoch"] = (t.step() - 1) / t.config().steps_per_epoch;
+    for (const auto& [k, v] : metrics) line[k] = v;
+    append_line(t.run_dir() / kMetricsFile, line);
+    if (metrics.count("loss")) t.val_history.push_back({t.step(), metrics.at("loss")});
+    std::string summary;
+    for (const auto& [k, v] : metrics) summary += " " + k + " " + std::to_string(v);
+    spdlog::info("val step {}:{}", t.step(), summary);
+    const auto it = metrics.find(t.task().best_metric());
+    if (it != metrics.end() && t.offer_best(it->second)) t.save(true);
+  }
+};
+
+/// loss.png after every epoch.
+class LossPlotHook : public HookBase {
+ public:
+  explicit LossPlotHook(std::string title) : title_(std::move(title)) {}
+  void after_step(Trainer& t) override {
+    if (t.epoch_end())
+      write_file_atomic(t.run_dir() / "loss.png",
+                        plot_loss_png(t.train_history, t.val_history, title_), false);
+  }
+
+ private:
+  std::string title_;
+};
+
+}  // namespace
+
+// ---- Trainer -----------------------------------------------------------------------------
+
+Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir, std::string kind,
+                 int config_version, Json resolved)
+    : config_(std::move(config)),
+      task_(task),
+      run_dir_(std::move(run_dir)),
+      kind_(std::move(kind)),
+      config_version_(config_version),
+      resolved_(std::move(resolved)) {
+  const OptimizerConfig& o = config_.optimizer;
+  optimizer_ = std::make_unique<torch::optim::SGD>(task_.model()->parameters(),
+                                                   torch::optim::SGDOptions(o.lr)
+                                                       .momentum(o.momentum)
+                                                       .weight_decay(o.weight_decay)
+                                                       .nesterov(o.nesterov));
+  lr_ = o.lr;
+  register_hook(std::make_unique<LrScheduleHook>());
+  register_hook(std::make_unique<MetricsHook>());
+  register_hook(std::make_unique<EvalCheckpointHook>());
+  register_hook(std::make_unique<LossPlotHook>(kind_ + " training"));
+}
+
+Trainer::~Trainer() = default;
+
+void Trainer::register_hook(std::unique_ptr<HookBase> hook) { hooks_.push_back(std::move(hook)); }
+
+void Trainer::set_lr(double lr) {
+  lr_ = lr;
+  for (auto& group : optimizer_->param_groups())
+    static_cast<torch::optim::SGDOptions&>(group.options()).lr(lr);
+}
+
+bool Trainer::offer_best(double value) {
+  if (!(value < best_metric_)) return false;
+  best_metric_ = value;
+  return true;
+}
+
+void Trainer::save(bool best) {
+  CheckpointInfo info{kind_, config_version_, resolved_, step_, best_metric_};
+  save_checkpoint_file(run_dir_ / "checkpoint_last.pt", *task_.model(), optimizer_.get(), info);
+  if (best)
+    save_checkpoint_file(run_dir_ / "checkpoint_best.pt", *task_.model(), optimizer_.get(), info);
+}
+
+void Trainer::resume() {
+  const auto file = run_dir_ / "checkpoint_last.pt";
+  if (!std::filesystem::exists(file)) usage_error("--resume: " + file.string() + " does not exist");
+  const CheckpointInfo header = read_checkpoint_info(file);
+  if (header.kind != kind_ || header.config_version != config_version_)
+    config_error(file.string() + ": a '" + header.kind + "' checkpoint of config version " +
+                 std::to_string(header.config_version) + ", this run is '" + kind_ + "' version " +
+                 std::to_string(config_version_));
+  const CheckpointInfo info = load_checkpoint_file(file, *task_.model(), optimizer_.get());
+  step_ = info.step;
+  best_metric_ = info.best_metric;
+  spdlog::info("resumed {} at step {} (best metric {})", file.string(), step_, best_metric_);
+}
+
+void Trainer::run_step() {
+  // data -> loss -> backward -> step; everything else is a hook.
+  std::map<std::string, torch::Tensor> losses = task_.losses(step_);
+  const auto it = losses.find("loss");
+  if (it == losses.end()) runtime_error("trainer: the task returned no \"loss\"");
+  const torch::Tensor loss = it->second;
+  if (!std::isfinite(loss.item<double>()))
+    runtime_error("trainer: loss is " + std::to_string(loss.item<double>()) + " at step " +
+                  std::to_string(step_));
+  optimizer_->zero_grad();
+  loss.backward();
+  if (config_.optimizer.grad_clip_norm > 0)
+    torch::nn::utils::clip_grad_norm_(task_.model()->parameters(),
+                                      config_.optimizer.grad_clip_norm);
+  optimizer_->step();
+  last_losses_.clear();
+  for (const auto& [k, v] : losses) last_losses_[k] = v.detach().item<double>();
+  ++step_;
+}
+
+void Trainer::train() {
+  std::filesystem::create_directories(run_dir_);
+  write_resolved_config(run_dir_, resolved_);
+  task_.model()->train();
+  for (auto& h : hooks_) h->before_train(*this);
+  while (step_ < config_.steps) {
+    for (auto& h : hooks_) h->before_step(*this);
+    run_step();
+    for (auto& h : hooks_) h->after_step(*this);
+  }
+  for (auto& h : hooks_) h->after_train(*this);
+}
+
+}  // namespace airtrack::train

@@ -1,0 +1,210 @@
+#pragma once
+// The common trainer shared by the alignment, detector and classifier jobs, after detectron2's
+// TrainerBase / SimpleTrainer: `run_step` is only data -> loss -> backward -> step; the LR
+// schedule, metrics log, checkpoints, evaluation, loss plot and progress bar are hooks.
+//
+// A run folder holds: `config.resolved.json`, `metrics.jsonl` (one JSON object per line: train
+// lines every `log_every` steps, val lines after every epoch), `loss.png`, `checkpoint_last.pt`
+// and `checkpoint_best.pt` (lowest validation metric), `log.txt` (written by the command).
+//
+// A checkpoint is one file (a torch::serialize archive): format tag, the job's kind and config
+// version, its resolved config JSON, the step, the best metric so far, the model's parameters and
+// buffers (keys = registered names) and the optimizer state. Written atomically, so a crash never
+// leaves a torn checkpoint; `resume` restores all of it and continues at the next step with the
+// same data stream (jobs draw each step's batch from a generator seeded by the step).
+
+#include <cstdint>
+#include <filesystem>
+#include <iosfwd>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <torch/nn/module.h>
+#include <torch/optim/sgd.h>
+#include <torch/types.h>
+
+#include "core/config.hpp"
+
+namespace airtrack::train {
+
+/// SGD with momentum (paper: all networks).
+struct OptimizerConfig {
+  double lr = 0.01;  ///< peak learning rate
+  double momentum = 0.9;
+  double weight_decay = 1e-4;
+  bool nesterov = false;
+  double grad_clip_norm = 0;  ///< clip the global gradient norm to this; 0 = off
+
+  template <class V>
+  void fields(V& v) {
+    v("lr", lr, config::in_range(0.0, 100.0));
+    v("momentum", momentum, config::in_range(0.0, 0.9999));
+    v("weight_decay", weight_decay, config::in_range(0.0, 1.0));
+    v("nesterov", nesterov);
+    v("grad_clip_norm", grad_clip_norm, config::in_range(0.0, 1e9));
+  }
+};
+
+/// Cosine annealing with warm restarts (SGDR, Loshchilov & Hutter 2017), after a linear warmup.
+/// Cycle k lasts cycle_steps * cycle_mult^k steps and anneals lr -> min_lr_factor * lr.
+struct ScheduleConfig {
+  std::int64_t warmup_steps = 0;
+  std::int64_t cycle_steps = 0;  ///< first cycle; 0 = one cycle over the whole run
+  double cycle_mult = 2.0;
+  double min_lr_factor = 0.01;
+
+  template <class V>
+  void fields(V& v) {
+    v("warmup_steps", warmup_steps, config::at_least<std::int64_t>(0));
+    v("cycle_steps", cycle_steps, config::at_least<std::int64_t>(0));
+    v("cycle_mult", cycle_mult, config::in_range(1.0, 100.0));
+    v("min_lr_factor", min_lr_factor, config::in_range(0.0, 1.0));
+  }
+};
+
+/// The learning rate of step `step` (0-based) of a `total_steps` run.
+double scheduled_lr(const OptimizerConfig& optimizer, const ScheduleConfig& schedule,
+                    std::int64_t step, std::int64_t total_steps);
+
+struct TrainerConfig {
+  std::int64_t steps = 1000;           ///< total optimizer steps
+  std::int64_t steps_per_epoch = 100;  ///< validation, checkpoint and plot after every epoch
+  std::int64_t log_every = 10;         ///< a metrics.jsonl train line every this many steps
+  bool progress = true;                ///< progress bar
+  OptimizerConfig optimizer;
+  ScheduleConfig schedule;
+
+  template <class V>
+  void fields(V& v) {
+    v("steps", steps, config::at_least<std::int64_t>(1));
+    v("steps_per_epoch", steps_per_epoch, config::at_least<std::int64_t>(1));
+    v("log_every", log_every, config::at_least<std::int64_t>(1));
+    v("progress", progress);
+    v("optimizer", optimizer);
+    v("schedule", schedule);
+  }
+};
+
+/// What a job gives the trainer: the model, each step's losses, and validation.
+class Task {
+ public:
+  virtual ~Task() = default;
+  /// The model being trained (already on its device).
+  virtual std::shared_ptr<torch::nn::Module> model() = 0;
+  /// The losses of step `step`'s batch (0-based, so a resumed run sees the same data): "loss"
+  /// is the scalar that is backpropagated; every other entry is logged.
+  virtual std::map<std::string, torch::Tensor> losses(std::int64_t step) = 0;
+  /// Validation metrics (the trainer puts the model in eval mode and under NoGradGuard first);
+  /// empty when there is no validation data.
+  virtual std::map<std::string, double> evaluate() { return {}; }
+  /// The metric of `evaluate` that picks checkpoint_best.pt (lower is better).
+  virtual std::string best_metric() const { return "loss"; }
+  /// Samples per step, for the rate in the log.
+  virtual std::int64_t batch_size() const { return 1; }
+};
+
+/// What a checkpoint says about itself.
+struct CheckpointInfo {
+  std::string kind;  ///< "align", "detect", "classify"
+  int config_version = 0;
+  Json config;                 ///< the resolved config of the run that wrote it
+  std::int64_t step = 0;       ///< optimizer steps completed
+  double best_metric = 1e300;  ///< best validation metric so far
+};
+
+/// Writes a checkpoint to `out` (binary). `optimizer` may be null (weights only).
+void save_checkpoint(std::ostream& out, torch::nn::Module& model,
+                     torch::optim::Optimizer* optimizer, const CheckpointInfo& info);
+/// Reads one into `model` (and `optimizer` when not null). A runtime Error naming `where` when
+/// it is not an airtrack checkpoint or a key is missing.
+CheckpointInfo load_checkpoint(std::istream& in, torch::nn::Module& model,
+                               torch::optim::Optimizer* optimizer, const std::string& where);
+/// The atomic file variants (core/fs.hpp write_file_atomic).
+void save_checkpoint_file(const std::filesystem::path& file, torch::nn::Module& model,
+                          torch::optim::Optimizer* optimizer, const CheckpointInfo& info);
+CheckpointInfo load_checkpoint_file(const std::filesystem::path& file, torch::nn::Module& model,
+                                    torch::optim::Optimizer* optimizer = nullptr);
+/// Only the header (kind, version, config, step), without a model: to build the model first.
+CheckpointInfo read_checkpoint_info(const std::filesystem::path& file);
+
+class Trainer;
+
+/// A hook runs around the loop (detectron2's HookBase). The trainer's state is read through the
+/// Trainer reference.
+class HookBase {
+ public:
+  virtual ~HookBase() = default;
+  virtual void before_train(Trainer&) {}
+  virtual void before_step(Trainer&) {}
+  virtual void after_step(Trainer&) {}
+  virtual void after_train(Trainer&) {}
+};
+
+/// One point of the loss history (train lines and val lines of metrics.jsonl).
+struct MetricPoint {
+  std::int64_t step = 0;
+  double value = 0;
+};
+
+class Trainer {
+ public:
+  /// `kind` and `config_version` are stored in checkpoints; `resolved` is the job's resolved
+  /// config (written to `run_dir/config.resolved.json` and into every checkpoint). Registers the
+  /// default hooks: LR schedule, metrics log + progress, checkpoint, evaluation, loss plot.
+  Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir, std::string kind,
+          int config_version, Json resolved);
+  ~Trainer();
+
+  /// Loads `run_dir/checkpoint_last.pt` (model, optimizer, step, best metric); a usage Error
+  /// when there is none, a config Error when it is of another kind or version.
+  void resume();
+
+  /// Runs steps `step()` .. config.steps - 1 with the hooks.
+  void train();
+  /// data -> loss -> backward -> (clip) -> step.
+  void run_step();
+
+  void register_hook(std::unique_ptr<HookBase> hook);
+
+  // State for hooks.
+  std::int64_t step() const { return step_; }  ///< steps completed
+  std::int64_t total_steps() const { return config_.steps; }
+  const TrainerConfig& config() const { return config_; }
+  Task& task() { return task_; }
+  torch::optim::SGD& optimizer() { return *optimizer_; }
+  const std::filesystem::path& run_dir() const { return run_dir_; }
+  const std::map<std::string, double>& last_losses() const { return last_losses_; }
+  double lr() const { return lr_; }
+  void set_lr(double lr);
+  double best_metric() const { return best_metric_; }
+  /// Saves checkpoint_last.pt; with `best`, also checkpoint_best.pt.
+  void save(bool best);
+  /// Record a new validation value; true when it is the best so far.
+  bool offer_best(double value);
+  bool epoch_end() const { return step_ % config_.steps_per_epoch == 0 || step_ == config_.steps; }
+
+  /// The loss history of this run (train = averaged logged loss, val = best_metric values).
+  std::vector<MetricPoint> train_history, val_history;
+
+ private:
+  TrainerConfig config_;
+  Task& task_;
+  std::filesystem::path run_dir_;
+  std::string kind_;
+  int config_version_;
+  Json resolved_;
+  std::unique_ptr<torch::optim::SGD> optimizer_;
+  std::vector<std::unique_ptr<HookBase>> hooks_;
+  std::int64_t step_ = 0;
+  double lr_ = 0;
+  double best_metric_ = 1e300;
+  std::map<std::string, double> last_losses_;
+};
+
+/// Draws the loss curves (train line, val points; log y axis) as a PNG, via OpenCV.
+std::string plot_loss_png(const std::vector<MetricPoint>& train,
+                          const std::vector<MetricPoint>& val, const std::string& title);
+
+}  // namespace airtrack::train

@@ -20,6 +20,8 @@ FlowNetImpl::FlowNetImpl(FlowNetOptions o) : options(std::move(o)) {
   TORCH_CHECK(options.trunk.blocks.size() == 4,
               "FlowNet: the trunk needs 4 stages for output stride 32, got ",
               options.trunk.blocks.size());
+  TORCH_CHECK(options.input_norm == "fixed" || options.input_norm == "per_sample",
+              "FlowNet: input_norm must be fixed or per_sample, got ", options.input_norm);
   TORCH_CHECK(options.trunk.in_channels == 2,
               "FlowNet: the trunk takes the 2-channel stack (I_t, I_{t-1}), got in_channels ",
               options.trunk.in_channels);
@@ -40,7 +42,17 @@ FlowNetOutput FlowNetImpl::forward(const torch::Tensor& x) {
   TORCH_CHECK(x.dim() == 4 && x.size(1) == 2, "FlowNet: expected [N, 2, H, W], got ", x.sizes());
   TORCH_CHECK(x.size(2) % 32 == 0 && x.size(3) % 32 == 0,
               "FlowNet: H and W must be multiples of 32, got ", x.sizes());
-  const torch::Tensor f = trunk((x - options.input_mean) / options.input_std);
+  torch::Tensor normalised;
+  if (options.input_norm == "per_sample") {
+    const torch::Tensor mean = x.mean({1, 2, 3}, /*keepdim=*/true);
+    // The floor keeps a blank (constant) stack finite; image stacks have std >> 1e-3.
+    const torch::Tensor std =
+        x.std({1, 2, 3}, /*unbiased=*/false, /*keepdim=*/true).clamp_min(1e-3);
+    normalised = (x - mean) / std;
+  } else {
+    normalised = (x - options.input_mean) / options.input_std;
+  }
+  const torch::Tensor f = trunk(normalised);
   return {flow_head->forward(f) * options.flow_scale, confidence_head->forward(f)};
 }
 

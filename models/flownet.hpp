@@ -4,6 +4,7 @@
 // confidence. Conventions (cells, flow direction) are those of data/align_samples.hpp.
 
 #include <cstdint>
+#include <string>
 
 #include <torch/nn/module.h>
 #include <torch/nn/modules/container/sequential.h>
@@ -23,7 +24,12 @@ struct FlowNetOptions {
   /// The flow head predicts flow / flow_scale, so its raw outputs stay O(1) for flows of tens
   /// of pixels; forward returns pixels.
   double flow_scale = 16.0;
-  /// Input normalisation applied inside forward: (x - mean) / std, x in [0, 1].
+  /// Input normalisation applied inside forward. "fixed": (x - input_mean) / input_std, x in
+  /// [0, 1]. "per_sample": each sample's stack standardised by its own mean and std (over both
+  /// frames, so their relative brightness is kept), which makes the net invariant to exposure
+  /// and haze contrast; a PyTorch probe on generated frames learned translation about twice as
+  /// fast with it (see the issue 4 notes).
+  std::string input_norm = "fixed";
   double input_mean = 0.5, input_std = 0.25;
 
   template <class V>
@@ -31,6 +37,7 @@ struct FlowNetOptions {
     v("trunk", trunk);
     v("head_channels", head_channels, config::in_range<std::int64_t>(1, 4096));
     v("flow_scale", flow_scale, config::in_range(1e-3, 1e4));
+    v("input_norm", input_norm, config::one_of({"fixed", "per_sample"}));
     v("input_mean", input_mean, config::in_range(-10.0, 10.0));
     v("input_std", input_std, config::in_range(1e-6, 10.0));
   }

@@ -34,6 +34,32 @@ TEST(FlowNet, OutputShapesAtOneThirtySecond) {
   EXPECT_THROW(net->forward(torch::rand({1, 3, 64, 64})), c10::Error);
 }
 
+TEST(FlowNet, PerSampleNormalisationIgnoresExposureAndContrast) {
+  // a * x + b with a > 0 is the same stack under another exposure: "per_sample" must not see
+  // it, "fixed" must (that is what makes the check able to fail).
+  const torch::Tensor x = torch::rand({2, 2, 64, 64});
+  const torch::Tensor y = 0.3 * x + 0.2;
+  for (const std::string norm : {"per_sample", "fixed"}) {
+    torch::manual_seed(0);
+    FlowNetOptions o = tiny();
+    o.input_norm = norm;
+    FlowNet net(o);
+    net->eval();
+    torch::NoGradGuard g;
+    const torch::Tensor fx = net->forward(x).flow, fy = net->forward(y).flow;
+    const double scale = fx.abs().max().item<double>();
+    ASSERT_GT(scale, 0.0);
+    const double diff = (fx - fy).abs().max().item<double>() / scale;
+    if (norm == "per_sample")
+      EXPECT_LT(diff, 1e-4) << norm;
+    else
+      EXPECT_GT(diff, 1e-2) << norm;
+  }
+  FlowNetOptions bad = tiny();
+  bad.input_norm = "batch";
+  EXPECT_THROW(FlowNet{bad}, c10::Error);
+}
+
 TEST(ResNet, ResNet34TrunkHasTorchvisionParameterCount) {
   // torchvision resnet34: 21,797,672 parameters; minus fc (512 * 1000 + 1000) and one of the
   // three input channels of conv1 (7 * 7 * 64): 21,281,536.

@@ -35,6 +35,7 @@ include(cmake/airtrack.cmake)
 # Layers, lowest first; a layer links only the layers below it (STYLE.md, "Layers").
 add_subdirectory(core)
 add_subdirectory(data)
+add_subdirectory(eval)
 add_subdirectory(models)
 add_subdirectory(losses)
 add_subdirectory(train)

@@ -2,6 +2,7 @@
 // Small value types shared across layers, with their JSON forms.
 
 #include <cstdint>
+#include <limits>
 #include <string>
 
 #include "core/config.hpp"
@@ -32,6 +33,11 @@ struct Detection {
   float score = 0;
   std::int64_t track_id = -1;  ///< -1: not tracked
   std::string label = "airborne";
+  /// The detector's track offset (paper III-B, CenterTrack): previous centre minus current
+  /// centre, pixels, in the current frame's (aligned) coordinates; 0 when not predicted.
+  double track_dx = 0, track_dy = 0;
+  /// The detector's range estimate (exp of the log-distance head), metres; NaN when none.
+  float range_m = std::numeric_limits<float>::quiet_NaN();
 };
 
 /// Box as `[x_left, y_top, w, h]`.

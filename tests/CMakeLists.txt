@@ -9,6 +9,11 @@ foreach(t ${data_tests})
   airtrack_test(${t} DEPS airtrack_data)
 endforeach()
 
+file(GLOB eval_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/eval/*_test.cpp)
+foreach(t ${eval_tests})
+  airtrack_test(${t} DEPS airtrack_eval)
+endforeach()
+
 # Tensor layers: tests/<layer>/*_test.cpp link that layer's library.
 foreach(layer models losses train pipeline)
   file(GLOB layer_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cpp)

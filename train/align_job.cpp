@@ -3,24 +3,19 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <condition_variable>
 #include <cstring>
-#include <exception>
 #include <map>
-#include <mutex>
 #include <random>
-#include <thread>
 #include <vector>
 
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
 #include "core/error.hpp"
-#include "core/fs.hpp"
-#include "core/log.hpp"
 #include "data/image.hpp"
 #include "data/sidecar.hpp"
 #include "data/split.hpp"
+#include "train/loader.hpp"
 
 namespace airtrack::train {
 
@@ -64,33 +59,17 @@ AlignBatch to_batch(const std::vector<AlignSample>& samples) {
 class AlignSource {
  public:
   AlignSource(const data::Dataset& dataset, const AlignConfig& config)
-      : dataset_(dataset), config_(config), sampler_(config.sample), loader_(config.reader) {
-    for (int f = 0; f < int(dataset_.flights.size()); ++f)
-      for (int i = 0; i < int(dataset_.flights[f].frames.size()); ++i) frames_.push_back({f, i});
+      : config_(config),
+        sampler_(config.sample),
+        frames_(dataset, config.reader, config.data.cache_mb) {
+    for (int f = 0; f < int(dataset.flights.size()); ++f)
+      for (int i = 0; i < int(dataset.flights[f].frames.size()); ++i) all_.push_back({f, i});
     data::SequenceParams seq;
     seq.max_frame_gap = config.data.max_frame_gap;
-    pairs_ = data::index_pairs(dataset_, {}, seq);
+    pairs_ = data::index_pairs(dataset, {}, seq);
   }
 
-  bool empty() const { return frames_.empty(); }
-
-  /// A decoded frame, from the cache when it holds it (thread-safe; empty when skipped).
-  cv::Mat load(int flight, int frame) {
-    const std::int64_t key = (std::int64_t(flight) << 32) | std::uint32_t(frame);
-    {
-      std::lock_guard<std::mutex> lock(cache_mutex_);
-      const auto it = cache_.find(key);
-      if (it != cache_.end()) return it->second;
-    }
-    const data::Flight& fl = dataset_.flights[flight];
-    cv::Mat m = loader_.load(fl, fl.frames[frame]);
-    const std::size_t bytes = m.total() * m.elemSize();
-    std::lock_guard<std::mutex> lock(cache_mutex_);
-    if (!m.empty() && cache_bytes_ + bytes <= std::size_t(config_.data.cache_mb) << 20 &&
-        cache_.emplace(key, m).second)
-      cache_bytes_ += bytes;
-    return m;  // Mats are shared read-only: samples clone what they keep
-  }
+  bool empty() const { return all_.empty(); }
 
   /// One sample: real with probability real_fraction (a rejected LK pair is counted and
   /// replaced by another draw, never by an identity target), else synthetic.
@@ -100,7 +79,7 @@ class AlignSource {
       for (int attempt = 0; attempt < 4; ++attempt) {
         const data::FramePair p =
             pairs_[std::uniform_int_distribution<std::size_t>(0, pairs_.size() - 1)(rng)];
-        const cv::Mat prev = load(p.flight, p.prev), cur = load(p.flight, p.cur);
+        const cv::Mat prev = frames_.load(p.flight, p.prev), cur = frames_.load(p.flight, p.cur);
         if (prev.empty() || cur.empty()) continue;
         std::optional<AlignSample> s = sampler_.real(prev, cur, rng);
         if (s) {
@@ -110,9 +89,8 @@ class AlignSource {
       }
     }
     for (int attempt = 0; attempt < 8; ++attempt) {
-      const auto [f, i] =
-          frames_[std::uniform_int_distribution<std::size_t>(0, frames_.size() - 1)(rng)];
-      const cv::Mat frame = load(f, i);
+      const auto [f, i] = all_[std::uniform_int_distribution<std::size_t>(0, all_.size() - 1)(rng)];
+      const cv::Mat frame = frames_.load(f, i);
       if (frame.empty()) continue;
       if (pair_out) *pair_out = {f, -1, i};
       return sampler_.synthetic(frame, rng);
@@ -120,92 +98,23 @@ class AlignSource {
     input_error("train align: no readable frame image after 8 attempts (all skipped)");
   }
 
+  /// The batch of `step`: a pure function of (seed, step).
+  AlignBatch batch(std::int64_t step) {
+    std::mt19937_64 rng = step_rng(config_.seed, step, 0);
+    std::vector<AlignSample> samples;
+    for (int i = 0; i < config_.batch_size; ++i) samples.push_back(draw(rng));
+    return to_batch(samples);
+  }
+
   const data::AlignSampler& sampler() const { return sampler_; }
-  const data::Dataset& dataset() const { return dataset_; }
+  const data::Dataset& dataset() const { return frames_.dataset(); }
 
  private:
-  const data::Dataset& dataset_;
   const AlignConfig& config_;
   data::AlignSampler sampler_;
-  data::ImageLoader loader_;
-  std::vector<std::pair<int, int>> frames_;
+  FrameCache frames_;
+  std::vector<std::pair<int, int>> all_;
   std::vector<data::FramePair> pairs_;
-  std::mutex cache_mutex_;
-  std::map<std::int64_t, cv::Mat> cache_;
-  std::size_t cache_bytes_ = 0;
-};
-
-std::mt19937_64 step_rng(std::int64_t seed, std::int64_t step, std::int64_t stream) {
-  std::seed_seq seq{std::uint64_t(seed), std::uint64_t(step), std::uint64_t(stream)};
-  return std::mt19937_64(seq);
-}
-
-/// Background threads preparing the batches of steps first, first + 1, ... in order; thread k
-/// of n prepares the steps with step % n == k, at most `ahead` steps before the consumer.
-class Prefetcher {
- public:
-  Prefetcher(AlignSource& source, const AlignConfig& config, std::int64_t first)
-      : source_(source), config_(config), next_(first) {
-    const int n = config.data.loader_threads;
-    for (int k = 0; k < n; ++k)
-      threads_.emplace_back([this, k, n, first] {
-        // Thread k's first step is the first s >= first with s % n == k.
-        std::int64_t s = first + ((k - first % n) % n + n) % n;
-        for (;; s += n) {
-          {
-            std::unique_lock<std::mutex> lock(mutex_);
-            cv_.wait(lock, [&] { return stop_ || s < next_ + config_.data.prefetch_batches; });
-            if (stop_) return;
-          }
-          AlignBatch b;
-          std::exception_ptr error;
-          try {
-            std::mt19937_64 rng = step_rng(config_.seed, s, 0);
-            std::vector<AlignSample> samples;
-            for (int i = 0; i < config_.batch_size; ++i) samples.push_back(source_.draw(rng));
-            b = to_batch(samples);
-          } catch (...) {
-            error = std::current_exception();
-          }
-          std::lock_guard<std::mutex> lock(mutex_);
-          ready_[s] = {std::move(b), error};
-          cv_.notify_all();
-          if (error) return;
-        }
-      });
-  }
-
-  ~Prefetcher() {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      stop_ = true;
-    }
-    cv_.notify_all();
-    for (auto& t : threads_) t.join();
-  }
-
-  /// The batch of `step`, which must be the next one.
-  AlignBatch take(std::int64_t step) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    TORCH_CHECK(step == next_, "Prefetcher: expected step ", next_, ", got ", step);
-    cv_.wait(lock, [&] { return ready_.count(step) > 0; });
-    auto [batch, error] = std::move(ready_[step]);
-    ready_.erase(step);
-    ++next_;
-    cv_.notify_all();
-    if (error) std::rethrow_exception(error);
-    return batch;
-  }
-
- private:
-  AlignSource& source_;
-  const AlignConfig& config_;
-  std::int64_t next_;
-  std::vector<std::thread> threads_;
-  std::map<std::int64_t, std::pair<AlignBatch, std::exception_ptr>> ready_;
-  std::mutex mutex_;
-  std::condition_variable cv_;
-  bool stop_ = false;
 };
 
 cv::Mat flow_mat(const torch::Tensor& flow) {  // [2, h, w] -> CV_32FC2 [h, w]
@@ -253,11 +162,12 @@ class AlignTask : public Task {
   std::string best_metric() const override { return "loss"; }
 
   std::map<std::string, torch::Tensor> losses(std::int64_t step) override {
-    if (!prefetch_ || step != expected_) {
+    if (!prefetch_ || step != prefetch_->next()) {
       prefetch_.reset();
-      prefetch_ = std::make_unique<Prefetcher>(train_, config_, step);
+      prefetch_ = std::make_unique<Prefetcher<AlignBatch>>(
+          [this](std::int64_t s) { return train_.batch(s); }, config_.data.loader_threads,
+          config_.data.prefetch_batches, step, config_.trainer.steps);
     }
-    expected_ = step + 1;
     const AlignBatch b = prefetch_->take(step);
     const models::FlowNetOutput out = model_->forward(b.input.to(device_));
     const losses::FlowLoss l = losses::flow_loss(out.flow, out.confidence, b.flow.to(device_),
@@ -341,8 +251,7 @@ class AlignTask : public Task {
   AlignSource train_, val_;
   c10::Device device_;
   models::FlowNet model_{nullptr};
-  std::unique_ptr<Prefetcher> prefetch_;
-  std::int64_t expected_ = -1;
+  std::unique_ptr<Prefetcher<AlignBatch>> prefetch_;
   std::vector<ValSample> val_samples_;
 };
 
@@ -367,29 +276,13 @@ void validate(const AlignConfig& c) {
 }
 
 AlignTrainSummary train_align(const AlignConfig& config, const std::filesystem::path& data_root,
-                              const std::filesystem::path& out, bool resume, c10::Device device) {
+                              const std::filesystem::path& out, bool resume, c10::Device device,
+                              const std::optional<std::filesystem::path>& init) {
   validate(config);
   const auto t0 = std::chrono::steady_clock::now();
-  if (resume) {
-    if (!std::filesystem::exists(out / "checkpoint_last.pt"))
-      usage_error("--resume: " + (out / "checkpoint_last.pt").string() + " does not exist");
-  } else {
-    std::error_code ec;
-    if (std::filesystem::exists(out, ec) && std::filesystem::is_directory(out, ec) &&
-        !std::filesystem::is_empty(out, ec))
-      usage_error(out.string() +
-                  ": folder exists and is not empty (pass --resume to continue its run, or "
-                  "choose a new --out)");
-    prepare_output_dir(out, /*overwrite=*/false);
-  }
-  add_log_file(out / "log.txt");
-  const data::Dataset dataset = data::read_aot(data_root, config.reader);
-  data::SplitParams sp;
-  sp.val_fraction = config.data.val_fraction;
-  sp.seed = std::uint64_t(config.seed);
-  const data::Split split = data::split_flights(dataset, sp);
-  const data::Dataset train = data::subset(dataset, split.train);
-  const data::Dataset val = data::subset(dataset, split.val);
+  const RunData d = open_run(out, resume, bool(init), data_root, config.reader,
+                             config.data.val_fraction, config.seed);
+  const data::Dataset &train = d.train, &val = d.val;
   spdlog::info("train align: {} train flights ({} frames), {} val flights; device {}",
                train.flights.size(), train.num_frames(), val.flights.size(), device.str());
 
@@ -397,6 +290,7 @@ AlignTrainSummary train_align(const AlignConfig& config, const std::filesystem::
   Trainer trainer(config.trainer, task, out, "align", AlignConfig::kVersion,
                   config::to_json(config));
   if (resume) trainer.resume();
+  if (init) trainer.init_from(*init);
   trainer.train();
 
   AlignTrainSummary s;

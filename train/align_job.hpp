@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include <c10/core/Device.h>
@@ -82,10 +83,12 @@ struct AlignTrainSummary {
 };
 
 /// Trains into `out` (`config.resolved.json`, `metrics.jsonl`, `loss.png`,
-/// `checkpoint_last.pt`, `checkpoint_best.pt`). Without `resume`, `out` must be empty or new.
+/// `checkpoints/last.pt`, `checkpoints/best.pt`). Without `resume`, `out` must be empty or new.
+/// `init` starts from another align checkpoint's weights.
 AlignTrainSummary train_align(const AlignConfig& config, const std::filesystem::path& data_root,
                               const std::filesystem::path& out, bool resume,
-                              c10::Device device = c10::Device(c10::kCPU));
+                              c10::Device device = c10::Device(c10::kCPU),
+                              const std::optional<std::filesystem::path>& init = std::nullopt);
 
 /// Builds a FlowNet from a `train align` checkpoint (weights, eval mode, on `device`); its
 /// config is returned through `config` when not null.

@@ -6,8 +6,11 @@
 #include <fstream>
 #include <sstream>
 
+#include <ATen/CPUGeneratorImpl.h>
 #include <spdlog/spdlog.h>
 #include <torch/nn/utils/clip_grad.h>
+#include <torch/optim/adam.h>
+#include <torch/optim/sgd.h>
 #include <torch/serialize/input-archive.h>
 #include <torch/serialize/output-archive.h>
 #include <torch/utils.h>
@@ -56,6 +59,8 @@ void save_checkpoint(std::ostream& out, torch::nn::Module& model,
   a.write("config", c10::IValue(info.config.dump()));
   a.write("step", c10::IValue(info.step));
   a.write("best_metric", c10::IValue(info.best_metric));
+  a.write("task_state", c10::IValue(info.task_state.dump()));
+  a.write("rng", at::detail::getDefaultCPUGenerator().get_state());
   torch::serialize::OutputArchive m;
   model.save(m);
   a.write("model", m);
@@ -85,6 +90,8 @@ CheckpointInfo read_info(torch::serialize::InputArchive& a, const std::string& w
     info.step = v.toInt();
     a.read("best_metric", v);
     info.best_metric = v.toDouble();
+    a.read("task_state", v);
+    info.task_state = Json::parse(v.toStringRef());
   } catch (const c10::Error& e) {
     runtime_error(where + ": damaged checkpoint header: " + e.what_without_backtrace());
   }
@@ -108,6 +115,12 @@ CheckpointInfo load_checkpoint(std::istream& in, torch::nn::Module& model,
   }
   CheckpointInfo info = read_info(a, where);
   try {
+    if (optimizer) {  // a full restore (resume) also brings back the RNG stream
+      torch::Tensor rng;
+      a.read("rng", rng);
+      at::Generator gen = at::detail::getDefaultCPUGenerator();  // shares the global state
+      gen.set_state(rng);
+    }
     torch::serialize::InputArchive m;
     a.read("model", m);
     model.load(m);
@@ -144,6 +157,53 @@ CheckpointInfo read_checkpoint_info(const std::filesystem::path& file) {
     runtime_error(file.string() + ": cannot read checkpoint: " + e.what_without_backtrace());
   }
   return read_info(a, file.string());
+}
+
+std::filesystem::path last_checkpoint(const std::filesystem::path& run_dir) {
+  return run_dir / "checkpoints" / "last.pt";
+}
+
+std::filesystem::path best_checkpoint(const std::filesystem::path& run_dir) {
+  return run_dir / "checkpoints" / "best.pt";
+}
+
+namespace {
+
+std::string difference(const Json& a, const Json& b, const std::string& path) {
+  if (a.is_object() && b.is_object()) {
+    for (const auto& [k, v] : a.items()) {
+      const std::string p = path.empty() ? k : path + "." + k;
+      if (!b.contains(k)) return p;
+      const std::string d = difference(v, b[k], p);
+      if (!d.empty()) return d;
+    }
+    for (const auto& [k, v] : b.items())
+      if (!a.contains(k)) return path.empty() ? k : path + "." + k;
+    return "";
+  }
+  return a == b ? "" : (path.empty() ? "<root>" : path);
+}
+
+}  // namespace
+
+std::string first_difference(const Json& a, const Json& b, const std::vector<std::string>& ignore) {
+  Json x = a, y = b;
+  for (const std::string& key : ignore) {
+    Json* px = &x;
+    Json* py = &y;
+    std::string rest = key;
+    // Dotted keys walk down: "trainer.steps".
+    for (std::size_t dot; (dot = rest.find('.')) != std::string::npos;) {
+      const std::string head = rest.substr(0, dot);
+      rest = rest.substr(dot + 1);
+      px = px->is_object() && px->contains(head) ? &(*px)[head] : nullptr;
+      py = py->is_object() && py->contains(head) ? &(*py)[head] : nullptr;
+      if (!px || !py) break;
+    }
+    if (px && px->is_object()) px->erase(rest);
+    if (py && py->is_object()) py->erase(rest);
+  }
+  return difference(x, y, "");
 }
 
 // ---- Loss plot ---------------------------------------------------------------------------
@@ -285,9 +345,9 @@ class MetricsHook : public HookBase {
   Clock::time_point start_, window_start_;
 };
 
-/// After every epoch: checkpoint_last.pt first (a failing evaluation still leaves a
+/// After every epoch: checkpoints/last.pt first (a failing evaluation still leaves a
 /// checkpoint, as detectron2 orders it), then validation (a val line in metrics.jsonl), then
-/// checkpoint_best.pt when the task's best metric improved.
+/// checkpoints/best.pt when the task's best metric improved.
 class EvalCheckpointHook : public HookBase {
  public:
   void after_step(Trainer& t) override {
@@ -302,6 +362,7 @@ class EvalCheckpointHook : public HookBase {
     }
     model->train();
     if (metrics.empty()) return;
+    t.last_val_metrics = metrics;
     Json line = Json::object();
     line["split"] = "val";
     line["step"] = t.step();
@@ -344,11 +405,15 @@ Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir
       config_version_(config_version),
       resolved_(std::move(resolved)) {
   const OptimizerConfig& o = config_.optimizer;
-  optimizer_ = std::make_unique<torch::optim::SGD>(task_.model()->parameters(),
-                                                   torch::optim::SGDOptions(o.lr)
-                                                       .momentum(o.momentum)
-                                                       .weight_decay(o.weight_decay)
-                                                       .nesterov(o.nesterov));
+  if (o.type == "adam")
+    optimizer_ = std::make_unique<torch::optim::Adam>(
+        task_.model()->parameters(), torch::optim::AdamOptions(o.lr).weight_decay(o.weight_decay));
+  else
+    optimizer_ = std::make_unique<torch::optim::SGD>(task_.model()->parameters(),
+                                                     torch::optim::SGDOptions(o.lr)
+                                                         .momentum(o.momentum)
+                                                         .weight_decay(o.weight_decay)
+                                                         .nesterov(o.nesterov));
   lr_ = o.lr;
   register_hook(std::make_unique<LrScheduleHook>());
   register_hook(std::make_unique<MetricsHook>());
@@ -362,8 +427,7 @@ void Trainer::register_hook(std::unique_ptr<HookBase> hook) { hooks_.push_back(s
 
 void Trainer::set_lr(double lr) {
   lr_ = lr;
-  for (auto& group : optimizer_->param_groups())
-    static_cast<torch::optim::SGDOptions&>(group.options()).lr(lr);
+  for (auto& group : optimizer_->param_groups()) group.options().set_lr(lr);
 }
 
 bool Trainer::offer_best(double value) {
@@ -373,24 +437,40 @@ bool Trainer::offer_best(double value) {
 }
 
 void Trainer::save(bool best) {
-  CheckpointInfo info{kind_, config_version_, resolved_, step_, best_metric_};
-  save_checkpoint_file(run_dir_ / "checkpoint_last.pt", *task_.model(), optimizer_.get(), info);
-  if (best)
-    save_checkpoint_file(run_dir_ / "checkpoint_best.pt", *task_.model(), optimizer_.get(), info);
+  CheckpointInfo info{kind_, config_version_, resolved_, step_, best_metric_, task_.state()};
+  std::filesystem::create_directories(run_dir_ / "checkpoints");
+  save_checkpoint_file(last_checkpoint(run_dir_), *task_.model(), optimizer_.get(), info);
+  if (best) save_checkpoint_file(best_checkpoint(run_dir_), *task_.model(), optimizer_.get(), info);
 }
 
 void Trainer::resume() {
-  const auto file = run_dir_ / "checkpoint_last.pt";
+  const auto file = last_checkpoint(run_dir_);
   if (!std::filesystem::exists(file)) usage_error("--resume: " + file.string() + " does not exist");
   const CheckpointInfo header = read_checkpoint_info(file);
   if (header.kind != kind_ || header.config_version != config_version_)
     config_error(file.string() + ": a '" + header.kind + "' checkpoint of config version " +
                  std::to_string(header.config_version) + ", this run is '" + kind_ + "' version " +
                  std::to_string(config_version_));
+  // Continuing with another config would not be the same run; only its length may change.
+  const std::string diff =
+      first_difference(header.config, resolved_, {"trainer.steps", "trainer.progress"});
+  if (!diff.empty())
+    config_error("--resume: " + diff + " differs from the run's config.resolved.json (" +
+                 file.string() + "); resume with the same config, or start a new run with --init");
   const CheckpointInfo info = load_checkpoint_file(file, *task_.model(), optimizer_.get());
   step_ = info.step;
   best_metric_ = info.best_metric;
+  task_.restore(info.task_state);
   spdlog::info("resumed {} at step {} (best metric {})", file.string(), step_, best_metric_);
+}
+
+void Trainer::init_from(const std::filesystem::path& checkpoint) {
+  const CheckpointInfo header = read_checkpoint_info(checkpoint);
+  if (header.kind != kind_)
+    config_error("--init: " + checkpoint.string() + " is a '" + header.kind +
+                 "' checkpoint, this run trains '" + kind_ + "'");
+  load_checkpoint_file(checkpoint, *task_.model(), nullptr);
+  spdlog::info("initialised from {} (its step {})", checkpoint.string(), header.step);
 }
 
 void Trainer::run_step() {
@@ -399,9 +479,21 @@ void Trainer::run_step() {
   const auto it = losses.find("loss");
   if (it == losses.end()) runtime_error("trainer: the task returned no \"loss\"");
   const torch::Tensor loss = it->second;
-  if (!std::isfinite(loss.item<double>()))
-    runtime_error("trainer: loss is " + std::to_string(loss.item<double>()) + " at step " +
-                  std::to_string(step_));
+  if (!std::isfinite(loss.item<double>())) {
+    // Stop before the optimizer touches the weights: the last checkpoint stays the last good
+    // state, and the message names the term that went bad.
+    std::string terms;
+    for (const auto& [k, v] : losses)
+      if (k != "loss") terms += " " + k + " " + std::to_string(v.item<double>());
+    const auto last = last_checkpoint(run_dir_);
+    runtime_error("loss is " + std::to_string(loss.item<double>()) + " at step " +
+                  std::to_string(step_) + " (" + terms.substr(terms.empty() ? 0 : 1) + "); " +
+                  (std::filesystem::exists(last)
+                       ? "the last good checkpoint is " + last.string() + " (step " +
+                             std::to_string(read_checkpoint_info(last).step) + ")"
+                       : "no checkpoint was written yet") +
+                  "; lower optimizer.lr or set optimizer.grad_clip_norm");
+  }
   optimizer_->zero_grad();
   loss.backward();
   if (config_.optimizer.grad_clip_norm > 0)

@@ -4,14 +4,16 @@
 // schedule, metrics log, checkpoints, evaluation, loss plot and progress bar are hooks.
 //
 // A run folder holds: `config.resolved.json`, `metrics.jsonl` (one JSON object per line: train
-// lines every `log_every` steps, val lines after every epoch), `loss.png`, `checkpoint_last.pt`
-// and `checkpoint_best.pt` (lowest validation metric), `log.txt` (written by the command).
+// lines every `log_every` steps, val lines after every epoch), `loss.png`, `checkpoints/last.pt`
+// and `checkpoints/best.pt` (lowest validation metric), `log.txt` (written by the command). The
+// same layout for the alignment, detector and classifier runs.
 //
 // A checkpoint is one file (a torch::serialize archive): format tag, the job's kind and config
-// version, its resolved config JSON, the step, the best metric so far, the model's parameters and
-// buffers (keys = registered names) and the optimizer state. Written atomically, so a crash never
-// leaves a torn checkpoint; `resume` restores all of it and continues at the next step with the
-// same data stream (jobs draw each step's batch from a generator seeded by the step).
+// version, its resolved config JSON, the step, the best metric so far, the task's own state (e.g.
+// the hard-negative bank position), torch's CPU RNG state, the model's parameters and buffers
+// (keys = registered names) and the optimizer state. Written atomically, so a crash never leaves
+// a torn checkpoint; `resume` restores all of it and continues at the next step with the same
+// data stream (jobs draw each step's batch from a generator seeded by the step).
 
 #include <cstdint>
 #include <filesystem>
@@ -22,23 +24,26 @@
 #include <vector>
 
 #include <torch/nn/module.h>
-#include <torch/optim/sgd.h>
+#include <torch/optim/optimizer.h>
 #include <torch/types.h>
 
 #include "core/config.hpp"
 
 namespace airtrack::train {
 
-/// SGD with momentum (paper: all networks).
+/// SGD with momentum (paper: all networks), or Adam (betas 0.9, 0.999) where SGD is slow to
+/// start (the alignment regression; see issue 4's notes).
 struct OptimizerConfig {
-  double lr = 0.01;  ///< peak learning rate
-  double momentum = 0.9;
+  std::string type = "sgd";  ///< "sgd" or "adam"
+  double lr = 0.01;          ///< peak learning rate
+  double momentum = 0.9;     ///< SGD only
   double weight_decay = 1e-4;
   bool nesterov = false;
   double grad_clip_norm = 0;  ///< clip the global gradient norm to this; 0 = off
 
   template <class V>
   void fields(V& v) {
+    v("type", type, config::one_of({"sgd", "adam"}));
     v("lr", lr, config::in_range(0.0, 100.0));
     v("momentum", momentum, config::in_range(0.0, 0.9999));
     v("weight_decay", weight_decay, config::in_range(0.0, 1.0));
@@ -99,19 +104,24 @@ class Task {
   /// Validation metrics (the trainer puts the model in eval mode and under NoGradGuard first);
   /// empty when there is no validation data.
   virtual std::map<std::string, double> evaluate() { return {}; }
-  /// The metric of `evaluate` that picks checkpoint_best.pt (lower is better).
+  /// The metric of `evaluate` that picks checkpoints/best.pt (lower is better).
   virtual std::string best_metric() const { return "loss"; }
   /// Samples per step, for the rate in the log.
   virtual std::int64_t batch_size() const { return 1; }
+  /// The job's own state that a checkpoint must carry for an exact resume (e.g. how many
+  /// hard negatives the bank held); `restore` gets it back before training continues.
+  virtual Json state() const { return Json::object(); }
+  virtual void restore(const Json& state) {}
 };
 
 /// What a checkpoint says about itself.
 struct CheckpointInfo {
   std::string kind;  ///< "align", "detect", "classify"
   int config_version = 0;
-  Json config;                 ///< the resolved config of the run that wrote it
-  std::int64_t step = 0;       ///< optimizer steps completed
-  double best_metric = 1e300;  ///< best validation metric so far
+  Json config;                       ///< the resolved config of the run that wrote it
+  std::int64_t step = 0;             ///< optimizer steps completed
+  double best_metric = 1e300;        ///< best validation metric so far
+  Json task_state = Json::object();  ///< Task::state() at the step
 };
 
 /// Writes a checkpoint to `out` (binary). `optimizer` may be null (weights only).
@@ -128,6 +138,14 @@ CheckpointInfo load_checkpoint_file(const std::filesystem::path& file, torch::nn
                                     torch::optim::Optimizer* optimizer = nullptr);
 /// Only the header (kind, version, config, step), without a model: to build the model first.
 CheckpointInfo read_checkpoint_info(const std::filesystem::path& file);
+
+/// The checkpoint files of a run folder.
+std::filesystem::path last_checkpoint(const std::filesystem::path& run_dir);
+std::filesystem::path best_checkpoint(const std::filesystem::path& run_dir);
+
+/// The first key path where two resolved configs differ ("model.trunk.blocks"), ignoring the
+/// top-level keys in `ignore`; empty when they agree.
+std::string first_difference(const Json& a, const Json& b, const std::vector<std::string>& ignore);
 
 class Trainer;
 
@@ -157,9 +175,13 @@ class Trainer {
           int config_version, Json resolved);
   ~Trainer();
 
-  /// Loads `run_dir/checkpoint_last.pt` (model, optimizer, step, best metric); a usage Error
-  /// when there is none, a config Error when it is of another kind or version.
+  /// Loads `checkpoints/last.pt` (model, optimizer, step, best metric, task state, RNG); a usage
+  /// Error when there is none, a config Error when it is of another kind or version or its
+  /// resolved config differs from this run's in anything but `trainer.steps` / `progress`.
   void resume();
+  /// Starts from another run's weights (fine-tuning, retraining after mining): model only, step
+  /// 0, fresh optimizer. A config Error when the checkpoint is of another kind.
+  void init_from(const std::filesystem::path& checkpoint);
 
   /// Runs steps `step()` .. config.steps - 1 with the hooks.
   void train();
@@ -173,13 +195,13 @@ class Trainer {
   std::int64_t total_steps() const { return config_.steps; }
   const TrainerConfig& config() const { return config_; }
   Task& task() { return task_; }
-  torch::optim::SGD& optimizer() { return *optimizer_; }
+  torch::optim::Optimizer& optimizer() { return *optimizer_; }
   const std::filesystem::path& run_dir() const { return run_dir_; }
   const std::map<std::string, double>& last_losses() const { return last_losses_; }
   double lr() const { return lr_; }
   void set_lr(double lr);
   double best_metric() const { return best_metric_; }
-  /// Saves checkpoint_last.pt; with `best`, also checkpoint_best.pt.
+  /// Saves checkpoints/last.pt; with `best`, also checkpoints/best.pt.
   void save(bool best);
   /// Record a new validation value; true when it is the best so far.
   bool offer_best(double value);
@@ -187,6 +209,8 @@ class Trainer {
 
   /// The loss history of this run (train = averaged logged loss, val = best_metric values).
   std::vector<MetricPoint> train_history, val_history;
+  /// The metrics of the last validation (empty before the first).
+  std::map<std::string, double> last_val_metrics;
 
  private:
   TrainerConfig config_;
@@ -195,7 +219,7 @@ class Trainer {
   std::string kind_;
   int config_version_;
   Json resolved_;
-  std::unique_ptr<torch::optim::SGD> optimizer_;
+  std::unique_ptr<torch::optim::Optimizer> optimizer_;
   std::vector<std::unique_ptr<HookBase>> hooks_;
   std::int64_t step_ = 0;
   double lr_ = 0;

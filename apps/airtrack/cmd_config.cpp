@@ -4,6 +4,8 @@
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
 #include "data/generator.hpp"
+#include "train/align_job.hpp"
+#include "train/detect_job.hpp"
 #include "workflow/demo.hpp"
 
 namespace airtrack::cli {
@@ -29,6 +31,8 @@ std::vector<Kind> kinds() {
   return {
       kind<data::GenerateConfig>("generate", "airtrack generate"),
       kind<workflow::DemoConfig>("demo", "airtrack demo"),
+      kind<train::AlignConfig>("align", "airtrack train align"),
+      kind<train::DetectConfig>("detect", "airtrack train detect"),
   };
 }
 

@@ -4,6 +4,7 @@
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
 #include "train/align_job.hpp"
+#include "train/detect_job.hpp"
 
 namespace airtrack::cli {
 namespace {
@@ -12,6 +13,11 @@ struct TrainArgs {
   ConfigArgs config;
   std::string data, out;
   bool resume = false;
+  std::string init;
+
+  std::optional<std::filesystem::path> init_path() const {
+    return init.empty() ? std::nullopt : std::optional<std::filesystem::path>(init);
+  }
 };
 
 CLI::App* add_train_args(CLI::App& train, const std::string& name, const std::string& about,
@@ -21,6 +27,9 @@ CLI::App* add_train_args(CLI::App& train, const std::string& name, const std::st
   cmd->add_option("--data", args.data, "AOT-layout dataset root (or a mined bank for classify)");
   cmd->add_option("--out", args.out, "run folder for checkpoints, logs and plots");
   cmd->add_flag("--resume", args.resume, "continue from the last checkpoint in --out");
+  cmd->add_option("--init", args.init,
+                  "start a new run from this checkpoint's weights (fine-tuning, retraining)")
+      ->excludes("--resume");
   return cmd;
 }
 
@@ -43,11 +52,32 @@ void add_align_trainer(CLI::App& train) {
   on_run(*cmd, [args]() {
     const auto config = args->config.load<train::AlignConfig>();
     const auto s = train::train_align(config, args->data, args->out, args->resume,
-                                      parse_device(runtime_options().device));
+                                      parse_device(runtime_options().device), args->init_path());
     std::cout << "train align: " << s.steps << " steps in " << s.seconds << " s, final loss "
               << s.final_loss << ", best val loss " << s.best_val << "; pairs: " << s.synthetic
               << " synthetic, " << s.real << " real, " << s.rejected << " LK rejected -> "
               << args->out << "\n";
+    return 0;
+  });
+}
+
+void add_detect_trainer(CLI::App& train) {
+  auto args = std::make_shared<TrainArgs>();
+  CLI::App* cmd = add_train_args(
+      train, "detect", "train a primary or secondary HRNet detector (paper III-B, IV)",
+      "configs/detect/{smoke,default,paper_primary,paper_secondary}.json", *args);
+  cmd->get_option("--data")->required();
+  cmd->get_option("--out")->required();
+  on_run(*cmd, [args]() {
+    const auto config = args->config.load<train::DetectConfig>();
+    const auto s = train::train_detect(config, args->data, args->out, args->resume,
+                                       args->init_path(), parse_device(runtime_options().device));
+    std::cout << "train detect: " << s.steps << " steps in " << s.seconds << " s, final loss "
+              << s.final_loss << ", best val loss " << s.best_val << ", " << s.bank_size
+              << " hard negatives banked";
+    for (const char* k : {"precision", "recall", "fppi"})
+      if (s.last_val.contains(k)) std::cout << ", val " << k << " " << s.last_val[k].dump();
+    std::cout << " -> " << args->out << "\n";
     return 0;
   });
 }
@@ -58,8 +88,7 @@ void add_train_commands(CLI::App& app) {
   CLI::App* train = app.add_subcommand("train", "train one of the three networks");
   train->require_subcommand(1);
   add_align_trainer(*train);
-  add_trainer(*train, "detect", "train a primary or secondary HRNet detector (paper III-B)",
-              "configs/detect/*.json", "issue 5");
+  add_detect_trainer(*train);
   add_trainer(*train, "classify", "train the ResNet-18 secondary classifier (paper III-D)",
               "configs/classify/*.json", "issue 6");
 }

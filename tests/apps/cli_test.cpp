@@ -126,9 +126,13 @@ TEST_F(Cli, GenerateWritesResolvedConfigWithOverridesAndStatsReadsItBack) {
 }
 
 TEST_F(Cli, RuntimeFailuresExitOne) {
-  const Result r = run("train detect");
+  const fs::path out = fs::temp_directory_path() / "airtrack_cli_test_no_run";
+  fs::remove_all(out);
+  const Result r = run("train detect --data /nonexistent/aot --out " + out.string());
   EXPECT_EQ(r.code, 1);
   EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("/nonexistent/aot"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));  // nothing half-made
 }
 
 }  // namespace

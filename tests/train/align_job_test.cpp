@@ -60,8 +60,8 @@ TEST(AlignJob, TrainsWritesRunFolderAndResumes) {
   const AlignTrainSummary first = train_align(c, root / "data", root / "run", false);
   EXPECT_EQ(first.steps, 2);
   EXPECT_GT(first.synthetic + first.real, 0);
-  for (const char* f : {"config.resolved.json", "metrics.jsonl", "loss.png", "checkpoint_last.pt",
-                        "checkpoint_best.pt"})
+  for (const char* f : {"config.resolved.json", "metrics.jsonl", "loss.png", "checkpoints/last.pt",
+                        "checkpoints/best.pt"})
     EXPECT_TRUE(fs::exists(root / "run" / f)) << f;
   // Without --resume a used run folder is refused.
   EXPECT_THROW(train_align(c, root / "data", root / "run", false), Error);
@@ -74,7 +74,7 @@ TEST(AlignJob, TrainsWritesRunFolderAndResumes) {
   EXPECT_EQ(count_lines(root / "run" / "metrics.jsonl", "fit_failed"), 2);  // val lines
 
   AlignConfig back;
-  models::FlowNet net = load_flownet(root / "run" / "checkpoint_last.pt", torch::kCPU, &back);
+  models::FlowNet net = load_flownet(last_checkpoint(root / "run"), torch::kCPU, &back);
   EXPECT_EQ(back.model.trunk.widths, c.model.trunk.widths);
   torch::NoGradGuard g2;
   EXPECT_EQ(net->forward(torch::rand({1, 2, 64, 96})).flow.sizes(),

@@ -142,13 +142,13 @@ TEST(Trainer, WritesRunFolderAndResumeContinuesExactly) {
     t.train();
     EXPECT_EQ(t.step(), 6);
   }
-  for (const char* f : {"config.resolved.json", "metrics.jsonl", "loss.png", "checkpoint_last.pt",
-                        "checkpoint_best.pt"})
+  for (const char* f : {"config.resolved.json", "metrics.jsonl", "loss.png", "checkpoints/last.pt",
+                        "checkpoints/best.pt"})
     EXPECT_TRUE(fs::exists(straight / f)) << f;
   EXPECT_EQ(count_lines(straight / "metrics.jsonl", "\"train\""), 6);
   EXPECT_EQ(count_lines(straight / "metrics.jsonl", "\"val\""), 2);  // epochs end at 3 and 6
   EXPECT_FALSE(cv::imread((straight / "loss.png").string()).empty());
-  EXPECT_EQ(read_checkpoint_info(straight / "checkpoint_last.pt").step, 6);
+  EXPECT_EQ(read_checkpoint_info(last_checkpoint(straight)).step, 6);
 
   ToyTask tb;
   {
@@ -172,6 +172,112 @@ TEST(Trainer, WritesRunFolderAndResumeContinuesExactly) {
   EXPECT_THROW(other.resume(), Error);
   fs::remove_all(straight);
   fs::remove_all(resumed);
+}
+
+TEST(Trainer, ResumeRefusesAnotherConfigButAllowsMoreSteps) {
+  const fs::path dir = temp_dir("config");
+  ToyTask ta;
+  {
+    Trainer t(toy_config(3), ta, dir, "toy", 1, Json{{"a", 1}, {"trainer", {{"steps", 3}}}});
+    t.train();
+  }
+  ToyTask tb;
+  Trainer longer(toy_config(6), tb, dir, "toy", 1, Json{{"a", 1}, {"trainer", {{"steps", 6}}}});
+  EXPECT_NO_THROW(longer.resume());
+  ToyTask tc;
+  Trainer changed(toy_config(6), tc, dir, "toy", 1, Json{{"a", 2}, {"trainer", {{"steps", 6}}}});
+  try {
+    changed.resume();
+    ADD_FAILURE() << "resume with a changed config must fail";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--resume: a differs"), std::string::npos) << e.what();
+  }
+  fs::remove_all(dir);
+}
+
+TEST(Trainer, FirstDifferenceNamesTheKeyPath) {
+  const Json a{{"x", 1}, {"m", {{"blocks", {1, 2}}, {"w", 3}}}, {"trainer", {{"steps", 5}}}};
+  Json b = a;
+  EXPECT_EQ(first_difference(a, b, {}), "");
+  b["trainer"]["steps"] = 9;
+  EXPECT_EQ(first_difference(a, b, {}), "trainer.steps");
+  EXPECT_EQ(first_difference(a, b, {"trainer.steps"}), "");
+  b["m"]["blocks"] = {1, 3};
+  EXPECT_EQ(first_difference(a, b, {"trainer.steps"}), "m.blocks");
+  b = a;
+  b["extra"] = true;
+  EXPECT_EQ(first_difference(a, b, {}), "extra");
+}
+
+TEST(Trainer, InitFromLoadsWeightsOnlyAndChecksTheKind) {
+  const fs::path src = temp_dir("init_src"), dst = temp_dir("init_dst");
+  ToyTask ta;
+  {
+    Trainer t(toy_config(3), ta, src, "toy", 1, Json::object());
+    t.train();
+  }
+  ToyTask tb;
+  Trainer t(toy_config(3), tb, dst, "toy", 1, Json::object());
+  t.init_from(last_checkpoint(src));
+  EXPECT_EQ(t.step(), 0);  // a new run
+  EXPECT_TRUE(torch::equal(ta.model_->weight, tb.model_->weight));
+  ToyTask tc;
+  Trainer other(toy_config(3), tc, dst, "detect", 1, Json::object());
+  EXPECT_THROW(other.init_from(last_checkpoint(src)), Error);
+  fs::remove_all(src);
+  fs::remove_all(dst);
+}
+
+/// Returns NaN from step `bad_step` on; keeps a counter in its checkpointed state.
+class NanTask : public ToyTask {
+ public:
+  std::map<std::string, torch::Tensor> losses(std::int64_t step) override {
+    auto l = ToyTask::losses(step);
+    if (step >= 4) l["loss"] = l["loss"] * std::nan("");
+    return l;
+  }
+  Json state() const override { return Json{{"seen", 7}}; }
+  void restore(const Json& s) override { restored = s.value("seen", 0); }
+  int restored = 0;
+};
+
+TEST(Trainer, NanLossStopsAndKeepsTheLastGoodCheckpoint) {
+  const fs::path dir = temp_dir("nan");
+  NanTask ta;
+  Trainer t(toy_config(6), ta, dir, "toy", 1, Json::object());
+  try {
+    t.train();
+    ADD_FAILURE() << "a NaN loss must stop the run";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("loss is nan at step 4"), std::string::npos) << what;
+    EXPECT_NE(what.find("(step 3)"), std::string::npos) << what;
+  }
+  EXPECT_EQ(t.step(), 4);
+  const CheckpointInfo info = read_checkpoint_info(last_checkpoint(dir));
+  EXPECT_EQ(info.step, 3);  // the epoch-end checkpoint before the bad step
+  EXPECT_EQ(info.task_state["seen"], 7);
+  NanTask tb;
+  Trainer r(toy_config(6), tb, dir, "toy", 1, Json::object());
+  r.resume();
+  EXPECT_EQ(tb.restored, 7);
+  fs::remove_all(dir);
+}
+
+TEST(Trainer, AdamOptimizerLowersTheToyLoss) {
+  const fs::path dir = temp_dir("adam");
+  ToyTask ta;
+  // Adam moves each weight by about lr a step; (1, -2, 3) is ~3 away from the init, so 60 steps
+  // of one cosine cycle from 0.2 (mean lr ~0.1) reach it.
+  TrainerConfig c = toy_config(60);
+  c.schedule.cycle_steps = 0;
+  c.optimizer.type = "adam";
+  c.optimizer.lr = 0.2;
+  c.optimizer.weight_decay = 0;
+  Trainer t(c, ta, dir, "toy", 1, Json::object());
+  t.train();
+  EXPECT_LT(t.last_losses().at("loss"), 1.0);  // starts near 14 (|w|^2 of (1,-2,3))
+  fs::remove_all(dir);
 }
 
 TEST(FlowNetSmoke, FewStepsOnCpuLowerTheLoss) {

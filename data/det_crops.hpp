@@ -1,0 +1,69 @@
+#pragma once
+// Detector training crops (paper IV, DESIGN.md section 4 "Training"): 512x512 crops, a batch of
+// 50 % random crops, 25 % around hard false positives (the false-positive bank) and 25 % around
+// true aircraft. Geometry only: which rect of which frame; the trainer picks the frames, points
+// and objects. Rects are in full-frame pixels, pixel (i, j) covering [j, j + 1) x [i, i + 1).
+
+#include <random>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/config.hpp"
+
+namespace airtrack::data {
+
+enum class CropKind { kRandom, kHardNegative, kPositive };
+
+/// "random", "hard_negative", "positive".
+const char* crop_kind_name(CropKind kind);
+
+struct CropParams {
+  int width = 512, height = 512;  ///< crop size, px
+  /// Shares of a batch (paper IV: 50 / 25 / 25); they must sum to 1.
+  double random = 0.5, hard_negative = 0.25, positive = 0.25;
+  /// The crop's target point lands uniformly within +-jitter * crop size of the crop centre,
+  /// per axis, so the detector does not learn that objects sit in the middle.
+  double jitter = 0.25;
+
+  template <class V>
+  void fields(V& v) {
+    v("width", width, config::in_range(8, 16384));
+    v("height", height, config::in_range(8, 16384));
+    v("random", random, config::in_range(0.0, 1.0));
+    v("hard_negative", hard_negative, config::in_range(0.0, 1.0));
+    v("positive", positive, config::in_range(0.0, 1.0));
+    v("jitter", jitter, config::in_range(0.0, 0.5));
+  }
+};
+
+/// A config error naming `crops.<field>` for a share outside [0, 1], shares whose sum differs
+/// from 1 by more than 1e-6, a jitter outside [0, 0.5] or a non-positive size.
+void validate(const CropParams& params);
+
+/// The kinds of the crops of one batch, in the fixed order random, hard negatives, positives.
+/// positives = round(batch * positive), hard negatives = min(round(batch * hard_negative),
+/// batch - positives), random = the rest (std::round: halves away from zero). An empty
+/// false-positive bank gives its share to random, and so does a lack of positives. A config
+/// error for a negative batch size.
+std::vector<CropKind> batch_composition(int batch_size, const CropParams& params, bool bank_empty,
+                                        bool have_positives);
+
+/// A crop of `crop` size with a uniform random origin, inside the frame where it fits. In a
+/// dimension where the frame is smaller than the crop the rect starts at 0 and extends past the
+/// frame (extract_crop pads with zeros).
+cv::Rect random_crop(cv::Size frame, cv::Size crop, std::mt19937_64& rng);
+
+/// A crop of `crop` size containing `point` (frame px), the point placed uniformly within
+/// +-jitter * crop size of the crop centre, then shifted to lie inside the frame in each
+/// dimension where the frame is at least the crop (starting at 0 where it is smaller). The
+/// point always ends inside the crop: rect.x <= point.x < rect.x + rect.width (likewise y). A
+/// point outside the frame is first moved to the nearest frame pixel.
+cv::Rect crop_around(cv::Point2d point, cv::Size frame, cv::Size crop, double jitter,
+                     std::mt19937_64& rng);
+
+/// `rect` of `image` (any type and channel count), zeros where the rect leaves the image; a new
+/// continuous Mat of rect.size().
+cv::Mat extract_crop(const cv::Mat& image, cv::Rect rect);
+
+}  // namespace airtrack::data

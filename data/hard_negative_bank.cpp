@@ -1,0 +1,295 @@
+#include "data/hard_negative_bank.hpp"
+
+#include <array>
+#include <cerrno>
+#include <cstring>
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <spdlog/spdlog.h>
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+
+namespace airtrack::data {
+namespace {
+
+constexpr char kMagic[8] = {'A', 'T', 'H', 'N', 'B', 'A', 'N', 'K'};
+constexpr std::size_t kHeaderSize = sizeof kMagic + 4;
+constexpr std::size_t kRecordHeaderSize = 8;  // u32 length, u32 CRC
+// Two entries at the same place in the same frame are one false positive found twice.
+constexpr double kDuplicateIou = 0.5;
+
+constexpr std::array<std::uint32_t, 256> make_crc_table() {
+  std::array<std::uint32_t, 256> t{};
+  for (std::uint32_t i = 0; i < 256; ++i) {
+    std::uint32_t c = i;
+    for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+    t[i] = c;
+  }
+  return t;
+}
+constexpr std::array<std::uint32_t, 256> kCrcTable = make_crc_table();
+
+// ---- Little-endian encoding --------------------------------------------------------------
+
+void put_u32(std::string& out, std::uint32_t v) {
+  for (int i = 0; i < 4; ++i) out.push_back(char((v >> (8 * i)) & 0xFF));
+}
+void put_u64(std::string& out, std::uint64_t v) {
+  for (int i = 0; i < 8; ++i) out.push_back(char((v >> (8 * i)) & 0xFF));
+}
+void put_f64(std::string& out, double v) {
+  std::uint64_t bits;
+  std::memcpy(&bits, &v, 8);
+  put_u64(out, bits);
+}
+void put_f32(std::string& out, float v) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &v, 4);
+  put_u32(out, bits);
+}
+
+std::uint32_t get_u32(const char* p) {
+  std::uint32_t v = 0;
+  for (int i = 0; i < 4; ++i) v |= std::uint32_t(std::uint8_t(p[i])) << (8 * i);
+  return v;
+}
+std::uint64_t get_u64(const char* p) {
+  std::uint64_t v = 0;
+  for (int i = 0; i < 8; ++i) v |= std::uint64_t(std::uint8_t(p[i])) << (8 * i);
+  return v;
+}
+
+/// Reads a payload front to back; every read is bounds-checked.
+class PayloadReader {
+ public:
+  PayloadReader(const char* p, std::size_t n) : p_(p), left_(n) {}
+  bool u32(std::uint32_t& v) { return take(4) && (v = get_u32(p_ - 4), true); }
+  bool u64(std::uint64_t& v) { return take(8) && (v = get_u64(p_ - 8), true); }
+  bool f64(double& v) {
+    std::uint64_t bits;
+    return u64(bits) && (std::memcpy(&v, &bits, 8), true);
+  }
+  bool f32(float& v) {
+    std::uint32_t bits;
+    return u32(bits) && (std::memcpy(&v, &bits, 4), true);
+  }
+  bool bytes(std::string& s, std::size_t n) { return take(n) && (s.assign(p_ - n, n), true); }
+  bool done() const { return left_ == 0; }
+
+ private:
+  bool take(std::size_t n) {
+    if (n > left_) return false;
+    p_ += n;
+    left_ -= n;
+    return true;
+  }
+  const char* p_;
+  std::size_t left_;
+};
+
+/// One record: length, CRC of (length bytes, payload), payload.
+void append_record(std::string& out, const HardNegative& e) {
+  std::string payload;
+  put_u32(payload, std::uint32_t(e.flight_id.size()));
+  payload += e.flight_id;
+  put_u32(payload, std::uint32_t(e.frame));
+  put_f64(payload, e.box.x);
+  put_f64(payload, e.box.y);
+  put_f64(payload, e.box.w);
+  put_f64(payload, e.box.h);
+  put_f32(payload, e.score);
+  put_u64(payload, std::uint64_t(e.step));
+  std::string length;
+  put_u32(length, std::uint32_t(payload.size()));
+  out += length;
+  put_u32(out, crc32(payload.data(), payload.size(), crc32(length.data(), 4)));
+  out += payload;
+}
+
+bool decode(const char* p, std::size_t n, HardNegative& e) {
+  PayloadReader r(p, n);
+  std::uint32_t id_size = 0, frame = 0;
+  std::uint64_t step = 0;
+  const bool ok = r.u32(id_size) && r.bytes(e.flight_id, id_size) && r.u32(frame) &&
+                  r.f64(e.box.x) && r.f64(e.box.y) && r.f64(e.box.w) && r.f64(e.box.h) &&
+                  r.f32(e.score) && r.u64(step) && r.done();
+  e.frame = int(std::int32_t(frame));
+  e.step = std::int64_t(step);
+  return ok;
+}
+
+std::string errno_text() { return std::strerror(errno); }
+
+}  // namespace
+
+std::uint32_t crc32(const void* data, std::size_t size, std::uint32_t crc) {
+  const auto* p = static_cast<const std::uint8_t*>(data);
+  crc = ~crc;
+  for (std::size_t i = 0; i < size; ++i) crc = kCrcTable[(crc ^ p[i]) & 0xFF] ^ (crc >> 8);
+  return ~crc;
+}
+
+HardNegativeBank::HardNegativeBank(std::filesystem::path file) : file_(std::move(file)) {
+  const std::string name = file_.string();
+  if (!std::filesystem::exists(file_)) {
+    // Atomic (temporary + rename), so a crash never leaves a torn header.
+    if (file_.has_parent_path()) std::filesystem::create_directories(file_.parent_path());
+    std::string header(kMagic, sizeof kMagic);
+    put_u32(header, kVersion);
+    write_file_atomic(file_, header);
+  }
+  fd_ = ::open(name.c_str(), O_RDWR | O_APPEND | O_CLOEXEC);
+  if (fd_ < 0) runtime_error(name + ": cannot open the hard-negative bank: " + errno_text());
+  try {
+    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0)
+      runtime_error(name + ": the hard-negative bank is open in another process (" + errno_text() +
+                    ")");
+    struct stat st {};
+    if (::fstat(fd_, &st) != 0) runtime_error(name + ": cannot stat: " + errno_text());
+    std::string bytes(std::size_t(st.st_size), '\0');
+    for (std::size_t got = 0; got < bytes.size();) {
+      const ssize_t r = ::pread(fd_, bytes.data() + got, bytes.size() - got, off_t(got));
+      if (r < 0 && errno == EINTR) continue;
+      if (r <= 0) runtime_error(name + ": cannot read the hard-negative bank: " + errno_text());
+      got += std::size_t(r);
+    }
+
+    if (bytes.size() < kHeaderSize || std::memcmp(bytes.data(), kMagic, sizeof kMagic) != 0)
+      input_error(name + ": not a hard-negative bank (no \"ATHNBANK\" header)");
+    const std::uint32_t version = get_u32(bytes.data() + sizeof kMagic);
+    if (version != kVersion)
+      input_error(name + ": hard-negative bank version " + std::to_string(version) +
+                  ", this build reads version " + std::to_string(kVersion));
+
+    std::size_t pos = kHeaderSize;
+    while (bytes.size() - pos >= kRecordHeaderSize) {
+      const std::uint32_t n = get_u32(bytes.data() + pos);
+      if (bytes.size() - pos - kRecordHeaderSize < n) break;  // torn: payload cut short
+      const char* payload = bytes.data() + pos + kRecordHeaderSize;
+      if (crc32(payload, n, crc32(bytes.data() + pos, 4)) != get_u32(bytes.data() + pos + 4))
+        break;  // corrupt
+      HardNegative e;
+      // A record that passes its CRC but does not decode was written wrongly, not torn.
+      if (!decode(payload, n, e))
+        input_error(name + ": hard-negative bank record at byte " + std::to_string(pos) +
+                    " has a valid CRC but does not decode");
+      offsets_.push_back(pos);
+      entries_.push_back(std::move(e));
+      pos += kRecordHeaderSize + n;
+    }
+    if (pos < bytes.size()) {
+      if (::ftruncate(fd_, off_t(pos)) != 0)
+        runtime_error(name + ": cannot truncate a torn record: " + errno_text());
+      sync("truncate a torn record");
+      spdlog::warn(
+          "{}: dropped {} bytes from byte {} on (a torn or corrupt record), kept {} entries", name,
+          bytes.size() - pos, pos, entries_.size());
+    }
+    end_ = pos;
+    reindex();
+  } catch (...) {
+    ::close(fd_);
+    throw;
+  }
+}
+
+HardNegativeBank::~HardNegativeBank() { ::close(fd_); }
+
+bool HardNegativeBank::is_duplicate(const HardNegative& e) const {
+  const auto it = by_frame_.find({e.flight_id, e.frame});
+  if (it == by_frame_.end()) return false;
+  for (const std::size_t i : it->second)
+    if (iou(entries_[i].box, e.box) >= kDuplicateIou) return true;
+  return false;
+}
+
+void HardNegativeBank::index(std::size_t i) {
+  by_frame_[{entries_[i].flight_id, entries_[i].frame}].push_back(i);
+}
+
+void HardNegativeBank::reindex() {
+  by_frame_.clear();
+  for (std::size_t i = 0; i < entries_.size(); ++i) index(i);
+}
+
+void HardNegativeBank::sync(const char* what) const {
+  if (::fsync(fd_) != 0)
+    runtime_error(file_.string() + ": fsync failed to " + what + ": " + errno_text());
+}
+
+void HardNegativeBank::write_all(const std::string& bytes) const {
+  for (std::size_t done = 0; done < bytes.size();) {
+    const ssize_t r = ::write(fd_, bytes.data() + done, bytes.size() - done);
+    if (r < 0 && errno == EINTR) continue;
+    if (r < 0) runtime_error(file_.string() + ": cannot append to the bank: " + errno_text());
+    done += std::size_t(r);
+  }
+}
+
+std::size_t HardNegativeBank::add(const std::vector<HardNegative>& entries) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  const std::size_t before = entries_.size();
+  std::string records;
+  for (const auto& e : entries) {
+    if (is_duplicate(e)) continue;
+    offsets_.push_back(end_ + records.size());
+    append_record(records, e);
+    entries_.push_back(e);
+    index(entries_.size() - 1);
+  }
+  if (records.empty()) return 0;
+  try {
+    write_all(records);
+    sync("append entries");
+  } catch (...) {
+    // Keep memory equal to what the file is known to hold; the next open drops any torn tail.
+    entries_.resize(before);
+    offsets_.resize(before);
+    reindex();
+    if (::ftruncate(fd_, off_t(end_)) != 0)
+      spdlog::warn("{}: cannot cut back a failed append: {}", file_.string(), errno_text());
+    throw;
+  }
+  end_ += records.size();
+  return entries_.size() - before;
+}
+
+void HardNegativeBank::truncate(std::size_t count) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (count > entries_.size())
+    input_error(file_.string() + ": cannot rewind the hard-negative bank to " +
+                std::to_string(count) + " entries: it holds " + std::to_string(entries_.size()));
+  if (count == entries_.size()) return;
+  const std::uint64_t end = offsets_[count];
+  if (::ftruncate(fd_, off_t(end)) != 0)
+    runtime_error(file_.string() + ": cannot truncate the bank: " + errno_text());
+  sync("truncate");
+  entries_.resize(count);
+  offsets_.resize(count);
+  end_ = end;
+  reindex();
+}
+
+std::size_t HardNegativeBank::size() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return entries_.size();
+}
+
+const HardNegative& HardNegativeBank::operator[](std::size_t i) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return entries_.at(i);
+}
+
+const std::vector<HardNegative>& HardNegativeBank::entries() const { return entries_; }
+
+std::vector<HardNegative> HardNegativeBank::snapshot() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return entries_;
+}
+
+}  // namespace airtrack::data

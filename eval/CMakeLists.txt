@@ -1,0 +1,1 @@
+airtrack_library(airtrack_eval DEPS airtrack_data airtrack_core)

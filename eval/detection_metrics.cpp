@@ -1,0 +1,154 @@
+#include "eval/detection_metrics.hpp"
+
+#include <cmath>
+#include <cstdio>
+
+#include "core/error.hpp"
+
+namespace airtrack::eval {
+namespace {
+
+double ratio(std::int64_t num, std::int64_t den) {
+  return den > 0 ? double(num) / double(den) : std::numeric_limits<double>::quiet_NaN();
+}
+
+Json number_or_null(double v) { return std::isnan(v) ? Json(nullptr) : Json(v); }
+
+std::string fixed4_or_dash(double v) {
+  if (std::isnan(v)) return "-";
+  char b[32];
+  std::snprintf(b, sizeof b, "%.4f", v);
+  return b;
+}
+
+}  // namespace
+
+DetectionCounter::DetectionCounter(DetectionMetricsParams params) : params_(std::move(params)) {
+  validate(params_.match);
+  const auto& e = params_.range_bins_m;
+  bool ascending = e.size() != 1;
+  for (std::size_t i = 1; i < e.size(); ++i) ascending = ascending && e[i] > e[i - 1];
+  if (!ascending)
+    config_error("range_bins_m: expected no edges or at least two strictly ascending ones, got " +
+                 Json(e).dump());
+  truth_by_bin_.assign(e.empty() ? 0 : e.size() - 1, 0);
+}
+
+int DetectionCounter::range_bin(const data::Object& object) const {
+  if (!object.has_range()) return -1;
+  const auto& e = params_.range_bins_m;
+  for (std::size_t i = 0; i + 1 < e.size(); ++i)
+    if (object.range_m >= e[i] && object.range_m < e[i + 1]) return int(i);
+  return -1;
+}
+
+void DetectionCounter::add_frame(const std::vector<Detection>& detections,
+                                 const std::vector<data::Object>& truth) {
+  ++frames_;
+  std::vector<Box> boxes;
+  std::vector<int> bins;
+  for (const auto& o : truth) {
+    if (!(o.box.area() > 0)) continue;
+    boxes.push_back(o.box);
+    bins.push_back(range_bin(o));
+    if (bins.back() >= 0) ++truth_by_bin_[bins.back()];
+  }
+  truth_ += std::int64_t(boxes.size());
+
+  std::vector<Detection> kept;
+  for (const auto& d : detections)
+    if (double(d.score) >= params_.score_threshold) kept.push_back(d);
+  const FrameMatch m = match_frame(kept, boxes, params_.match);
+  for (std::size_t i = 0; i < kept.size(); ++i) {
+    const int gt = m.detection_gt[i];
+    counted_.push_back({kept[i].score, m.detection[i], gt >= 0 ? bins[gt] : -1});
+  }
+}
+
+DetectionMetrics DetectionCounter::metrics() const { return metrics(params_.score_threshold); }
+
+DetectionMetrics DetectionCounter::metrics(double score_threshold) const {
+  if (score_threshold < params_.score_threshold)
+    usage_error("detection metrics at score " + std::to_string(score_threshold) +
+                ": below the counter's score_threshold " + std::to_string(params_.score_threshold) +
+                ", whose detections were not kept");
+  DetectionMetrics m;
+  m.score_threshold = score_threshold;
+  m.frames = frames_;
+  m.truth = truth_;
+  std::vector<std::int64_t> matched_by_bin(truth_by_bin_.size(), 0);
+  for (const auto& c : counted_) {
+    if (double(c.score) < score_threshold) continue;
+    ++m.detections;
+    if (c.status == MatchStatus::kTruePositive) {
+      ++m.true_positives;
+      if (c.bin >= 0) ++matched_by_bin[c.bin];
+    } else if (c.status == MatchStatus::kFalsePositive) {
+      ++m.false_positives;
+    }
+  }
+  m.matched_truth = m.true_positives;
+  m.precision = ratio(m.true_positives, m.true_positives + m.false_positives);
+  m.recall = ratio(m.matched_truth, m.truth);
+  m.fppi = ratio(m.false_positives, m.frames);
+  const auto& e = params_.range_bins_m;
+  for (std::size_t i = 0; i < truth_by_bin_.size(); ++i)
+    m.recall_by_range.push_back({e[i], e[i + 1], truth_by_bin_[i], matched_by_bin[i],
+                                 ratio(matched_by_bin[i], truth_by_bin_[i])});
+  return m;
+}
+
+Json to_json(const DetectionMetrics& m) {
+  Json j;
+  j["score_threshold"] = m.score_threshold;
+  j["frames"] = m.frames;
+  j["truth"] = m.truth;
+  j["detections"] = m.detections;
+  j["true_positives"] = m.true_positives;
+  j["false_positives"] = m.false_positives;
+  j["matched_truth"] = m.matched_truth;
+  j["precision"] = number_or_null(m.precision);
+  j["recall"] = number_or_null(m.recall);
+  j["fppi"] = number_or_null(m.fppi);
+  Json bins = Json::array();
+  for (const auto& b : m.recall_by_range)
+    bins.push_back({{"lo", b.lo},
+                    {"hi", b.hi},
+                    {"truth", b.truth},
+                    {"matched", b.matched},
+                    {"recall", number_or_null(b.recall)}});
+  j["recall_by_range"] = std::move(bins);
+  return j;
+}
+
+std::string format_metrics(const DetectionMetrics& m) {
+  std::string out;
+  char b[200];
+  auto line = [&](const char* name, double v, const std::string& detail) {
+    std::snprintf(b, sizeof b, "  %-10s %8s   %s\n", name, fixed4_or_dash(v).c_str(),
+                  detail.c_str());
+    out += b;
+  };
+  std::snprintf(b, sizeof b, "detections scoring >= %g over %lld frames\n", m.score_threshold,
+                static_cast<long long>(m.frames));
+  out += b;
+  line("precision", m.precision,
+       "TP " + std::to_string(m.true_positives) + ", FP " + std::to_string(m.false_positives) +
+           " of " + std::to_string(m.detections) + " detections");
+  line("recall", m.recall,
+       std::to_string(m.matched_truth) + " of " + std::to_string(m.truth) + " objects");
+  line("FPPI", m.fppi, std::to_string(m.false_positives) + " FP / " + std::to_string(m.frames));
+  if (m.recall_by_range.empty()) return out;
+  std::snprintf(b, sizeof b, "  %-20s %8s %8s %8s\n", "range m", "objects", "matched", "recall");
+  out += b;
+  for (const auto& r : m.recall_by_range) {
+    char range[48];
+    std::snprintf(range, sizeof range, "[%g, %g)", r.lo, r.hi);
+    std::snprintf(b, sizeof b, "  %-20s %8lld %8lld %8s\n", range, static_cast<long long>(r.truth),
+                  static_cast<long long>(r.matched), fixed4_or_dash(r.recall).c_str());
+    out += b;
+  }
+  return out;
+}
+
+}  // namespace airtrack::eval

@@ -1,0 +1,153 @@
+// `train detect` end to end on a tiny generated dataset: the run folder, the loss falling, the
+// bank, validation metrics, an exact resume and the detector reloaded from its checkpoint.
+#include "train/detect_job.hpp"
+
+#include <fstream>
+
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "core/error.hpp"
+#include "data/generator.hpp"
+#include "data/hard_negative_bank.hpp"
+
+namespace airtrack::train {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::vector<Json> read_lines(const fs::path& file, const std::string& split) {
+  std::ifstream in(file);
+  std::vector<Json> out;
+  for (std::string line; std::getline(in, line);) {
+    Json j = Json::parse(line);
+    if (j.value("split", "") == split) out.push_back(j);
+  }
+  return out;
+}
+
+class DetectJob : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = fs::temp_directory_path() / ("airtrack_detect_job_test_" + std::to_string(::getpid()));
+    fs::remove_all(root_);
+    data::GenerateConfig g;
+    g.seed = 5;
+    g.flights = 2;
+    g.frames_per_flight = 6;
+    g.camera.width = 256, g.camera.height = 192;
+    g.intruders.min_per_flight = 2, g.intruders.max_per_flight = 2;
+    g.output.threads = 1;
+    data::generate_dataset(g, root_ / "data", false);
+  }
+  static void TearDownTestSuite() { fs::remove_all(root_); }
+
+  static DetectConfig tiny() {
+    DetectConfig c;
+    c.batch_size = 4;
+    c.data.val_fraction = 0.5;
+    c.data.val_crops = 2;
+    c.data.val_frames = 2;
+    c.data.prefetch_batches = 2;
+    c.crops.width = 64, c.crops.height = 64;
+    c.model.backbone.preset = "tiny";
+    c.model.head.head_channels = 8;
+    c.validation.metrics.score_threshold = 0.3;
+    c.trainer.steps = 6;
+    c.trainer.steps_per_epoch = 3;
+    c.trainer.log_every = 1;
+    c.trainer.progress = false;
+    c.trainer.optimizer.lr = 0.01;
+    c.trainer.optimizer.grad_clip_norm = 10;
+    // A fixed cycle, so the schedule of the first steps does not depend on the run's length
+    // (the half run below must see the same learning rates as the whole one).
+    c.trainer.schedule.cycle_steps = 4;
+    c.reader.progress = false;
+    return c;
+  }
+
+  static fs::path root_;
+};
+
+fs::path DetectJob::root_;
+
+TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
+  const DetectConfig c = tiny();
+  const DetectTrainSummary s = train_detect(c, root_ / "data", root_ / "straight", false);
+  EXPECT_EQ(s.steps, 6);
+  for (const char* f : {"config.resolved.json", "metrics.jsonl", "loss.png", "checkpoints/last.pt",
+                        "checkpoints/best.pt", "hard_negatives.bank", "log.txt"})
+    EXPECT_TRUE(fs::exists(root_ / "straight" / f)) << f;
+  const auto train_lines = read_lines(root_ / "straight" / "metrics.jsonl", "train");
+  ASSERT_EQ(train_lines.size(), 6u);
+  for (const char* k : {"loss", "heatmap", "size", "offset", "track", "distance", "lr"})
+    EXPECT_TRUE(train_lines[0].contains(k)) << k;
+  const auto val_lines = read_lines(root_ / "straight" / "metrics.jsonl", "val");
+  ASSERT_EQ(val_lines.size(), 2u);  // epochs end at 3 and 6
+  for (const char* k : {"loss", "precision", "recall", "fppi", "bank_size"})
+    EXPECT_TRUE(val_lines[0].contains(k)) << k;
+  EXPECT_EQ(val_lines[0]["val_frames"], 2);
+
+  // Half the run, then a new process resumes it: the next steps' losses are identical.
+  DetectConfig half = c;
+  half.trainer.steps = 3;
+  train_detect(half, root_ / "data", root_ / "resumed", false);
+  train_detect(c, root_ / "data", root_ / "resumed", true);
+  const auto resumed = read_lines(root_ / "resumed" / "metrics.jsonl", "train");
+  ASSERT_EQ(resumed.size(), 6u);
+  for (std::size_t i = 0; i < 6; ++i)
+    EXPECT_DOUBLE_EQ(resumed[i]["loss"].get<double>(), train_lines[i]["loss"].get<double>())
+        << "step " << i + 1;
+
+  // A resume with another config is refused; --init starts a new run from the weights.
+  DetectConfig other = c;
+  other.loss.size = 0.5;
+  EXPECT_THROW(train_detect(other, root_ / "data", root_ / "resumed", true), Error);
+  DetectConfig more = c;
+  more.trainer.steps = 2;
+  const auto init = train_detect(more, root_ / "data", root_ / "init", false,
+                                 last_checkpoint(root_ / "straight"));
+  EXPECT_EQ(init.steps, 2);
+
+  DetectConfig back;
+  models::Detector net = load_detector(last_checkpoint(root_ / "straight"), torch::kCPU, &back);
+  EXPECT_EQ(back.model.backbone.preset, "tiny");
+  const models::DetectorOutput out = net->forward(torch::rand({1, 2, 64, 96}));
+  EXPECT_EQ(out.heatmap.sizes(), (std::vector<std::int64_t>{1, 1, 8, 12}));
+}
+
+TEST_F(DetectJob, SmokeTrainingLowersTheLoss) {
+  DetectConfig c = tiny();
+  c.crops.width = 96, c.crops.height = 96;
+  c.crops.random = 0.25, c.crops.hard_negative = 0.25, c.crops.positive = 0.5;
+  c.data.val_crops = 0, c.data.val_frames = 0;
+  c.trainer.steps = 40;
+  c.trainer.steps_per_epoch = 10;
+  c.trainer.log_every = 5;
+  c.trainer.schedule.cycle_steps = 0;  // one cosine cycle over the run
+  const DetectTrainSummary s = train_detect(c, root_ / "data", root_ / "smoke", false);
+  const auto lines = read_lines(root_ / "smoke" / "metrics.jsonl", "train");
+  ASSERT_EQ(lines.size(), 8u);
+  // Each line averages 5 steps; compare the first 10 steps with the last 10.
+  const double first = (lines[0]["loss"].get<double>() + lines[1]["loss"].get<double>()) / 2;
+  const double last = (lines[6]["loss"].get<double>() + lines[7]["loss"].get<double>()) / 2;
+  EXPECT_LT(last, 0.7 * first) << "first " << first << " last " << last;
+  EXPECT_EQ(data::HardNegativeBank(root_ / "smoke" / "hard_negatives.bank").size(), s.bank_size);
+}
+
+TEST_F(DetectJob, ValidateRejectsInconsistentConfigs) {
+  DetectConfig c = tiny();
+  c.alignment.mode = "flownet";  // without a checkpoint
+  EXPECT_THROW(validate(c), Error);
+  c = tiny();
+  c.targets.stride = 4;
+  EXPECT_THROW(validate(c), Error);
+  c = tiny();
+  c.crops.random = 0.9;  // shares no longer sum to 1
+  EXPECT_THROW(validate(c), Error);
+}
+
+}  // namespace
+}  // namespace airtrack::train

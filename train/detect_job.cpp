@@ -1,0 +1,578 @@
+#include "train/detect_job.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <map>
+#include <mutex>
+#include <random>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.hpp"
+#include "data/hard_negative_bank.hpp"
+#include "data/sidecar.hpp"
+#include "data/split.hpp"
+#include "train/align_job.hpp"
+#include "train/loader.hpp"
+
+namespace airtrack::train {
+
+namespace {
+
+using data::CropKind;
+
+constexpr const char* kBankFile = "hard_negatives.bank";
+
+/// One crop of a batch: where it came from (for mining) and its truth in crop pixels.
+struct CropInfo {
+  int flight = 0, frame = 0;  ///< frame t, indices into the dataset
+  cv::Rect rect;              ///< frame pixels; may extend past the frame (zero padding)
+  CropKind kind = CropKind::kRandom;
+  std::vector<Box> truth;  ///< objects of frame t, crop pixels
+};
+
+struct DetSample {
+  cv::Mat cur, prev;  ///< CV_8UC1 crop of I_t and of I_{t-1} warped onto I_t
+  data::DetTargets targets;
+  CropInfo info;
+};
+
+struct DetBatch {
+  torch::Tensor input;  ///< [B, 2, H, W] in [0, 1]
+  losses::DetLossTargets targets;
+  std::vector<CropInfo> crops;
+};
+
+torch::Tensor image_tensor(const cv::Mat& m) {
+  CV_Assert(m.type() == CV_8UC1 && m.isContinuous());
+  return torch::from_blob(const_cast<uchar*>(m.data), {m.rows, m.cols}, torch::kUInt8)
+      .to(torch::kFloat)
+      .div_(255.0);
+}
+
+template <class T>
+torch::Tensor vector_tensor(const std::vector<T>& v, std::vector<std::int64_t> shape,
+                            torch::ScalarType type) {
+  return torch::from_blob(const_cast<T*>(v.data()), shape, type).clone();
+}
+
+/// Stacks samples into a batch: images to [B, 2, H, W], target slots to [B, M, C].
+DetBatch collate(std::vector<DetSample>& samples) {
+  std::vector<torch::Tensor> in, hm, idx, size, off, trk, rng, rm, tm, gm;
+  DetBatch b;
+  for (DetSample& s : samples) {
+    const data::DetTargets& t = s.targets;
+    const std::int64_t m = std::int64_t(t.index.size());
+    in.push_back(torch::stack({image_tensor(s.cur), image_tensor(s.prev)}));
+    CV_Assert(t.heatmap.isContinuous());
+    hm.push_back(
+        torch::from_blob(t.heatmap.data, {1, t.heatmap.rows, t.heatmap.cols}, torch::kFloat)
+            .clone());
+    idx.push_back(vector_tensor(t.index, {m}, torch::kInt64));
+    size.push_back(vector_tensor(t.size, {m, 2}, torch::kFloat));
+    off.push_back(vector_tensor(t.offset, {m, 2}, torch::kFloat));
+    trk.push_back(vector_tensor(t.track, {m, 2}, torch::kFloat));
+    rng.push_back(vector_tensor(t.log_range, {m, 1}, torch::kFloat));
+    rm.push_back(vector_tensor(t.reg_mask, {m}, torch::kUInt8).to(torch::kFloat));
+    tm.push_back(vector_tensor(t.track_mask, {m}, torch::kUInt8).to(torch::kFloat));
+    gm.push_back(vector_tensor(t.range_mask, {m}, torch::kUInt8).to(torch::kFloat));
+    b.crops.push_back(std::move(s.info));
+  }
+  b.input = torch::stack(in);
+  b.targets = {torch::stack(hm),  torch::stack(idx), torch::stack(size),
+               torch::stack(off), torch::stack(trk), torch::stack(rng),
+               torch::stack(rm),  torch::stack(tm),  torch::stack(gm)};
+  return b;
+}
+
+losses::DetLossTargets to_device(const losses::DetLossTargets& t, c10::Device d) {
+  return {t.heatmap.to(d),   t.index.to(d),    t.size.to(d),       t.offset.to(d),    t.track.to(d),
+          t.log_range.to(d), t.reg_mask.to(d), t.track_mask.to(d), t.range_mask.to(d)};
+}
+
+cv::Matx33d translation(double x, double y) { return {1, 0, x, 0, 1, y, 0, 0, 1}; }
+
+cv::Point2d apply(const cv::Matx33d& h, cv::Point2d p) {
+  const cv::Vec3d q = h * cv::Vec3d(p.x, p.y, 1);
+  return {q[0] / q[2], q[1] / q[2]};
+}
+
+/// Pairs, positives and warps of one split; draws the crops of a batch.
+class DetSource {
+ public:
+  DetSource(const data::Dataset& dataset, const DetectConfig& config,
+            const pipeline::Aligner* aligner)
+      : config_(config), frames_(dataset, config.reader, config.data.cache_mb), aligner_(aligner) {
+    data::SequenceParams seq;
+    seq.max_frame_gap = config.data.max_frame_gap;
+    pairs_ = data::index_pairs(dataset, {}, seq);
+    for (std::size_t p = 0; p < pairs_.size(); ++p) {
+      const data::FramePair& fp = pairs_[p];
+      pair_of_frame_[{fp.flight, fp.cur}] = int(p);
+      const auto& objects =
+          dataset.flights[std::size_t(fp.flight)].frames[std::size_t(fp.cur)].objects;
+      for (std::size_t o = 0; o < objects.size(); ++o)
+        if (objects[o].box.area() > 0) positives_.push_back({int(p), int(o)});
+    }
+    for (std::size_t f = 0; f < dataset.flights.size(); ++f)
+      flight_index_[dataset.flights[f].id] = int(f);
+    if (config.alignment.mode == "truth") load_truth();
+  }
+
+  const data::Dataset& dataset() const { return frames_.dataset(); }
+  bool empty() const { return pairs_.empty(); }
+  std::size_t num_pairs() const { return pairs_.size(); }
+  bool has_positives() const { return !positives_.empty(); }
+  const std::vector<data::FramePair>& pairs() const { return pairs_; }
+
+  /// The batch of `step`, a pure function of (seed, step, eligible bank entries).
+  DetBatch batch(std::int64_t step, const std::vector<data::HardNegative>& bank) {
+    std::mt19937_64 rng = step_rng(config_.seed, step, 0);
+    const std::vector<CropKind> kinds =
+        data::batch_composition(config_.batch_size, config_.crops, bank.empty(), has_positives());
+    std::vector<DetSample> samples;
+    for (const CropKind kind : kinds) samples.push_back(draw(kind, bank, rng));
+    return collate(samples);
+  }
+
+  /// One crop of the given kind.
+  DetSample draw(CropKind kind, const std::vector<data::HardNegative>& bank, std::mt19937_64& rng) {
+    const cv::Size crop(config_.crops.width, config_.crops.height);
+    auto pick = [&rng](std::size_t n) {
+      return std::uniform_int_distribution<std::size_t>(0, n - 1)(rng);
+    };
+    if (kind == CropKind::kPositive && !positives_.empty()) {
+      const auto [p, o] = positives_[pick(positives_.size())];
+      const data::FramePair& fp = pairs_[std::size_t(p)];
+      const Box& box = frame(fp.flight, fp.cur).objects[std::size_t(o)].box;
+      return sample(p,
+                    data::crop_around({box.cx(), box.cy()}, frame_size(fp.flight), crop,
+                                      config_.crops.jitter, rng),
+                    kind);
+    }
+    if (kind == CropKind::kHardNegative && !bank.empty()) {
+      const data::HardNegative& e = bank[pick(bank.size())];
+      const auto f = flight_index_.find(e.flight_id);
+      const auto p = f == flight_index_.end() ? pair_of_frame_.end()
+                                              : pair_of_frame_.find({f->second, e.frame});
+      if (p != pair_of_frame_.end())
+        return sample(p->second,
+                      data::crop_around({e.box.cx(), e.box.cy()}, frame_size(f->second), crop,
+                                        config_.crops.jitter, rng),
+                      kind);
+      // An entry of another dataset or split (a bank shared with `mine`): a random crop.
+    }
+    const int p = int(pick(pairs_.size()));
+    return sample(p, data::random_crop(frame_size(pairs_[std::size_t(p)].flight), crop, rng),
+                  CropKind::kRandom);
+  }
+
+  /// The crop `rect` of pair `p`: I_t, I_{t-1} warped by the alignment, targets, truth.
+  DetSample sample(int p, cv::Rect rect, CropKind kind) {
+    const data::FramePair& fp = pairs_[std::size_t(p)];
+    const cv::Mat cur = frames_.load(fp.flight, fp.cur), prev = frames_.load(fp.flight, fp.prev);
+    if (cur.empty() || prev.empty())
+      input_error("train detect: an image of flight " +
+                  dataset().flights[std::size_t(fp.flight)].id +
+                  " was skipped (reader.missing_images); pairs need both frames");
+    const cv::Matx33d h = homography(p, prev, cur);
+    DetSample s;
+    s.cur = data::extract_crop(cur, rect);
+    // dst(q) = prev(H^-1 (q + origin)): the crop of the warped previous frame, in one pass.
+    const cv::Matx33d to_prev = h.inv() * translation(rect.x, rect.y);
+    cv::warpPerspective(prev, s.prev, to_prev, rect.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                        cv::BORDER_CONSTANT, 0);
+    std::vector<data::TargetObject> objects;
+    const data::Frame& cf = frame(fp.flight, fp.cur);
+    const data::Frame& pf = frame(fp.flight, fp.prev);
+    for (const data::Object& o : cf.objects) {
+      if (!(o.box.area() > 0)) continue;
+      data::TargetObject t;
+      t.box = {o.box.x - rect.x, o.box.y - rect.y, o.box.w, o.box.h};
+      t.range_m = o.range_m;
+      for (const data::Object& q : pf.objects)
+        if (q.id == o.id && q.box.area() > 0) {
+          const cv::Point2d c = apply(h, {q.box.cx(), q.box.cy()});
+          t.prev_centre = cv::Point2d(c.x - rect.x, c.y - rect.y);
+        }
+      s.info.truth.push_back(t.box);
+      objects.push_back(t);
+    }
+    s.targets = data::render_targets(objects, rect.size(), config_.targets);
+    s.info.flight = fp.flight;
+    s.info.frame = fp.cur;
+    s.info.rect = rect;
+    s.info.kind = kind;
+    return s;
+  }
+
+  /// The full frames of pair `p` (I_t, warped I_{t-1}) for validation.
+  std::pair<cv::Mat, cv::Mat> full(int p) {
+    const data::FramePair& fp = pairs_[std::size_t(p)];
+    const cv::Mat cur = frames_.load(fp.flight, fp.cur), prev = frames_.load(fp.flight, fp.prev);
+    cv::Mat warped;
+    cv::warpPerspective(prev, warped, homography(p, prev, cur), cur.size(), cv::INTER_LINEAR,
+                        cv::BORDER_CONSTANT, 0);
+    return {cur, warped};
+  }
+
+  const data::Frame& frame(int flight, int index) const {
+    return dataset().flights[std::size_t(flight)].frames[std::size_t(index)];
+  }
+
+ private:
+  cv::Size frame_size(int flight) const {
+    const data::Flight& f = dataset().flights[std::size_t(flight)];
+    return {f.width, f.height};
+  }
+
+  /// t-1 -> t in full-frame pixels, by the configured alignment; estimates are cached per pair.
+  cv::Matx33d homography(int p, const cv::Mat& prev, const cv::Mat& cur) {
+    const std::string& mode = config_.alignment.mode;
+    if (mode == "none") return cv::Matx33d::eye();
+    if (mode == "truth") return truth_homography(pairs_[std::size_t(p)]);
+    {
+      std::lock_guard<std::mutex> lock(warp_mutex_);
+      const auto it = warps_.find(p);
+      if (it != warps_.end()) return it->second;
+    }
+    const cv::Matx23d a = aligner_->estimate(prev, cur).affine;
+    const cv::Matx33d h(a(0, 0), a(0, 1), a(0, 2), a(1, 0), a(1, 1), a(1, 2), 0, 0, 1);
+    std::lock_guard<std::mutex> lock(warp_mutex_);
+    warps_.emplace(p, h);
+    return h;
+  }
+
+  /// The product of the sidecar's per-frame homographies from frame prev to frame cur.
+  cv::Matx33d truth_homography(const data::FramePair& fp) const {
+    const data::Flight& f = dataset().flights[std::size_t(fp.flight)];
+    const auto& by_index = truth_.at(fp.flight);
+    cv::Matx33d h = cv::Matx33d::eye();
+    for (int i = f.frames[std::size_t(fp.prev)].index + 1; i <= f.frames[std::size_t(fp.cur)].index;
+         ++i) {
+      const auto it = by_index.find(i);
+      if (it == by_index.end())
+        input_error(data::sidecar_path(f.image_dir.parent_path().parent_path(), f.id).string() +
+                    ": no homography for frame " + std::to_string(i));
+      h = it->second * h;
+    }
+    return h;
+  }
+
+  void load_truth() {
+    for (std::size_t fi = 0; fi < dataset().flights.size(); ++fi) {
+      const data::Flight& f = dataset().flights[fi];
+      const auto file = data::sidecar_path(f.image_dir.parent_path().parent_path(), f.id);
+      if (!std::filesystem::exists(file))
+        config_error("alignment.mode: \"truth\" needs the generator's sidecar " + file.string() +
+                     " (missing); use \"lk\" or \"flownet\" on AOT data");
+      auto& by_index = truth_[int(fi)];
+      for (const data::FrameTruth& ft : data::read_sidecar(file).frames)
+        by_index[ft.frame] = ft.homography;
+    }
+  }
+
+  const DetectConfig& config_;
+  FrameCache frames_;
+  const pipeline::Aligner* aligner_;
+  std::vector<data::FramePair> pairs_;
+  std::map<std::pair<int, int>, int> pair_of_frame_;  ///< (flight, cur frame) -> pair
+  std::vector<std::pair<int, int>> positives_;        ///< (pair, object)
+  std::map<std::string, int> flight_index_;
+  std::map<int, std::map<int, cv::Matx33d>> truth_;  ///< flight -> blob.frame -> H
+  std::mutex warp_mutex_;
+  std::map<int, cv::Matx33d> warps_;
+};
+
+double mean_of(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x;
+  return v.empty() ? std::nan("") : s / double(v.size());
+}
+
+class DetectTask : public Task {
+ public:
+  DetectTask(const DetectConfig& config, const data::Dataset& train, const data::Dataset& val,
+             const std::filesystem::path& out, c10::Device device)
+      : config_(config),
+        aligner_(make_aligner(config, device)),
+        train_(train, config, aligner_.get()),
+        val_(val, config, aligner_.get()),
+        bank_(out / kBankFile),
+        device_(device) {
+    if (train_.empty()) input_error("train detect: the train split has no (t-1, t) frame pairs");
+    torch::manual_seed(std::uint64_t(config.seed));
+    model_ = models::Detector(config.model);
+    model_->to(device_);
+    if (!val_.empty()) build_val();
+    mined_through_ = std::int64_t(-1);
+  }
+
+  ~DetectTask() override {
+    {  // a loader thread may be waiting for mining that will not come
+      std::lock_guard<std::mutex> lock(mined_mutex_);
+      stopping_ = true;
+    }
+    mined_cv_.notify_all();
+    prefetch_.reset();
+  }
+
+  std::shared_ptr<torch::nn::Module> model() override { return model_.ptr(); }
+  std::int64_t batch_size() const override { return config_.batch_size; }
+  std::string best_metric() const override { return "loss"; }
+
+  Json state() const override { return Json{{"bank_size", bank_.size()}}; }
+  void restore(const Json& s) override {
+    const std::size_t n = s.value("bank_size", std::size_t(0));
+    if (bank_.size() < n)
+      input_error(bank_.file().string() + ": holds " + std::to_string(bank_.size()) +
+                  " hard negatives, the checkpoint expects at least " + std::to_string(n));
+    if (bank_.size() > n)
+      spdlog::info(
+          "resume: rewinding {} from {} to the checkpoint's {} entries (the resumed "
+          "steps mine them again)",
+          bank_.file().string(), bank_.size(), n);
+    bank_.truncate(n);
+  }
+
+  std::map<std::string, torch::Tensor> losses(std::int64_t step) override {
+    if (!prefetch_ || step != prefetch_->next()) {
+      prefetch_.reset();
+      set_mined_through(step - 1);
+      prefetch_ = std::make_unique<Prefetcher<DetBatch>>(
+          [this](std::int64_t s) { return train_.batch(s, eligible_bank(s)); },
+          config_.data.loader_threads, config_.data.prefetch_batches, step, config_.trainer.steps);
+    }
+    if (step % config_.trainer.steps_per_epoch == 0 && config_.crops.hard_negative > 0 &&
+        eligible_count(step) == 0)
+      spdlog::info(
+          "epoch at step {}: the hard-negative bank has no entries from earlier epochs; "
+          "its {:.0f}% share of each batch goes to random crops",
+          step, 100 * config_.crops.hard_negative);
+    const DetBatch b = prefetch_->take(step);
+    const models::DetectorOutput out = model_->forward(b.input.to(device_));
+    const losses::DetLoss l =
+        losses::detection_loss(out.heatmap, out.size, out.offset, out.track, out.log_distance,
+                               to_device(b.targets, device_), config_.loss);
+    if (config_.mining.enabled) mine(out, b, step);
+    set_mined_through(step);
+    return {{"loss", l.total},    {"heatmap", l.heatmap}, {"size", l.size},
+            {"offset", l.offset}, {"track", l.track},     {"distance", l.distance}};
+  }
+
+  std::map<std::string, double> evaluate() override {
+    std::map<std::string, double> m;
+    if (!val_crops_.empty()) {
+      std::map<std::string, std::vector<double>> terms;
+      const std::size_t bs = std::size_t(config_.batch_size);
+      for (std::size_t i = 0; i < val_crops_.size(); i += bs) {
+        std::vector<DetSample> chunk(
+            val_crops_.begin() + long(i),
+            val_crops_.begin() + long(std::min(val_crops_.size(), i + bs)));
+        const DetBatch b = collate(chunk);
+        const models::DetectorOutput out = model_->forward(b.input.to(device_));
+        const losses::DetLoss l =
+            losses::detection_loss(out.heatmap, out.size, out.offset, out.track, out.log_distance,
+                                   to_device(b.targets, device_), config_.loss);
+        const std::vector<std::pair<const char*, const torch::Tensor*>> named = {
+            {"loss", &l.total},    {"heatmap", &l.heatmap}, {"size", &l.size},
+            {"offset", &l.offset}, {"track", &l.track},     {"distance", &l.distance}};
+        for (const auto& [k, t] : named) terms[k].push_back(t->item<double>());
+      }
+      for (const auto& [k, v] : terms) m[k] = mean_of(v);
+    }
+    if (!val_frames_.empty()) {
+      eval::DetectionCounter counter(config_.validation.metrics);
+      for (const int p : val_frames_) {
+        const auto [cur, warped] = val_.full(p);
+        const torch::Tensor x =
+            torch::stack({image_tensor(cur), image_tensor(warped)}).unsqueeze(0);
+        const auto dets = models::decode(model_->forward(x.to(device_)), config_.validation.decode);
+        const data::FramePair& fp = val_.pairs()[std::size_t(p)];
+        counter.add_frame(dets[0], val_.frame(fp.flight, fp.cur).objects);
+      }
+      const eval::DetectionMetrics d = counter.metrics();
+      m["precision"] = d.precision;
+      m["recall"] = d.recall;
+      m["fppi"] = d.fppi;
+      m["val_frames"] = double(d.frames);
+    }
+    m["bank_size"] = double(bank_.size());
+    return m;
+  }
+
+  std::size_t bank_size() const { return bank_.size(); }
+
+ private:
+  static std::unique_ptr<pipeline::Aligner> make_aligner(const DetectConfig& c,
+                                                         c10::Device device) {
+    if (c.alignment.mode == "lk") return std::make_unique<pipeline::Aligner>(c.alignment.aligner);
+    if (c.alignment.mode == "flownet")
+      return std::make_unique<pipeline::Aligner>(
+          c.alignment.aligner, load_flownet(c.alignment.checkpoint, device), device);
+    return nullptr;
+  }
+
+  /// Epoch e's batches sample only the entries found before epoch e began.
+  std::int64_t epoch_start(std::int64_t step) const {
+    return step / config_.trainer.steps_per_epoch * config_.trainer.steps_per_epoch;
+  }
+
+  std::size_t eligible_count(std::int64_t step) const {
+    const std::int64_t cutoff = epoch_start(step);
+    const std::vector<data::HardNegative> all = bank_.snapshot();
+    return std::size_t(std::count_if(all.begin(), all.end(),
+                                     [&](const data::HardNegative& e) { return e.step < cutoff; }));
+  }
+
+  /// The entries a batch of `step` may sample, once the steps before its epoch are mined.
+  std::vector<data::HardNegative> eligible_bank(std::int64_t step) {
+    const std::int64_t cutoff = epoch_start(step);
+    {
+      std::unique_lock<std::mutex> lock(mined_mutex_);
+      mined_cv_.wait(lock, [&] { return stopping_ || mined_through_ >= cutoff - 1; });
+      if (stopping_) throw std::runtime_error("train detect: stopping");
+    }
+    std::vector<data::HardNegative> all = bank_.snapshot();
+    all.erase(std::remove_if(all.begin(), all.end(),
+                             [&](const data::HardNegative& e) { return e.step >= cutoff; }),
+              all.end());
+    return all;
+  }
+
+  void set_mined_through(std::int64_t step) {
+    {
+      std::lock_guard<std::mutex> lock(mined_mutex_);
+      mined_through_ = step;
+    }
+    mined_cv_.notify_all();
+  }
+
+  /// Detections over the mining threshold that match no object of their crop, inside the
+  /// frame, go into the bank in frame pixels (paper IV).
+  void mine(const models::DetectorOutput& out, const DetBatch& b, std::int64_t step) {
+    models::DecodeOptions d;
+    d.top_k = config_.mining.top_k;
+    d.threshold = config_.mining.threshold;
+    models::DetectorOutput detached{out.heatmap.detach(), out.size.detach(), out.offset.detach(),
+                                    out.track.detach(), out.log_distance.detach()};
+    const auto dets = models::decode(detached, d);
+    std::vector<data::HardNegative> found;
+    for (std::size_t i = 0; i < dets.size(); ++i) {
+      const CropInfo& c = b.crops[i];
+      const data::Flight& fl = train_.dataset().flights[std::size_t(c.flight)];
+      const eval::FrameMatch match = eval::match_frame(dets[i], c.truth, config_.mining.match);
+      for (std::size_t k = 0; k < dets[i].size(); ++k) {
+        if (match.detection[k] != eval::MatchStatus::kFalsePositive) continue;
+        const Box& box = dets[i][k].box;
+        const double cx = box.cx() + c.rect.x, cy = box.cy() + c.rect.y;
+        if (cx < 0 || cy < 0 || cx >= fl.width || cy >= fl.height) continue;  // padding
+        found.push_back({fl.id,
+                         c.frame,
+                         {box.x + c.rect.x, box.y + c.rect.y, box.w, box.h},
+                         dets[i][k].score,
+                         step});
+      }
+    }
+    if (!found.empty()) bank_.add(found);
+  }
+
+  void build_val() {
+    std::mt19937_64 rng = step_rng(config_.seed, -1, 1);
+    for (int i = 0; i < config_.data.val_crops; ++i)
+      val_crops_.push_back(val_.draw(
+          i % 2 == 0 && val_.has_positives() ? CropKind::kPositive : CropKind::kRandom, {}, rng));
+    const int n = std::min<int>(config_.data.val_frames, int(val_.num_pairs()));
+    for (int i = 0; i < n; ++i)
+      val_frames_.push_back(int(std::int64_t(i) * std::int64_t(val_.num_pairs()) / n));
+  }
+
+  const DetectConfig& config_;
+  std::unique_ptr<pipeline::Aligner> aligner_;
+  DetSource train_, val_;
+  data::HardNegativeBank bank_;
+  c10::Device device_;
+  models::Detector model_{nullptr};
+  std::unique_ptr<Prefetcher<DetBatch>> prefetch_;
+  std::vector<DetSample> val_crops_;
+  std::vector<int> val_frames_;
+  std::mutex mined_mutex_;
+  std::condition_variable mined_cv_;
+  std::int64_t mined_through_ = -1;
+  bool stopping_ = false;
+};
+
+}  // namespace
+
+void validate(const DetectConfig& c) {
+  data::validate(c.crops);
+  eval::validate(c.mining.match);
+  eval::validate(c.validation.metrics.match);
+  models::hrnet_stages(c.model.backbone, "model.backbone");
+  if (c.model.backbone.in_channels != 2)
+    config_error(
+        "model.backbone.in_channels: the detector takes 2 channels (I_t, warped "
+        "I_{t-1}), got " +
+        std::to_string(c.model.backbone.in_channels));
+  if (c.targets.stride != models::DetectorImpl::kStride)
+    config_error("targets.stride: must equal the detector's output stride " +
+                 std::to_string(models::DetectorImpl::kStride) + ", got " +
+                 std::to_string(c.targets.stride));
+  if (c.alignment.mode == "flownet" && c.alignment.checkpoint.empty())
+    config_error("alignment.checkpoint: mode \"flownet\" needs a `train align` checkpoint");
+  if (c.alignment.mode == "flownet" && !std::filesystem::exists(c.alignment.checkpoint))
+    config_error("alignment.checkpoint: " + c.alignment.checkpoint + " does not exist");
+}
+
+DetectTrainSummary train_detect(const DetectConfig& config, const std::filesystem::path& data_root,
+                                const std::filesystem::path& out, bool resume,
+                                const std::optional<std::filesystem::path>& init,
+                                c10::Device device) {
+  validate(config);
+  const auto t0 = std::chrono::steady_clock::now();
+  const RunData d = open_run(out, resume, bool(init), data_root, config.reader,
+                             config.data.val_fraction, config.seed);
+  const data::Dataset &train = d.train, &val = d.val;
+  spdlog::info(
+      "train detect: {} train flights ({} frames), {} val flights; alignment {}; device {}",
+      train.flights.size(), train.num_frames(), val.flights.size(), config.alignment.mode,
+      device.str());
+
+  DetectTask task(config, train, val, out, device);
+  Trainer trainer(config.trainer, task, out, "detect", DetectConfig::kVersion,
+                  config::to_json(config));
+  if (resume) trainer.resume();
+  if (init) trainer.init_from(*init);
+  trainer.train();
+
+  DetectTrainSummary s;
+  s.steps = trainer.step();
+  s.final_loss = trainer.train_history.empty() ? std::nan("") : trainer.train_history.back().value;
+  s.best_val = trainer.best_metric() < 1e299 ? trainer.best_metric() : std::nan("");
+  s.bank_size = task.bank_size();
+  for (const auto& [k, v] : trainer.last_val_metrics) s.last_val[k] = v;
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return s;
+}
+
+models::Detector load_detector(const std::filesystem::path& checkpoint, c10::Device device,
+                               DetectConfig* config_out) {
+  const CheckpointInfo info = read_checkpoint_info(checkpoint);
+  if (info.kind != "detect")
+    usage_error(checkpoint.string() + ": a '" + info.kind + "' checkpoint, expected 'detect'");
+  const DetectConfig config = config::from_json<DetectConfig>(info.config, checkpoint.string());
+  models::Detector net(config.model);
+  net->to(device);
+  load_checkpoint_file(checkpoint, *net, nullptr);
+  net->eval();
+  if (config_out) *config_out = config;
+  return net;
+}
+
+}  // namespace airtrack::train

@@ -1,0 +1,166 @@
+#pragma once
+// `airtrack train detect`: trains a primary or secondary detector (paper III-B and IV) with the
+// common trainer (train/trainer.hpp).
+//
+// Data: pairs (t-1, t) of the train flights (data/split.hpp). Each sample is a crop of frame t
+// and the same crop of frame t-1 warped onto t (the alignment: the generator's true homography,
+// LK + RANSAC, or a trained FlowNet; `alignment.mode`, kept for ablations). A batch is 50 %
+// random crops, 25 % crops around hard false positives from the bank, 25 % around true objects
+// (data/det_crops.hpp). Targets: data/det_targets.hpp; losses: losses/det_loss.hpp.
+//
+// Hard negatives: every training step's detections over `mining.threshold` that match no object
+// of their crop (AOT extended IoU, eval/match.hpp) go into `<out>/hard_negatives.bank`
+// (data/hard_negative_bank.hpp). A batch of epoch e samples only entries found before epoch e
+// (paper: "sampled in later epochs"), so batches stay a pure function of the step, and a resumed
+// run rewinds the bank to its checkpoint and replays exactly.
+//
+// Validation on the held-out flights after every epoch: the losses on a fixed set of crops, and
+// P, R, FPPI on full frames at `validation.metrics.score_threshold`.
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+
+#include <c10/core/Device.h>
+
+#include "core/config.hpp"
+#include "data/aot.hpp"
+#include "data/det_crops.hpp"
+#include "data/det_targets.hpp"
+#include "eval/detection_metrics.hpp"
+#include "eval/match.hpp"
+#include "losses/det_loss.hpp"
+#include "models/decode.hpp"
+#include "models/detector.hpp"
+#include "pipeline/aligner.hpp"
+#include "train/trainer.hpp"
+
+namespace airtrack::train {
+
+struct DetectDataConfig {
+  double val_fraction = 0.1;  ///< flights held out (paper: 90/10)
+  int max_frame_gap = 1;      ///< which frames count as (t-1, t) pairs (data/split.hpp)
+  int val_crops = 16;         ///< fixed validation crops (half around objects, half random)
+  int val_frames = 16;        ///< full validation frames for P, R, FPPI (evenly spaced)
+  int loader_threads = 1;     ///< threads preparing batches while the network trains
+  int prefetch_batches = 4;   ///< batches prepared ahead of the step
+  int cache_mb = 2048;        ///< decoded frames kept in memory; 0 = none
+
+  template <class V>
+  void fields(V& v) {
+    v("val_fraction", val_fraction, config::in_range(0.0, 0.9));
+    v("max_frame_gap", max_frame_gap, config::in_range(1, 100));
+    v("val_crops", val_crops, config::in_range(0, 100000));
+    v("val_frames", val_frames, config::in_range(0, 100000));
+    v("loader_threads", loader_threads, config::in_range(1, 64));
+    v("prefetch_batches", prefetch_batches, config::in_range(1, 1024));
+    v("cache_mb", cache_mb, config::in_range(0, 1 << 20));
+  }
+};
+
+/// How frame t-1 is aligned onto frame t. "truth": the generator's ground homography from the
+/// sidecar (generated data only; the ablation baseline); "lk": Lucas-Kanade + RANSAC affine;
+/// "flownet": a trained FlowNet (`checkpoint`), falling back as pipeline::Aligner does; "none":
+/// no warp. Estimated warps are computed once per pair and cached.
+struct DetectAlignConfig {
+  std::string mode = "truth";
+  std::string checkpoint;  ///< `train align` checkpoint, for mode "flownet"
+  pipeline::AlignerParams aligner;
+
+  template <class V>
+  void fields(V& v) {
+    v("mode", mode, config::one_of({"truth", "lk", "flownet", "none"}));
+    v("checkpoint", checkpoint);
+    v("aligner", aligner);
+  }
+};
+
+/// Hard-negative mining during training (paper IV).
+struct MiningConfig {
+  bool enabled = true;
+  double threshold = 0.2;  ///< detections scoring over this that match nothing are saved
+  int top_k = 20;          ///< peaks decoded per crop
+  eval::MatchParams match;
+
+  template <class V>
+  void fields(V& v) {
+    v("enabled", enabled);
+    v("threshold", threshold, config::in_range(0.0, 1.0));
+    v("top_k", top_k, config::in_range(1, 10000));
+    v("match", match);
+  }
+};
+
+struct DetectValConfig {
+  models::DecodeOptions decode;
+  eval::DetectionMetricsParams metrics;
+
+  template <class V>
+  void fields(V& v) {
+    v("decode", decode);
+    v("metrics", metrics);
+  }
+};
+
+struct DetectConfig {
+  static constexpr int kVersion = 1;
+  int version = kVersion;
+  std::int64_t seed = 0;  ///< data sampling and weight init
+  int batch_size = 8;
+  data::ReaderConfig reader;
+  DetectDataConfig data;
+  DetectAlignConfig alignment;
+  data::CropParams crops;
+  data::TargetParams targets;
+  models::DetectorOptions model;
+  losses::DetLossConfig loss;
+  MiningConfig mining;
+  DetectValConfig validation;
+  TrainerConfig trainer;
+
+  template <class V>
+  void fields(V& v) {
+    v("version", version);
+    v("seed", seed, config::at_least<std::int64_t>(0));
+    v("batch_size", batch_size, config::in_range(1, 4096));
+    v("reader", reader);
+    v("data", data);
+    v("alignment", alignment);
+    v("crops", crops);
+    v("targets", targets);
+    v("model", model);
+    v("loss", loss);
+    v("mining", mining);
+    v("validation", validation);
+    v("trainer", trainer);
+  }
+};
+
+/// Cross-field checks (crop shares, backbone stages, stride, alignment checkpoint); a config
+/// Error naming the field.
+void validate(const DetectConfig& config);
+
+struct DetectTrainSummary {
+  std::int64_t steps = 0;
+  double final_loss = 0;
+  double best_val = 0;             ///< best validation loss (NaN without validation)
+  std::size_t bank_size = 0;       ///< hard negatives in the bank at the end
+  Json last_val = Json::object();  ///< the last validation line (losses, P, R, FPPI)
+  double seconds = 0;
+};
+
+/// Trains into `out` (`config.resolved.json`, `metrics.jsonl`, `loss.png`, `checkpoints/`,
+/// `hard_negatives.bank`, `log.txt`). Without `resume`, `out` must be empty or new; `init`
+/// starts from another detect checkpoint's weights.
+DetectTrainSummary train_detect(const DetectConfig& config, const std::filesystem::path& data_root,
+                                const std::filesystem::path& out, bool resume,
+                                const std::optional<std::filesystem::path>& init = std::nullopt,
+                                c10::Device device = c10::Device(c10::kCPU));
+
+/// Builds a Detector from a `train detect` checkpoint (weights, eval mode, on `device`); its
+/// config is returned through `config` when not null.
+models::Detector load_detector(const std::filesystem::path& checkpoint, c10::Device device,
+                               DetectConfig* config = nullptr);
+
+}  // namespace airtrack::train

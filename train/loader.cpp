@@ -1,0 +1,63 @@
+#include "train/loader.hpp"
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "core/log.hpp"
+#include "data/split.hpp"
+#include "train/trainer.hpp"
+
+namespace airtrack::train {
+
+RunData open_run(const std::filesystem::path& out, bool resume, bool init,
+                 const std::filesystem::path& data_root, const data::ReaderConfig& reader,
+                 double val_fraction, std::int64_t seed) {
+  if (resume && init) usage_error("--resume and --init exclude each other");
+  if (resume) {
+    if (!std::filesystem::exists(last_checkpoint(out)))
+      usage_error("--resume: " + last_checkpoint(out).string() + " does not exist");
+  } else {
+    std::error_code ec;
+    if (std::filesystem::exists(out, ec) && std::filesystem::is_directory(out, ec) &&
+        !std::filesystem::is_empty(out, ec))
+      usage_error(out.string() +
+                  ": folder exists and is not empty (pass --resume to continue its run, or "
+                  "choose a new --out)");
+  }
+  RunData d;
+  d.all = data::read_aot(data_root, reader);
+  if (!resume) prepare_output_dir(out, /*overwrite=*/false);
+  add_log_file(out / "log.txt");
+  data::SplitParams sp;
+  sp.val_fraction = val_fraction;
+  sp.seed = std::uint64_t(seed);
+  const data::Split split = data::split_flights(d.all, sp);
+  d.train = data::subset(d.all, split.train);
+  d.val = data::subset(d.all, split.val);
+  return d;
+}
+
+std::mt19937_64 step_rng(std::int64_t seed, std::int64_t step, std::int64_t stream) {
+  std::seed_seq seq{std::uint64_t(seed), std::uint64_t(step), std::uint64_t(stream)};
+  return std::mt19937_64(seq);
+}
+
+FrameCache::FrameCache(const data::Dataset& dataset, const data::ReaderConfig& reader,
+                       int budget_mb)
+    : dataset_(dataset), loader_(reader), budget_(std::size_t(budget_mb) << 20) {}
+
+cv::Mat FrameCache::load(int flight, int frame) {
+  const std::int64_t key = (std::int64_t(flight) << 32) | std::uint32_t(frame);
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const auto it = cache_.find(key);
+    if (it != cache_.end()) return it->second;
+  }
+  const data::Flight& fl = dataset_.flights[std::size_t(flight)];
+  cv::Mat m = loader_.load(fl, fl.frames[std::size_t(frame)]);
+  const std::size_t bytes = m.total() * m.elemSize();
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!m.empty() && bytes_ + bytes <= budget_ && cache_.emplace(key, m).second) bytes_ += bytes;
+  return m;
+}
+
+}  // namespace airtrack::train

@@ -1,0 +1,136 @@
+#pragma once
+// The data-loading pieces shared by the training jobs: a decoded-frame cache and a prefetcher
+// whose worker threads prepare the batches of the coming steps (decode PNGs, align, crop, render
+// targets) while the network trains, so the cores are busy with the network, not with data.
+//
+// Batches are a pure function of the step (each job seeds its sampling by (seed, step)), so a
+// resumed run sees exactly the batches an uninterrupted one would, whatever the thread timing.
+
+#include <condition_variable>
+#include <cstdint>
+#include <exception>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <mutex>
+#include <random>
+#include <stdexcept>
+#include <thread>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "data/aot.hpp"
+#include "data/dataset.hpp"
+#include "data/image.hpp"
+
+namespace airtrack::train {
+
+/// The data of a training run, split by flight (data/split.hpp).
+struct RunData {
+  data::Dataset all, train, val;
+};
+
+/// The common start of every training job: checks the run folder (`resume` needs
+/// `checkpoints/last.pt`; otherwise `out` must be new or empty), reads the dataset BEFORE making
+/// the folder (so a bad --data leaves nothing behind), makes it, adds `log.txt`, and splits the
+/// flights. `init` and `resume` exclude each other (a usage Error).
+RunData open_run(const std::filesystem::path& out, bool resume, bool init,
+                 const std::filesystem::path& data_root, const data::ReaderConfig& reader,
+                 double val_fraction, std::int64_t seed);
+
+/// A generator seeded by (seed, step, stream): the randomness of one step's batch.
+std::mt19937_64 step_rng(std::int64_t seed, std::int64_t step, std::int64_t stream);
+
+/// Decoded frames of one dataset kept in memory up to a byte budget (PNG decoding of full frames
+/// otherwise dominates small steps). Thread-safe; the returned Mats are shared and read-only.
+class FrameCache {
+ public:
+  FrameCache(const data::Dataset& dataset, const data::ReaderConfig& reader, int budget_mb);
+  /// Frame `frame` of flight `flight` (indices into the dataset), CV_8UC1; empty when the
+  /// reader's missing-image policy skipped it.
+  cv::Mat load(int flight, int frame);
+  const data::Dataset& dataset() const { return dataset_; }
+
+ private:
+  const data::Dataset& dataset_;
+  data::ImageLoader loader_;
+  std::size_t budget_;
+  std::mutex mutex_;
+  std::map<std::int64_t, cv::Mat> cache_;
+  std::size_t bytes_ = 0;
+};
+
+/// Worker threads preparing the batches of steps first, first + 1, ..., end - 1 in order; thread
+/// k of n prepares the steps with step % n == k, at most `ahead` steps before the consumer. An
+/// exception in `make` is rethrown by `take` of that step.
+template <class Batch>
+class Prefetcher {
+ public:
+  using Make = std::function<Batch(std::int64_t step)>;
+
+  Prefetcher(Make make, int threads, int ahead, std::int64_t first, std::int64_t end)
+      : make_(std::move(make)), ahead_(ahead), next_(first), end_(end) {
+    for (int k = 0; k < threads; ++k)
+      threads_.emplace_back([this, k, threads, first] { work(k, threads, first); });
+  }
+
+  ~Prefetcher() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    for (auto& t : threads_) t.join();
+  }
+
+  /// The batch of `step`, which must be the next one.
+  Batch take(std::int64_t step) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (step != next_ || step >= end_)
+      throw std::logic_error("Prefetcher: steps must be taken in order, before the end");
+    cv_.wait(lock, [&] { return ready_.count(step) > 0; });
+    auto [batch, error] = std::move(ready_[step]);
+    ready_.erase(step);
+    ++next_;
+    cv_.notify_all();
+    if (error) std::rethrow_exception(error);
+    return std::move(batch);
+  }
+
+  std::int64_t next() const { return next_; }
+
+ private:
+  void work(int k, int n, std::int64_t first) {
+    // Thread k's first step is the first s >= first with s % n == k.
+    for (std::int64_t s = first + ((k - first % n) % n + n) % n; s < end_; s += n) {
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        cv_.wait(lock, [&] { return stop_ || s < next_ + ahead_; });
+        if (stop_) return;
+      }
+      Batch b;
+      std::exception_ptr error;
+      try {
+        b = make_(s);
+      } catch (...) {
+        error = std::current_exception();
+      }
+      std::lock_guard<std::mutex> lock(mutex_);
+      ready_.emplace(s, std::make_pair(std::move(b), error));
+      cv_.notify_all();
+      if (error) return;
+    }
+  }
+
+  Make make_;
+  int ahead_;
+  std::int64_t next_, end_;
+  std::vector<std::thread> threads_;
+  std::map<std::int64_t, std::pair<Batch, std::exception_ptr>> ready_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool stop_ = false;
+};
+
+}  // namespace airtrack::train

@@ -3,3 +3,8 @@ add_executable(generator_bench generator_bench.cpp)
 airtrack_target_setup(generator_bench)
 target_link_libraries(generator_bench PRIVATE airtrack_data airtrack_core)
 set_target_properties(generator_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+
+add_executable(detector_bench detector_bench.cpp)
+airtrack_target_setup(detector_bench TORCH)
+target_link_libraries(detector_bench PRIVATE airtrack_losses airtrack_models airtrack_core)
+set_target_properties(detector_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)

@@ -1,5 +1,7 @@
 #include "core/runtime.hpp"
 
+#include <malloc.h>
+
 #include <thread>
 
 #include <ATen/Parallel.h>
@@ -38,8 +40,20 @@ int hardware_threads() {
   return n == 0 ? 1 : int(n);
 }
 
+void configure_allocator() {
+  // LibTorch's CPU allocator calls malloc/free for every activation. glibc serves blocks over
+  // its dynamic mmap threshold with fresh mmap()s, so every step of a training loop page-faults
+  // (and zeroes) its whole activation memory again; for HRNet, whose thin layers are memory
+  // bound, that was 40 % of the step (docs/BENCHMARKS.md). Keeping blocks up to the largest
+  // threshold glibc allows (32 MiB) in the heap, and not trimming it, lets freed activations be
+  // reused. The price: the process keeps its peak heap.
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+}
+
 void apply_runtime(const RuntimeOptions& options) {
   init_logging(options.log_level);
+  configure_allocator();
   if (options.threads < 0)
     usage_error("--threads " + std::to_string(options.threads) + ": expected >= 0");
   const int threads = options.threads == 0 ? hardware_threads() : options.threads;

@@ -49,45 +49,63 @@ struct DetBatch {
   std::vector<CropInfo> crops;
 };
 
-torch::Tensor image_tensor(const cv::Mat& m) {
-  CV_Assert(m.type() == CV_8UC1 && m.isContinuous());
-  return torch::from_blob(const_cast<uchar*>(m.data), {m.rows, m.cols}, torch::kUInt8)
-      .to(torch::kFloat)
-      .div_(255.0);
+/// [n, 2, H, W] float in [0, 1] from n pairs of CV_8UC1 images, written by OpenCV straight into
+/// the tensor's memory. No ATen operator runs here: in a loader thread, ATen's intra-op
+/// parallelism would start a second OpenMP team that fights the training step for the cores.
+torch::Tensor pair_tensor(const std::vector<std::pair<cv::Mat, cv::Mat>>& pairs) {
+  const int h = pairs.front().first.rows, w = pairs.front().first.cols;
+  torch::Tensor t = torch::empty({std::int64_t(pairs.size()), 2, h, w}, torch::kFloat);
+  float* data = t.data_ptr<float>();
+  for (std::size_t i = 0; i < pairs.size(); ++i)
+    for (int c = 0; c < 2; ++c) {
+      const cv::Mat& m = c == 0 ? pairs[i].first : pairs[i].second;
+      CV_Assert(m.type() == CV_8UC1 && m.rows == h && m.cols == w);
+      cv::Mat plane(h, w, CV_32FC1, data + (i * 2 + std::size_t(c)) * std::size_t(h) * w);
+      m.convertTo(plane, CV_32F, 1.0 / 255.0);
+    }
+  return t;
 }
 
-template <class T>
-torch::Tensor vector_tensor(const std::vector<T>& v, std::vector<std::int64_t> shape,
-                            torch::ScalarType type) {
-  return torch::from_blob(const_cast<T*>(v.data()), shape, type).clone();
+/// Copies `n` values per sample into row `i` of `t` (contiguous, on the CPU), converting type.
+template <class T, class S>
+void put(torch::Tensor& t, std::size_t i, const S* src, std::size_t n) {
+  T* dst = t.data_ptr<T>() + i * n;
+  for (std::size_t k = 0; k < n; ++k) dst[k] = T(src[k]);
 }
 
-/// Stacks samples into a batch: images to [B, 2, H, W], target slots to [B, M, C].
+/// Stacks samples into a batch: images to [B, 2, H, W], heatmaps to [B, 1, h, w], target slots
+/// to [B, M, C]. Plain copies into fresh tensors (see pair_tensor for why no ATen operator).
 DetBatch collate(std::vector<DetSample>& samples) {
-  std::vector<torch::Tensor> in, hm, idx, size, off, trk, rng, rm, tm, gm;
+  const std::int64_t n = std::int64_t(samples.size());
+  const data::DetTargets& t0 = samples.front().targets;
+  const std::int64_t m = std::int64_t(t0.index.size()), hh = t0.heatmap.rows, hw = t0.heatmap.cols;
+  const auto f = torch::kFloat;
+  losses::DetLossTargets t{torch::empty({n, 1, hh, hw}, f), torch::empty({n, m}, torch::kInt64),
+                           torch::empty({n, m, 2}, f),      torch::empty({n, m, 2}, f),
+                           torch::empty({n, m, 2}, f),      torch::empty({n, m, 1}, f),
+                           torch::empty({n, m}, f),         torch::empty({n, m}, f),
+                           torch::empty({n, m}, f)};
+  std::vector<std::pair<cv::Mat, cv::Mat>> images;
   DetBatch b;
-  for (DetSample& s : samples) {
-    const data::DetTargets& t = s.targets;
-    const std::int64_t m = std::int64_t(t.index.size());
-    in.push_back(torch::stack({image_tensor(s.cur), image_tensor(s.prev)}));
-    CV_Assert(t.heatmap.isContinuous());
-    hm.push_back(
-        torch::from_blob(t.heatmap.data, {1, t.heatmap.rows, t.heatmap.cols}, torch::kFloat)
-            .clone());
-    idx.push_back(vector_tensor(t.index, {m}, torch::kInt64));
-    size.push_back(vector_tensor(t.size, {m, 2}, torch::kFloat));
-    off.push_back(vector_tensor(t.offset, {m, 2}, torch::kFloat));
-    trk.push_back(vector_tensor(t.track, {m, 2}, torch::kFloat));
-    rng.push_back(vector_tensor(t.log_range, {m, 1}, torch::kFloat));
-    rm.push_back(vector_tensor(t.reg_mask, {m}, torch::kUInt8).to(torch::kFloat));
-    tm.push_back(vector_tensor(t.track_mask, {m}, torch::kUInt8).to(torch::kFloat));
-    gm.push_back(vector_tensor(t.range_mask, {m}, torch::kUInt8).to(torch::kFloat));
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    DetSample& s = samples[i];
+    const data::DetTargets& d = s.targets;
+    CV_Assert(d.heatmap.isContinuous() && d.heatmap.rows == hh && d.heatmap.cols == hw &&
+              std::int64_t(d.index.size()) == m);
+    images.emplace_back(s.cur, s.prev);
+    put<float>(t.heatmap, i, d.heatmap.ptr<float>(), std::size_t(hh * hw));
+    put<std::int64_t>(t.index, i, d.index.data(), std::size_t(m));
+    put<float>(t.size, i, d.size.data(), std::size_t(2 * m));
+    put<float>(t.offset, i, d.offset.data(), std::size_t(2 * m));
+    put<float>(t.track, i, d.track.data(), std::size_t(2 * m));
+    put<float>(t.log_range, i, d.log_range.data(), std::size_t(m));
+    put<float>(t.reg_mask, i, d.reg_mask.data(), std::size_t(m));
+    put<float>(t.track_mask, i, d.track_mask.data(), std::size_t(m));
+    put<float>(t.range_mask, i, d.range_mask.data(), std::size_t(m));
     b.crops.push_back(std::move(s.info));
   }
-  b.input = torch::stack(in);
-  b.targets = {torch::stack(hm),  torch::stack(idx), torch::stack(size),
-               torch::stack(off), torch::stack(trk), torch::stack(rng),
-               torch::stack(rm),  torch::stack(tm),  torch::stack(gm)};
+  b.input = pair_tensor(images);
+  b.targets = std::move(t);
   return b;
 }
 
@@ -391,8 +409,7 @@ class DetectTask : public Task {
       eval::DetectionCounter counter(config_.validation.metrics);
       for (const int p : val_frames_) {
         const auto [cur, warped] = val_.full(p);
-        const torch::Tensor x =
-            torch::stack({image_tensor(cur), image_tensor(warped)}).unsqueeze(0);
+        const torch::Tensor x = pair_tensor({{cur, warped}});
         const auto dets = models::decode(model_->forward(x.to(device_)), config_.validation.decode);
         const data::FramePair& fp = val_.pairs()[std::size_t(p)];
         counter.add_frame(dets[0], val_.frame(fp.flight, fp.cur).objects);

@@ -102,6 +102,10 @@ class Prefetcher {
 
  private:
   void work(int k, int n, std::int64_t first) {
+    // The loader threads are the data parallelism; OpenCV's own worker threads inside a warp or
+    // a decode would only compete with the training step for the cores (PyTorch's DataLoader
+    // workers run cv2 single-threaded for the same reason).
+    cv::setNumThreads(1);
     // Thread k's first step is the first s >= first with s % n == k.
     for (std::int64_t s = first + ((k - first % n) % n + n) % n; s < end_; s += n) {
       {

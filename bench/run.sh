@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 make -s build
 
-all=(reader generator)
+all=(reader generator detector)
 selected=("$@")
 [ ${#selected[@]} -eq 0 ] && selected=("${all[@]}")
 mkdir -p docs/bench

@@ -1,10 +1,18 @@
 #include "core/runtime.hpp"
 
 #include <malloc.h>
+#include <unistd.h>
+
+#include <map>
+#include <mutex>
+#include <unordered_map>
 
 #include <thread>
 
 #include <ATen/Parallel.h>
+#include <c10/core/Allocator.h>
+#include <c10/core/CPUAllocator.h>
+#include <c10/core/impl/alloc_cpu.h>
 #include <spdlog/spdlog.h>
 #include <torch/cuda.h>
 #include <torch/utils.h>
@@ -40,15 +48,91 @@ int hardware_threads() {
   return n == 0 ? 1 : int(n);
 }
 
+namespace {
+
+/// A CPU allocator that keeps freed blocks of 256 KiB and more for reuse, by exact (rounded)
+/// size, instead of returning them to the system. A training or inference loop allocates the
+/// same activation sizes every step; with the default allocator each large block is a fresh
+/// mmap whose pages fault (and are zeroed) again on first touch, which for HRNet's thin,
+/// memory-bound layers cost as much as the arithmetic (docs/BENCHMARKS.md). Cached bytes are
+/// capped at a quarter of physical memory; past the cap blocks are freed. Thread-safe.
+class CachingCpuAllocator final : public c10::Allocator {
+ public:
+  c10::DataPtr allocate(std::size_t n) const override {
+    const std::size_t size = rounded(n);
+    void* p = nullptr;
+    if (size >= kMinCached) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      const auto it = free_.find(size);
+      if (it != free_.end()) {
+        p = it->second;
+        free_.erase(it);
+        cached_ -= size;
+      }
+    }
+    if (!p) p = c10::alloc_cpu(size);
+    if (size >= kMinCached) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      sizes_[p] = size;
+    }
+    return {p, p, &release, c10::Device(c10::kCPU)};
+  }
+
+  // oneDNN allocates through raw_allocate / raw_deallocate, which need the context to be the
+  // pointer itself (it is) and one deleter for every block.
+  c10::DeleterFnPtr raw_deleter() const override { return &release; }
+
+  static CachingCpuAllocator& instance() {
+    static auto* a = new CachingCpuAllocator;  // never destroyed: tensors may outlive statics
+    return *a;
+  }
+
+ private:
+  static constexpr std::size_t kMinCached = 256 << 10, kRound = 64 << 10;
+
+  static std::size_t rounded(std::size_t n) {
+    return n < kMinCached ? n : (n + kRound - 1) / kRound * kRound;
+  }
+
+  static void release(void* p) {
+    CachingCpuAllocator& a = instance();
+    std::unique_lock<std::mutex> lock(a.mutex_);
+    const auto it = a.sizes_.find(p);
+    if (it == a.sizes_.end()) {  // a small block: never cached
+      lock.unlock();
+      c10::free_cpu(p);
+      return;
+    }
+    const std::size_t size = it->second;
+    a.sizes_.erase(it);
+    if (a.cached_ + size > a.cap_) {
+      lock.unlock();
+      c10::free_cpu(p);
+      return;
+    }
+    a.free_.emplace(size, p);
+    a.cached_ += size;
+  }
+
+  CachingCpuAllocator()
+      : cap_(std::size_t(sysconf(_SC_PHYS_PAGES)) * std::size_t(sysconf(_SC_PAGE_SIZE)) / 4) {}
+
+  mutable std::mutex mutex_;
+  mutable std::multimap<std::size_t, void*> free_;        ///< size -> cached block
+  mutable std::unordered_map<void*, std::size_t> sizes_;  ///< live large block -> its size
+  mutable std::size_t cached_ = 0;
+  std::size_t cap_;
+};
+
+}  // namespace
+
 void configure_allocator() {
-  // LibTorch's CPU allocator calls malloc/free for every activation. glibc serves blocks over
-  // its dynamic mmap threshold with fresh mmap()s, so every step of a training loop page-faults
-  // (and zeroes) its whole activation memory again; for HRNet, whose thin layers are memory
-  // bound, that was 40 % of the step (docs/BENCHMARKS.md). Keeping blocks up to the largest
-  // threshold glibc allows (32 MiB) in the heap, and not trimming it, lets freed activations be
-  // reused. The price: the process keeps its peak heap.
+  // Small blocks: glibc serves blocks over its dynamic mmap threshold with fresh mmap()s; keep
+  // them in the heap (up to the largest threshold it allows, 32 MiB) and do not trim it.
   mallopt(M_MMAP_THRESHOLD, 32 << 20);
   mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  // Large blocks (activations): reuse them across steps.
+  c10::SetCPUAllocator(&CachingCpuAllocator::instance(), /*priority=*/100);
 }
 
 void apply_runtime(const RuntimeOptions& options) {

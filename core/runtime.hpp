@@ -21,8 +21,9 @@ c10::Device parse_device(const std::string& text);
 
 /// Applies the options: logging, LibTorch's thread count (it starts with one here, see
 /// DESIGN.md section 6), the global seeds; checks the device. Logs what it chose.
-/// Tunes glibc malloc for tensor workloads (see runtime.cpp); `apply_runtime` calls it. Tools
-/// that do not go through the command (benchmarks, tests) may call it themselves.
+/// Tunes CPU memory for tensor workloads: glibc malloc settings and a caching CPU allocator for
+/// LibTorch, so a training loop reuses its activation memory instead of page-faulting it in
+/// every step (see runtime.cpp). `apply_runtime` calls it; benchmarks and tests may too.
 void configure_allocator();
 
 void apply_runtime(const RuntimeOptions& options);

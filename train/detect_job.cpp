@@ -15,6 +15,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
+#include "core/progress.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "data/sidecar.hpp"
 #include "data/split.hpp"
@@ -314,6 +315,15 @@ double mean_of(const std::vector<double>& v) {
   return v.empty() ? std::nan("") : s / double(v.size());
 }
 
+/// The estimator of alignment modes lk and flownet (none for truth and none).
+std::unique_ptr<pipeline::Aligner> make_aligner(const DetectConfig& c, c10::Device device) {
+  if (c.alignment.mode == "lk") return std::make_unique<pipeline::Aligner>(c.alignment.aligner);
+  if (c.alignment.mode == "flownet")
+    return std::make_unique<pipeline::Aligner>(
+        c.alignment.aligner, load_flownet(c.alignment.checkpoint, device), device);
+  return nullptr;
+}
+
 class DetectTask : public Task {
  public:
   DetectTask(const DetectConfig& config, const data::Dataset& train, const data::Dataset& val,
@@ -427,15 +437,6 @@ class DetectTask : public Task {
   std::size_t bank_size() const { return bank_.size(); }
 
  private:
-  static std::unique_ptr<pipeline::Aligner> make_aligner(const DetectConfig& c,
-                                                         c10::Device device) {
-    if (c.alignment.mode == "lk") return std::make_unique<pipeline::Aligner>(c.alignment.aligner);
-    if (c.alignment.mode == "flownet")
-      return std::make_unique<pipeline::Aligner>(
-          c.alignment.aligner, load_flownet(c.alignment.checkpoint, device), device);
-    return nullptr;
-  }
-
   /// Epoch e's batches sample only the entries found before epoch e began.
   std::int64_t epoch_start(std::int64_t step) const {
     return step / config_.trainer.steps_per_epoch * config_.trainer.steps_per_epoch;
@@ -576,6 +577,53 @@ DetectTrainSummary train_detect(const DetectConfig& config, const std::filesyste
   for (const auto& [k, v] : trainer.last_val_metrics) s.last_val[k] = v;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return s;
+}
+
+DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
+                                   const std::filesystem::path& data_root,
+                                   const DetectEvalOptions& options, c10::Device device) {
+  if (options.split != "val" && options.split != "all")
+    usage_error("--split: expected val or all, got " + options.split);
+  DetectConfig config;
+  models::Detector net = load_detector(checkpoint, device, &config);
+  const data::Dataset all = data::read_aot(data_root, config.reader);
+  data::SplitParams sp;
+  sp.val_fraction = config.data.val_fraction;
+  sp.seed = std::uint64_t(config.seed);
+  const data::Dataset dataset =
+      options.split == "all" ? all : data::subset(all, data::split_flights(all, sp).val);
+  if (dataset.flights.empty())
+    usage_error(data_root.string() + ": the run held out no flights (data.val_fraction " +
+                std::to_string(config.data.val_fraction) + "); use --split all");
+  const std::unique_ptr<pipeline::Aligner> aligner = make_aligner(config, device);
+  DetSource source(dataset, config, aligner.get());
+  eval::DetectionMetricsParams params = config.validation.metrics;
+  if (options.score_threshold >= 0) params.score_threshold = options.score_threshold;
+  models::DecodeOptions decode = config.validation.decode;
+  decode.threshold = std::min(decode.threshold, params.score_threshold);
+  eval::DetectionCounter counter(params);
+  const std::size_t pairs = source.num_pairs();
+  const std::size_t n =
+      options.max_frames > 0 ? std::min(pairs, std::size_t(options.max_frames)) : pairs;
+  Progress progress("eval detect", std::int64_t(n), "frames");
+  double seconds = 0;
+  torch::NoGradGuard no_grad;
+  for (std::size_t i = 0; i < n; ++i) {
+    const int p = int(i * pairs / n);
+    const auto [cur, warped] = source.full(p);
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto dets = models::decode(net->forward(pair_tensor({{cur, warped}}).to(device)), decode);
+    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const data::FramePair& fp = source.pairs()[std::size_t(p)];
+    counter.add_frame(dets[0], source.frame(fp.flight, fp.cur).objects);
+    progress.advance();
+  }
+  progress.finish();
+  DetectEvalResult r;
+  r.metrics = counter.metrics();
+  r.flights = int(dataset.flights.size());
+  r.ms_per_frame = n ? 1000 * seconds / double(n) : 0;
+  return r;
 }
 
 models::Detector load_detector(const std::filesystem::path& checkpoint, c10::Device device,

@@ -158,6 +158,27 @@ DetectTrainSummary train_detect(const DetectConfig& config, const std::filesyste
                                 const std::optional<std::filesystem::path>& init = std::nullopt,
                                 c10::Device device = c10::Device(c10::kCPU));
 
+struct DetectEvalOptions {
+  std::string split = "val";    ///< "val": the checkpoint run's held-out flights; "all"
+  int max_frames = 200;         ///< frames evaluated, spread evenly over the pairs (0 = all)
+  double score_threshold = -1;  ///< -1: the checkpoint config's validation threshold
+};
+
+struct DetectEvalResult {
+  eval::DetectionMetrics metrics;
+  int flights = 0;
+  double ms_per_frame = 0;  ///< detector forward + decode on the full frame
+};
+
+/// The detector of `checkpoint` on full frames of `data_root` (each frame t with its aligned
+/// t-1, aligned as the run was trained), matched with the AOT extended IoU: P, R, FPPI and
+/// recall by range bin (eval/detection_metrics.hpp). With split "val", the flights are those
+/// the run held out (its config's seed and val_fraction), so no training flight is counted.
+DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
+                                   const std::filesystem::path& data_root,
+                                   const DetectEvalOptions& options,
+                                   c10::Device device = c10::Device(c10::kCPU));
+
 /// Builds a Detector from a `train detect` checkpoint (weights, eval mode, on `device`); its
 /// config is returned through `config` when not null.
 models::Detector load_detector(const std::filesystem::path& checkpoint, c10::Device device,

@@ -28,9 +28,29 @@ train::AlignConfig DemoConfig::demo_align() {
   return c;
 }
 
+train::DetectConfig DemoConfig::demo_detect() {
+  train::DetectConfig c;
+  c.batch_size = 4;
+  c.data.val_fraction = 0.34;  // one of the three demo flights
+  c.data.val_crops = 4;
+  c.data.val_frames = 4;
+  c.alignment.mode = "lk";
+  c.crops.width = c.crops.height = 128;
+  c.model.backbone.preset = "tiny";
+  c.model.head.head_channels = 16;
+  c.validation.metrics.score_threshold = 0.3;
+  c.trainer.steps = 30;
+  c.trainer.steps_per_epoch = 10;
+  c.trainer.log_every = 5;
+  c.trainer.optimizer.grad_clip_norm = 10;
+  c.trainer.schedule.warmup_steps = 2;
+  return c;
+}
+
 void validate(const DemoConfig& config) {
   data::validate(config.generate);
   train::validate(config.align);
+  train::validate(config.detect);
 }
 
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
@@ -71,8 +91,28 @@ void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrit
             << a.final_loss << ", best val loss " << a.best_val << " (" << a.synthetic
             << " synthetic, " << a.real << " real pairs, " << a.rejected << " LK rejects) -> "
             << align_dir.string() << "\n";
+
+  // Stage 4: the detector (paper III-B, IV) with hard-negative mining, then its evaluation on
+  // the held-out flight.
+  const fs::path detect_dir = out / "detect";
+  if (overwrite && fs::exists(detect_dir)) fs::remove_all(detect_dir);
+  const train::DetectTrainSummary d =
+      train::train_detect(config.detect, data_dir, detect_dir, /*resume=*/false, {}, device);
+  std::cout << "train detect: " << d.steps << " steps in " << d.seconds << " s, final loss "
+            << d.final_loss << ", best val loss " << d.best_val << ", " << d.bank_size
+            << " hard negatives banked -> " << detect_dir.string() << "\n";
+  train::DetectEvalOptions eo;
+  eo.max_frames = 0;
+  const train::DetectEvalResult e =
+      train::evaluate_detector(train::best_checkpoint(detect_dir), data_dir, eo, device);
+  Json ej = eval::to_json(e.metrics);
+  ej["flights"] = e.flights;
+  ej["ms_per_frame"] = e.ms_per_frame;
+  write_json_atomic(detect_dir / "eval.json", ej);
+  std::cout << "eval detect (held-out flight, smoke-sized detector):\n"
+            << eval::format_metrics(e.metrics);
   std::cout << "demo outputs: " << out.string()
-            << " (data/, stats.json, preview.png, align/, log.txt)\n";
+            << " (data/, stats.json, preview.png, align/, detect/, log.txt)\n";
 }
 
 }  // namespace airtrack::workflow

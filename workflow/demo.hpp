@@ -9,6 +9,7 @@
 #include "data/aot.hpp"
 #include "data/generator.hpp"
 #include "train/align_job.hpp"
+#include "train/detect_job.hpp"
 
 namespace airtrack::workflow {
 
@@ -17,7 +18,8 @@ struct DemoConfig {
   int version = kVersion;
   data::GenerateConfig generate;  ///< the embedded dataset: the generator's defaults
   data::ReaderConfig reader;
-  train::AlignConfig align = demo_align();  ///< `train align`, CPU smoke size
+  train::AlignConfig align = demo_align();     ///< `train align`, CPU smoke size
+  train::DetectConfig detect = demo_detect();  ///< `train detect`, CPU smoke size
 
   template <class V>
   void fields(V& v) {
@@ -25,18 +27,22 @@ struct DemoConfig {
     v("generate", generate);
     v("reader", reader);
     v("align", align);
+    v("detect", detect);
   }
 
   /// The alignment job at the size of configs/align/smoke.json: seconds on a CPU.
   static train::AlignConfig demo_align();
+  /// The detector job at the size of configs/detect/smoke.json, aligned by LK + RANSAC (the
+  /// path real AOT data takes: no sidecar there).
+  static train::DetectConfig demo_detect();
 };
 
 /// Cross-field checks of every stage's config, before anything is written.
 void validate(const DemoConfig& config);
 
 /// Runs every stage into `out` (layout: `data/` the generated AOT dataset, `stats.json`,
-/// `preview.png`, `align/` the FlowNet run, `config.resolved.json`, `log.txt`) and prints each
-/// stage's table to stdout.
+/// `preview.png`, `align/` the FlowNet run, `detect/` the detector run and its `eval.json` on
+/// the held-out flight, `config.resolved.json`, `log.txt`) and prints each stage's table.
 /// `seed` replaces a generator seed of -1.
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
               std::uint64_t seed, c10::Device device);

@@ -8,6 +8,7 @@
 #include "pipeline/align_eval.hpp"
 #include "pipeline/aligner.hpp"
 #include "train/align_job.hpp"
+#include "train/detect_job.hpp"
 
 namespace airtrack::cli {
 namespace {
@@ -69,6 +70,43 @@ void add_eval_align(CLI::App& eval) {
   });
 }
 
+struct EvalDetectArgs {
+  std::string checkpoint, data, json;
+  train::DetectEvalOptions options;
+};
+
+/// `airtrack eval detect`: P, R, FPPI and recall by range of one detector on full frames.
+void add_eval_detect(CLI::App& eval) {
+  auto args = std::make_shared<EvalDetectArgs>();
+  CLI::App* cmd = eval.add_subcommand(
+      "detect", "detector benchmark: P, R, FPPI and recall by range on held-out full frames");
+  cmd->add_option("--checkpoint", args->checkpoint, "a `train detect` checkpoint")->required();
+  cmd->add_option("--data", args->data, "AOT-layout dataset root")->required();
+  cmd->add_option("--json", args->json, "also write the metrics as JSON to this file");
+  cmd->add_option("--split", args->options.split,
+                  "val: the flights the run held out; all: every flight")
+      ->check(CLI::IsMember({"val", "all"}))
+      ->capture_default_str();
+  cmd->add_option("--max-frames", args->options.max_frames,
+                  "frames to evaluate, spread evenly (0 = all)")
+      ->capture_default_str();
+  cmd->add_option("--threshold", args->options.score_threshold,
+                  "score threshold (default: the checkpoint config's validation threshold)");
+  on_run(*cmd, [args]() {
+    const train::DetectEvalResult r = train::evaluate_detector(
+        args->checkpoint, args->data, args->options, parse_device(runtime_options().device));
+    std::cout << eval::format_metrics(r.metrics) << r.flights << " flights, " << r.ms_per_frame
+              << " ms per frame (forward + decode)\n";
+    if (!args->json.empty()) {
+      Json j = eval::to_json(r.metrics);
+      j["flights"] = r.flights;
+      j["ms_per_frame"] = r.ms_per_frame;
+      write_json_atomic(args->json, j);
+    }
+    return 0;
+  });
+}
+
 }  // namespace
 
 void add_pipeline_commands(CLI::App& app) {
@@ -82,6 +120,7 @@ void add_pipeline_commands(CLI::App& app) {
   CLI::App* eval = add_stage(
       app, "eval", "score the chain or a results file: the paper's and the AOT metrics", "issue 7");
   add_eval_align(*eval);
+  add_eval_detect(*eval);
 }
 
 }  // namespace airtrack::cli

@@ -409,6 +409,8 @@ def main():
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="write the result here")
+    ap.add_argument("--count-flops", action="store_true",
+                    help="print the GFLOP of one forward of a batch (torch.profiler) and exit")
     args = ap.parse_args()
     if args.steps < 1 or args.warmup < 0 or args.batch < 1 or args.crop < STRIDE:
         ap.error("need --steps >= 1, --warmup >= 0, --batch >= 1, --crop >= %d" % STRIDE)
@@ -427,6 +429,16 @@ def main():
     model = Detector().to(device=device, memory_format=memory_format).train()
     params = sum(p.numel() for p in model.parameters())
     print("params: %d" % params)
+    if args.count_flops:
+        x = torch.rand(args.batch, 2, args.crop, args.crop, device=device)
+        with torch.no_grad(), torch.profiler.profile(with_flops=True) as prof:
+            model(x)
+        gflop = sum(e.flops for e in prof.key_averages()) / 1e9
+        print("forward GFLOP: %.2f (batch %d, %dx%d)" % (gflop, args.batch, args.crop, args.crop))
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump({"forward_gflop": gflop, "batch": args.batch, "crop": args.crop}, f)
+        return 0
     opt = torch.optim.SGD(model.parameters(), lr=0.01, momentum=0.9)
 
     def sync():

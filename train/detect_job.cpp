@@ -544,8 +544,6 @@ void validate(const DetectConfig& c) {
                  std::to_string(c.targets.stride));
   if (c.alignment.mode == "flownet" && c.alignment.checkpoint.empty())
     config_error("alignment.checkpoint: mode \"flownet\" needs a `train align` checkpoint");
-  if (c.alignment.mode == "flownet" && !std::filesystem::exists(c.alignment.checkpoint))
-    config_error("alignment.checkpoint: " + c.alignment.checkpoint + " does not exist");
 }
 
 DetectTrainSummary train_detect(const DetectConfig& config, const std::filesystem::path& data_root,

@@ -12,12 +12,14 @@ torch::Tensor focal_loss(const torch::Tensor& logits, const torch::Tensor& targe
   TORCH_CHECK(logits.sizes() == target.sizes(), "focal_loss: logits ", logits.sizes(),
               " and target ", target.sizes(), " differ");
   const torch::Tensor x = logits.to(torch::kFloat), t = target.to(torch::kFloat);
-  // log p and log(1 - p) from logsigmoid (no log of a rounded sigmoid); clamping the logs is
-  // the same as clamping p to [1e-4, 1 - 1e-4] as CenterNet does.
-  const double lo = std::log(1e-4), hi = std::log1p(-1e-4);
-  const torch::Tensor log_p = torch::log_sigmoid(x).clamp(lo, hi);
-  const torch::Tensor log_1mp = torch::log_sigmoid(-x).clamp(lo, hi);
-  const torch::Tensor p = torch::sigmoid(x).clamp(1e-4, 1 - 1e-4);
+  // log p and log(1 - p) from logsigmoid, NOT clamped. CenterNet clamps p to [1e-4, 1 - 1e-4],
+  // which zeroes the gradient of every cell past the clamp: once a warm restart of the learning
+  // rate had pushed all logits under log(1e-4), positives included, no gradient was left to
+  // bring them back, and the default preset's validation heatmap loss sat at
+  // -log(1e-4) = 9.2085 for good (issue 5 notes). logsigmoid is exact and finite for any logit.
+  const torch::Tensor log_p = torch::log_sigmoid(x);
+  const torch::Tensor log_1mp = torch::log_sigmoid(-x);
+  const torch::Tensor p = torch::sigmoid(x);
   const torch::Tensor pos = t.eq(1).to(torch::kFloat), neg = 1 - pos;
   const torch::Tensor pos_sum = ((1 - p).pow(2) * log_p * pos).sum();
   const torch::Tensor neg_sum = ((1 - t).pow(4) * p.pow(2) * log_1mp * neg).sum();

@@ -27,8 +27,9 @@ struct DetLossConfig {
 };
 
 /// Penalty-reduced focal loss, scalar. `logits`: [N, 1, h, w]; `target`: [N, 1, h, w] in
-/// [0, 1], exactly 1 at object centres (the positives). With p = sigmoid(logits) clamped to
-/// [1e-4, 1 - 1e-4]:
+/// [0, 1], exactly 1 at object centres (the positives). With p = sigmoid(logits), log p and
+/// log(1 - p) by logsigmoid and NOT clamped (CenterNet's clamp of p to [1e-4, 1 - 1e-4] zeroes
+/// the gradient of saturated cells, a trap a warm restart can fall into; see det_loss.cpp):
 ///   -( sum_pos (1 - p)^2 log p + sum_neg (1 - target)^4 p^2 log(1 - p) ) / max(num_pos, 1),
 /// num_pos counted over the whole batch (CenterNet), so a batch without objects is the plain
 /// negative sum.

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
+#include <cstdio>
 #include <map>
 #include <mutex>
 #include <random>
@@ -596,9 +597,11 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   const std::unique_ptr<pipeline::Aligner> aligner = make_aligner(config, device);
   DetSource source(dataset, config, aligner.get());
   eval::DetectionMetricsParams params = config.validation.metrics;
-  if (options.score_threshold >= 0) params.score_threshold = options.score_threshold;
+  const double threshold =
+      options.score_threshold >= 0 ? options.score_threshold : params.score_threshold;
   models::DecodeOptions decode = config.validation.decode;
-  decode.threshold = std::min(decode.threshold, params.score_threshold);
+  decode.threshold = std::min({decode.threshold, threshold, 0.1});
+  params.score_threshold = decode.threshold;  // count low scores too, for the sweep
   eval::DetectionCounter counter(params);
   const std::size_t pairs = source.num_pairs();
   const std::size_t n =
@@ -618,10 +621,39 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   }
   progress.finish();
   DetectEvalResult r;
-  r.metrics = counter.metrics();
+  r.metrics = counter.metrics(threshold);
+  for (int k = 1; k <= 9; ++k)
+    if (0.1 * k >= decode.threshold - 1e-12) r.sweep.push_back(counter.metrics(0.1 * k));
   r.flights = int(dataset.flights.size());
   r.ms_per_frame = n ? 1000 * seconds / double(n) : 0;
   return r;
+}
+
+Json to_json(const DetectEvalResult& r) {
+  Json j = eval::to_json(r.metrics);
+  j["flights"] = r.flights;
+  j["ms_per_frame"] = r.ms_per_frame;
+  j["sweep"] = Json::array();
+  for (const eval::DetectionMetrics& m : r.sweep) j["sweep"].push_back(eval::to_json(m));
+  return j;
+}
+
+std::string format_sweep(const std::vector<eval::DetectionMetrics>& sweep) {
+  auto cell = [](double v) {
+    char b[16];
+    if (std::isnan(v))
+      std::snprintf(b, sizeof b, "%9s", "-");
+    else
+      std::snprintf(b, sizeof b, "%9.4f", v);
+    return std::string(b);
+  };
+  std::string out = "threshold        P        R     FPPI\n";
+  for (const eval::DetectionMetrics& m : sweep) {
+    char t[16];
+    std::snprintf(t, sizeof t, "%9.2f", m.score_threshold);
+    out += std::string(t) + cell(m.precision) + cell(m.recall) + cell(m.fppi) + "\n";
+  }
+  return out;
 }
 
 models::Detector load_detector(const std::filesystem::path& checkpoint, c10::Device device,

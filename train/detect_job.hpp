@@ -165,7 +165,10 @@ struct DetectEvalOptions {
 };
 
 struct DetectEvalResult {
-  eval::DetectionMetrics metrics;
+  eval::DetectionMetrics metrics;  ///< at the score threshold
+  /// P, R, FPPI at thresholds 0.1, 0.2, ..., 0.9 (those >= the decode threshold): the
+  /// operating curve, from the same matches (eval/match.hpp: greedy by score).
+  std::vector<eval::DetectionMetrics> sweep;
   int flights = 0;
   double ms_per_frame = 0;  ///< detector forward + decode on the full frame
 };
@@ -178,6 +181,12 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
                                    const std::filesystem::path& data_root,
                                    const DetectEvalOptions& options,
                                    c10::Device device = c10::Device(c10::kCPU));
+
+/// The metrics at the threshold plus `flights`, `ms_per_frame` and `sweep` (a list of the same
+/// objects at each swept threshold).
+Json to_json(const DetectEvalResult& r);
+/// The sweep as a small text table: threshold, P, R, FPPI.
+std::string format_sweep(const std::vector<eval::DetectionMetrics>& sweep);
 
 /// Builds a Detector from a `train detect` checkpoint (weights, eval mode, on `device`); its
 /// config is returned through `config` when not null.

@@ -105,10 +105,7 @@ void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrit
   eo.max_frames = 0;
   const train::DetectEvalResult e =
       train::evaluate_detector(train::best_checkpoint(detect_dir), data_dir, eo, device);
-  Json ej = eval::to_json(e.metrics);
-  ej["flights"] = e.flights;
-  ej["ms_per_frame"] = e.ms_per_frame;
-  write_json_atomic(detect_dir / "eval.json", ej);
+  write_json_atomic(detect_dir / "eval.json", train::to_json(e));
   std::cout << "eval detect (held-out flight, smoke-sized detector):\n"
             << eval::format_metrics(e.metrics);
   std::cout << "demo outputs: " << out.string()

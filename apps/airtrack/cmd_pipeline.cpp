@@ -96,13 +96,9 @@ void add_eval_detect(CLI::App& eval) {
     const train::DetectEvalResult r = train::evaluate_detector(
         args->checkpoint, args->data, args->options, parse_device(runtime_options().device));
     std::cout << eval::format_metrics(r.metrics) << r.flights << " flights, " << r.ms_per_frame
-              << " ms per frame (forward + decode)\n";
-    if (!args->json.empty()) {
-      Json j = eval::to_json(r.metrics);
-      j["flights"] = r.flights;
-      j["ms_per_frame"] = r.ms_per_frame;
-      write_json_atomic(args->json, j);
-    }
+              << " ms per frame (forward + decode)\n"
+              << train::format_sweep(r.sweep);
+    if (!args->json.empty()) write_json_atomic(args->json, train::to_json(r));
     return 0;
   });
 }

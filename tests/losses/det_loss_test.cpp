@@ -37,7 +37,7 @@ TEST(FocalLoss, NoPositivesIsTheNegativeSum) {
   EXPECT_NEAR(focal_loss(known_logits(), target).item<double>(), expected, 1e-6);
 }
 
-TEST(FocalLoss, NormalisedOverTheBatchAndClamped) {
+TEST(FocalLoss, NormalisedOverTheBatchAndNoGradientTrap) {
   // Sample 0 as in OnePositiveByHand (one positive), sample 1 all negatives: the sums add and are
   // divided by the batch's single positive.
   const torch::Tensor t0 = torch::tensor({1.f, 0.5f, 0.f, 0.f}).reshape({1, 1, 2, 2});
@@ -51,10 +51,20 @@ TEST(FocalLoss, NormalisedOverTheBatchAndClamped) {
   EXPECT_NEAR(
       focal_loss(torch::cat({known_logits(), known_logits()}), torch::cat({t0, t0})).item<double>(),
       l0, 1e-6);
-  // A confidently wrong positive: p clamped to 1e-4, -(1 - 1e-4)^2 ln 1e-4 = 9.2085, finite.
-  const torch::Tensor wrong =
-      focal_loss(torch::full({1, 1, 1, 1}, -50.f), torch::ones({1, 1, 1, 1}));
-  EXPECT_NEAR(wrong.item<double>(), -std::pow(1 - 1e-4, 2) * std::log(1e-4), 1e-4);
+  // A confidently wrong positive, logit -50: (1 - p)^2 ~ 1 and log p = logsigmoid(-50) ~ -50, so
+  // the loss is ~50, finite, and its gradient d/dx [-(1 - p)^2 log p] ~ -1 still pushes the
+  // logit up (a clamp at p = 1e-4 would leave a flat 9.2085 and no gradient: the trap).
+  const torch::Tensor x = torch::full({1, 1, 1, 1}, -50.f).requires_grad_();
+  const torch::Tensor wrong = focal_loss(x, torch::ones({1, 1, 1, 1}));
+  EXPECT_NEAR(wrong.item<double>(), 50.0, 1e-3);
+  wrong.backward();
+  EXPECT_NEAR(x.grad().item<double>(), -1.0, 1e-3);
+  // And a confidently wrong negative, logit +50: p^2 log(1 - p) ~ -50, gradient ~ +1.
+  const torch::Tensor y = torch::full({1, 1, 1, 1}, 50.f).requires_grad_();
+  const torch::Tensor fp = focal_loss(y, torch::zeros({1, 1, 1, 1}));
+  EXPECT_NEAR(fp.item<double>(), 50.0, 1e-3);
+  fp.backward();
+  EXPECT_NEAR(y.grad().item<double>(), 1.0, 1e-3);
 }
 
 TEST(MaskedL1, KnownGatherAndAMaskedOutSlot) {

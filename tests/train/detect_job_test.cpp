@@ -111,6 +111,25 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
                                  last_checkpoint(root_ / "straight"));
   EXPECT_EQ(init.steps, 2);
 
+  // eval detect on the run's held-out flight: every (t-1, t) pair of its 6 frames is a frame.
+  DetectEvalOptions eo;
+  eo.max_frames = 0;
+  const DetectEvalResult e =
+      evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo);
+  EXPECT_EQ(e.flights, 1);
+  EXPECT_EQ(e.metrics.frames, 5);
+  EXPECT_EQ(e.metrics.score_threshold, 0.3);  // the config's validation threshold
+  ASSERT_EQ(e.sweep.size(), 9u);              // 0.1 .. 0.9 (decode threshold 0.1)
+  for (std::size_t i = 1; i < e.sweep.size(); ++i) {
+    EXPECT_GT(e.sweep[i].score_threshold, e.sweep[i - 1].score_threshold);
+    EXPECT_EQ(e.sweep[i].truth, e.metrics.truth);  // the same objects at every threshold
+    EXPECT_LE(e.sweep[i].true_positives, e.sweep[i - 1].true_positives);  // never finds more
+    EXPECT_LE(e.sweep[i].false_positives, e.sweep[i - 1].false_positives);
+  }
+  EXPECT_EQ(to_json(e)["sweep"].size(), 9u);
+  eo.split = "all";
+  EXPECT_EQ(evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo).flights, 2);
+
   DetectConfig back;
   models::Detector net = load_detector(last_checkpoint(root_ / "straight"), torch::kCPU, &back);
   EXPECT_EQ(back.model.backbone.preset, "tiny");

@@ -60,6 +60,8 @@ int main(int argc, char** argv) {
       threads = std::stoi(next());
     else if (a == "--channels-last")
       channels_last = true;
+    else if (a == "--default-malloc")
+      default_malloc = true;
     else {
       std::cerr << "detector_bench: unknown argument " << a << "\n";
       return 2;

@@ -9,6 +9,9 @@ cd "$(dirname "$0")/.."
 make -s build
 
 all=(reader generator detector)
+# Sections joined into docs/BENCHMARKS.md: the scripts' and hand-run ones (detector_quality: a
+# 12-minute training run, its commands in the section).
+sections=(reader generator detector detector_quality)
 selected=("$@")
 [ ${#selected[@]} -eq 0 ] && selected=("${all[@]}")
 mkdir -p docs/bench
@@ -25,7 +28,7 @@ tmp=$(mktemp docs/.BENCHMARKS.md.XXXXXX)
   echo "Written by \`bench/run.sh\` (each section by its \`bench/<name>.sh\`). Ratios against the"
   echo "baseline come first: these machines are noisy, absolute times are for orientation only."
   echo
-  for name in "${all[@]}"; do
+  for name in "${sections[@]}"; do
     if [ -f "docs/bench/$name.md" ]; then cat "docs/bench/$name.md"; echo; fi
   done
 } >"$tmp"

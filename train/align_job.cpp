@@ -308,16 +308,7 @@ AlignTrainSummary train_align(const AlignConfig& config, const std::filesystem::
 
 models::FlowNet load_flownet(const std::filesystem::path& checkpoint, c10::Device device,
                              AlignConfig* config_out) {
-  const CheckpointInfo info = read_checkpoint_info(checkpoint);
-  if (info.kind != "align")
-    usage_error(checkpoint.string() + ": a '" + info.kind + "' checkpoint, expected 'align'");
-  const AlignConfig config = config::from_json<AlignConfig>(info.config, checkpoint.string());
-  models::FlowNet net(config.model);
-  net->to(device);
-  load_checkpoint_file(checkpoint, *net, nullptr);
-  net->eval();
-  if (config_out) *config_out = config;
-  return net;
+  return load_network<models::FlowNet>(checkpoint, "align", device, config_out);
 }
 
 }  // namespace airtrack::train

@@ -658,16 +658,7 @@ std::string format_sweep(const std::vector<eval::DetectionMetrics>& sweep) {
 
 models::Detector load_detector(const std::filesystem::path& checkpoint, c10::Device device,
                                DetectConfig* config_out) {
-  const CheckpointInfo info = read_checkpoint_info(checkpoint);
-  if (info.kind != "detect")
-    usage_error(checkpoint.string() + ": a '" + info.kind + "' checkpoint, expected 'detect'");
-  const DetectConfig config = config::from_json<DetectConfig>(info.config, checkpoint.string());
-  models::Detector net(config.model);
-  net->to(device);
-  load_checkpoint_file(checkpoint, *net, nullptr);
-  net->eval();
-  if (config_out) *config_out = config;
-  return net;
+  return load_network<models::Detector>(checkpoint, "detect", device, config_out);
 }
 
 }  // namespace airtrack::train

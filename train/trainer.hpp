@@ -28,6 +28,7 @@
 #include <torch/types.h>
 
 #include "core/config.hpp"
+#include "core/error.hpp"
 
 namespace airtrack::train {
 
@@ -138,6 +139,25 @@ CheckpointInfo load_checkpoint_file(const std::filesystem::path& file, torch::nn
                                     torch::optim::Optimizer* optimizer = nullptr);
 /// Only the header (kind, version, config, step), without a model: to build the model first.
 CheckpointInfo read_checkpoint_info(const std::filesystem::path& file);
+
+/// The network of a `kind` checkpoint: built from its resolved config's `model` (Config is the
+/// job's config type), its weights loaded, in eval mode, on `device`; the config is returned
+/// through `config_out` when not null. A usage Error for a checkpoint of another kind.
+template <class Net, class Config>
+Net load_network(const std::filesystem::path& checkpoint, const std::string& kind,
+                 c10::Device device, Config* config_out) {
+  const CheckpointInfo info = read_checkpoint_info(checkpoint);
+  if (info.kind != kind)
+    usage_error(checkpoint.string() + ": a '" + info.kind + "' checkpoint, expected '" + kind +
+                "'");
+  const Config config = config::from_json<Config>(info.config, checkpoint.string());
+  Net net(config.model);
+  net->to(device);
+  load_checkpoint_file(checkpoint, *net, nullptr);
+  net->eval();
+  if (config_out) *config_out = config;
+  return net;
+}
 
 /// The checkpoint files of a run folder.
 std::filesystem::path last_checkpoint(const std::filesystem::path& run_dir);

@@ -53,6 +53,11 @@ void put_f32(std::string& out, float v) {
   put_u32(out, bits);
 }
 
+void put_str(std::string& out, const std::string& s) {
+  put_u32(out, std::uint32_t(s.size()));
+  out += s;
+}
+
 std::uint32_t get_u32(const char* p) {
   std::uint32_t v = 0;
   for (int i = 0; i < 4; ++i) v |= std::uint32_t(std::uint8_t(p[i])) << (8 * i);
@@ -68,7 +73,12 @@ std::uint64_t get_u64(const char* p) {
 class PayloadReader {
  public:
   PayloadReader(const char* p, std::size_t n) : p_(p), left_(n) {}
+  bool u8(std::uint8_t& v) { return take(1) && (v = std::uint8_t(p_[-1]), true); }
   bool u32(std::uint32_t& v) { return take(4) && (v = get_u32(p_ - 4), true); }
+  bool i32(int& v) {
+    std::uint32_t u = 0;
+    return u32(u) && (v = int(std::int32_t(u)), true);
+  }
   bool u64(std::uint64_t& v) { return take(8) && (v = get_u64(p_ - 8), true); }
   bool f64(double& v) {
     std::uint64_t bits;
@@ -79,6 +89,10 @@ class PayloadReader {
     return u32(bits) && (std::memcpy(&v, &bits, 4), true);
   }
   bool bytes(std::string& s, std::size_t n) { return take(n) && (s.assign(p_ - n, n), true); }
+  bool str(std::string& s) {
+    std::uint32_t n = 0;
+    return u32(n) && bytes(s, n);
+  }
   bool done() const { return left_ == 0; }
 
  private:
@@ -92,18 +106,10 @@ class PayloadReader {
   std::size_t left_;
 };
 
+enum class RecordKind : std::uint8_t { kDetection = 0, kFrameMark = 1 };
+
 /// One record: length, CRC of (length bytes, payload), payload.
-void append_record(std::string& out, const HardNegative& e) {
-  std::string payload;
-  put_u32(payload, std::uint32_t(e.flight_id.size()));
-  payload += e.flight_id;
-  put_u32(payload, std::uint32_t(e.frame));
-  put_f64(payload, e.box.x);
-  put_f64(payload, e.box.y);
-  put_f64(payload, e.box.w);
-  put_f64(payload, e.box.h);
-  put_f32(payload, e.score);
-  put_u64(payload, std::uint64_t(e.step));
+void append_record(std::string& out, const std::string& payload) {
   std::string length;
   put_u32(length, std::uint32_t(payload.size()));
   out += length;
@@ -111,16 +117,58 @@ void append_record(std::string& out, const HardNegative& e) {
   out += payload;
 }
 
-bool decode(const char* p, std::size_t n, HardNegative& e) {
-  PayloadReader r(p, n);
-  std::uint32_t id_size = 0, frame = 0;
+std::string encode(const MinedDetection& e) {
+  std::string p(1, char(RecordKind::kDetection));
+  put_str(p, e.flight_id);
+  put_u32(p, std::uint32_t(e.frame));
+  for (const double v : {e.box.x, e.box.y, e.box.w, e.box.h}) put_f64(p, v);
+  put_f32(p, e.score);
+  put_u64(p, std::uint64_t(e.step));
+  p.push_back(char(e.label));
+  p.push_back(char(e.object_class));
+  put_f32(p, e.range_m);
+  put_str(p, e.source);
+  put_str(p, e.image);
+  put_str(p, e.prev_image);
+  for (const double v : e.prev_to_cur) put_f64(p, v);
+  return p;
+}
+
+std::string encode(const FrameMark& m) {
+  std::string p(1, char(RecordKind::kFrameMark));
+  put_str(p, m.source);
+  put_str(p, m.flight_id);
+  put_u32(p, std::uint32_t(m.frame));
+  return p;
+}
+
+/// The fields every version has: flight id to step.
+bool decode_core(PayloadReader& r, MinedDetection& e) {
   std::uint64_t step = 0;
-  const bool ok = r.u32(id_size) && r.bytes(e.flight_id, id_size) && r.u32(frame) &&
-                  r.f64(e.box.x) && r.f64(e.box.y) && r.f64(e.box.w) && r.f64(e.box.h) &&
-                  r.f32(e.score) && r.u64(step) && r.done();
-  e.frame = int(std::int32_t(frame));
+  const bool ok = r.str(e.flight_id) && r.i32(e.frame) && r.f64(e.box.x) && r.f64(e.box.y) &&
+                  r.f64(e.box.w) && r.f64(e.box.h) && r.f32(e.score) && r.u64(step);
   e.step = std::int64_t(step);
   return ok;
+}
+
+/// A version-1 payload: the core fields only, a false positive of training-time mining.
+bool decode_v1(const char* p, std::size_t n, MinedDetection& e) {
+  PayloadReader r(p, n);
+  e.source = "train detect";
+  return decode_core(r, e) && r.done();
+}
+
+bool decode_detection(PayloadReader& r, MinedDetection& e) {
+  std::uint8_t label = 0;
+  bool ok = decode_core(r, e) && r.u8(label) && r.u8(e.object_class) && r.f32(e.range_m) &&
+            r.str(e.source) && r.str(e.image) && r.str(e.prev_image);
+  for (double& v : e.prev_to_cur) ok = ok && r.f64(v);
+  e.label = MinedLabel(label);
+  return ok && label <= 1 && r.done();
+}
+
+bool decode_mark(PayloadReader& r, FrameMark& m) {
+  return r.str(m.source) && r.str(m.flight_id) && r.i32(m.frame) && r.done();
 }
 
 std::string errno_text() { return std::strerror(errno); }
@@ -134,8 +182,19 @@ std::uint32_t crc32(const void* data, std::size_t size, std::uint32_t crc) {
   return ~crc;
 }
 
+const char* mined_label_name(MinedLabel label) {
+  return label == MinedLabel::kTruePositive ? "true_positive" : "false_positive";
+}
+
+bool MinedDetection::operator==(const MinedDetection& o) const {
+  // Bitwise float comparison, so that NaN ranges compare equal to themselves.
+  return flight_id == o.flight_id && frame == o.frame && box == o.box && score == o.score &&
+         step == o.step && label == o.label && object_class == o.object_class &&
+         std::memcmp(&range_m, &o.range_m, sizeof range_m) == 0 && source == o.source &&
+         image == o.image && prev_image == o.prev_image && prev_to_cur == o.prev_to_cur;
+}
+
 HardNegativeBank::HardNegativeBank(std::filesystem::path file) : file_(std::move(file)) {
-  const std::string name = file_.string();
   if (!std::filesystem::exists(file_)) {
     // Atomic (temporary + rename), so a crash never leaves a torn header.
     if (file_.has_parent_path()) std::filesystem::create_directories(file_.parent_path());
@@ -143,44 +202,51 @@ HardNegativeBank::HardNegativeBank(std::filesystem::path file) : file_(std::move
     put_u32(header, kVersion);
     write_file_atomic(file_, header);
   }
+  open_locked();
+}
+
+void HardNegativeBank::open_locked() {
+  const std::string name = file_.string();
   fd_ = ::open(name.c_str(), O_RDWR | O_APPEND | O_CLOEXEC);
-  if (fd_ < 0) runtime_error(name + ": cannot open the hard-negative bank: " + errno_text());
+  if (fd_ < 0) runtime_error(name + ": cannot open the bank: " + errno_text());
   try {
     if (::flock(fd_, LOCK_EX | LOCK_NB) != 0)
-      runtime_error(name + ": the hard-negative bank is open in another process (" + errno_text() +
-                    ")");
+      runtime_error(name + ": the bank is open in another process (" + errno_text() + ")");
     struct stat st {};
     if (::fstat(fd_, &st) != 0) runtime_error(name + ": cannot stat: " + errno_text());
     std::string bytes(std::size_t(st.st_size), '\0');
     for (std::size_t got = 0; got < bytes.size();) {
       const ssize_t r = ::pread(fd_, bytes.data() + got, bytes.size() - got, off_t(got));
       if (r < 0 && errno == EINTR) continue;
-      if (r <= 0) runtime_error(name + ": cannot read the hard-negative bank: " + errno_text());
+      if (r <= 0) runtime_error(name + ": cannot read the bank: " + errno_text());
       got += std::size_t(r);
     }
 
     if (bytes.size() < kHeaderSize || std::memcmp(bytes.data(), kMagic, sizeof kMagic) != 0)
-      input_error(name + ": not a hard-negative bank (no \"ATHNBANK\" header)");
+      input_error(name + ": not a detection bank (no \"ATHNBANK\" header)");
     const std::uint32_t version = get_u32(bytes.data() + sizeof kMagic);
-    if (version != kVersion)
-      input_error(name + ": hard-negative bank version " + std::to_string(version) +
-                  ", this build reads version " + std::to_string(kVersion));
+    if (version != 1 && version != kVersion)
+      input_error(name + ": bank version " + std::to_string(version) +
+                  ", this build reads versions 1 and " + std::to_string(kVersion));
 
-    std::size_t pos = kHeaderSize;
-    while (bytes.size() - pos >= kRecordHeaderSize) {
-      const std::uint32_t n = get_u32(bytes.data() + pos);
-      if (bytes.size() - pos - kRecordHeaderSize < n) break;  // torn: payload cut short
-      const char* payload = bytes.data() + pos + kRecordHeaderSize;
-      if (crc32(payload, n, crc32(bytes.data() + pos, 4)) != get_u32(bytes.data() + pos + 4))
-        break;  // corrupt
-      HardNegative e;
-      // A record that passes its CRC but does not decode was written wrongly, not torn.
-      if (!decode(payload, n, e))
-        input_error(name + ": hard-negative bank record at byte " + std::to_string(pos) +
-                    " has a valid CRC but does not decode");
-      offsets_.push_back(pos);
-      entries_.push_back(std::move(e));
-      pos += kRecordHeaderSize + n;
+    const std::size_t pos = parse(bytes, version);
+    if (version == 1) {
+      // Rewrite in the current format: every entry kept, one atomic rename.
+      std::string upgraded(kMagic, sizeof kMagic);
+      put_u32(upgraded, kVersion);
+      offsets_.clear();
+      for (const MinedDetection& e : entries_) {
+        offsets_.push_back(upgraded.size());
+        append_record(upgraded, encode(e));
+      }
+      write_file_atomic(file_, upgraded);
+      ::close(fd_);
+      spdlog::info("{}: upgraded the bank from version 1 to {} ({} entries)", name, kVersion,
+                   entries_.size());
+      entries_.clear();
+      offsets_.clear();
+      open_locked();
+      return;
     }
     if (pos < bytes.size()) {
       if (::ftruncate(fd_, off_t(pos)) != 0)
@@ -194,13 +260,56 @@ HardNegativeBank::HardNegativeBank(std::filesystem::path file) : file_(std::move
     reindex();
   } catch (...) {
     ::close(fd_);
+    fd_ = -1;
     throw;
   }
 }
 
-HardNegativeBank::~HardNegativeBank() { ::close(fd_); }
+std::size_t HardNegativeBank::parse(const std::string& bytes, std::uint32_t version) {
+  const std::string name = file_.string();
+  std::size_t pos = kHeaderSize;
+  while (bytes.size() - pos >= kRecordHeaderSize) {
+    const std::uint32_t n = get_u32(bytes.data() + pos);
+    if (bytes.size() - pos - kRecordHeaderSize < n) break;  // torn: payload cut short
+    const char* payload = bytes.data() + pos + kRecordHeaderSize;
+    if (crc32(payload, n, crc32(bytes.data() + pos, 4)) != get_u32(bytes.data() + pos + 4))
+      break;  // corrupt
+    // A record that passes its CRC but does not decode was written wrongly, not torn.
+    auto undecodable = [&] {
+      input_error(name + ": bank record at byte " + std::to_string(pos) +
+                  " has a valid CRC but does not decode");
+    };
+    MinedDetection e;
+    if (version == 1) {
+      if (!decode_v1(payload, n, e)) undecodable();
+      offsets_.push_back(pos);
+      entries_.push_back(std::move(e));
+    } else {
+      PayloadReader r(payload, n);
+      std::uint8_t kind = 0;
+      FrameMark m;
+      if (!r.u8(kind)) undecodable();
+      if (kind == std::uint8_t(RecordKind::kDetection)) {
+        if (!decode_detection(r, e)) undecodable();
+        offsets_.push_back(pos);
+        entries_.push_back(std::move(e));
+      } else if (kind == std::uint8_t(RecordKind::kFrameMark)) {
+        if (!decode_mark(r, m)) undecodable();
+        marks_.emplace(std::make_tuple(m.source, m.flight_id, m.frame), pos);
+      } else {
+        undecodable();
+      }
+    }
+    pos += kRecordHeaderSize + n;
+  }
+  return pos;
+}
 
-bool HardNegativeBank::is_duplicate(const HardNegative& e) const {
+HardNegativeBank::~HardNegativeBank() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+bool HardNegativeBank::is_duplicate(const MinedDetection& e) const {
   const auto it = by_frame_.find({e.flight_id, e.frame});
   if (it == by_frame_.end()) return false;
   for (const std::size_t i : it->second)
@@ -231,16 +340,25 @@ void HardNegativeBank::write_all(const std::string& bytes) const {
   }
 }
 
-std::size_t HardNegativeBank::add(const std::vector<HardNegative>& entries) {
+std::size_t HardNegativeBank::add(const std::vector<MinedDetection>& entries,
+                                  const std::vector<FrameMark>& marks) {
   std::lock_guard<std::mutex> lock(mutex_);
   const std::size_t before = entries_.size();
   std::string records;
   for (const auto& e : entries) {
     if (is_duplicate(e)) continue;
     offsets_.push_back(end_ + records.size());
-    append_record(records, e);
+    append_record(records, encode(e));
     entries_.push_back(e);
     index(entries_.size() - 1);
+  }
+  std::vector<std::tuple<std::string, std::string, int>> new_marks;
+  for (const FrameMark& m : marks) {
+    auto key = std::make_tuple(m.source, m.flight_id, m.frame);
+    if (marks_.count(key)) continue;
+    marks_.emplace(key, end_ + records.size());
+    new_marks.push_back(std::move(key));
+    append_record(records, encode(m));
   }
   if (records.empty()) return 0;
   try {
@@ -250,6 +368,7 @@ std::size_t HardNegativeBank::add(const std::vector<HardNegative>& entries) {
     // Keep memory equal to what the file is known to hold; the next open drops any torn tail.
     entries_.resize(before);
     offsets_.resize(before);
+    for (const auto& k : new_marks) marks_.erase(k);
     reindex();
     if (::ftruncate(fd_, off_t(end_)) != 0)
       spdlog::warn("{}: cannot cut back a failed append: {}", file_.string(), errno_text());
@@ -259,11 +378,22 @@ std::size_t HardNegativeBank::add(const std::vector<HardNegative>& entries) {
   return entries_.size() - before;
 }
 
+bool HardNegativeBank::is_marked(const std::string& source, const std::string& flight_id,
+                                 int frame) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return marks_.count(std::make_tuple(source, flight_id, frame)) > 0;
+}
+
+std::size_t HardNegativeBank::marks() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return marks_.size();
+}
+
 void HardNegativeBank::truncate(std::size_t count) {
   std::lock_guard<std::mutex> lock(mutex_);
   if (count > entries_.size())
-    input_error(file_.string() + ": cannot rewind the hard-negative bank to " +
-                std::to_string(count) + " entries: it holds " + std::to_string(entries_.size()));
+    input_error(file_.string() + ": cannot rewind the bank to " + std::to_string(count) +
+                " entries: it holds " + std::to_string(entries_.size()));
   if (count == entries_.size()) return;
   const std::uint64_t end = offsets_[count];
   if (::ftruncate(fd_, off_t(end)) != 0)
@@ -271,6 +401,8 @@ void HardNegativeBank::truncate(std::size_t count) {
   sync("truncate");
   entries_.resize(count);
   offsets_.resize(count);
+  for (auto it = marks_.begin(); it != marks_.end();)
+    it = it->second >= end ? marks_.erase(it) : std::next(it);
   end_ = end;
   reindex();
 }
@@ -280,14 +412,14 @@ std::size_t HardNegativeBank::size() const {
   return entries_.size();
 }
 
-const HardNegative& HardNegativeBank::operator[](std::size_t i) const {
+const MinedDetection& HardNegativeBank::operator[](std::size_t i) const {
   std::lock_guard<std::mutex> lock(mutex_);
   return entries_.at(i);
 }
 
-const std::vector<HardNegative>& HardNegativeBank::entries() const { return entries_; }
+const std::vector<MinedDetection>& HardNegativeBank::entries() const { return entries_; }
 
-std::vector<HardNegative> HardNegativeBank::snapshot() const {
+std::vector<MinedDetection> HardNegativeBank::snapshot() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return entries_;
 }

@@ -18,9 +18,7 @@
 #include "core/error.hpp"
 #include "core/progress.hpp"
 #include "data/hard_negative_bank.hpp"
-#include "data/sidecar.hpp"
 #include "data/split.hpp"
-#include "train/align_job.hpp"
 #include "train/loader.hpp"
 
 namespace airtrack::train {
@@ -36,7 +34,8 @@ struct CropInfo {
   int flight = 0, frame = 0;  ///< frame t, indices into the dataset
   cv::Rect rect;              ///< frame pixels; may extend past the frame (zero padding)
   CropKind kind = CropKind::kRandom;
-  std::vector<Box> truth;  ///< objects of frame t, crop pixels
+  std::vector<Box> truth;                        ///< objects of frame t, crop pixels
+  cv::Matx33d prev_to_cur = cv::Matx33d::eye();  ///< the alignment the crop was cut with
 };
 
 struct DetSample {
@@ -123,36 +122,37 @@ cv::Point2d apply(const cv::Matx33d& h, cv::Point2d p) {
   return {q[0] / q[2], q[1] / q[2]};
 }
 
-/// Pairs, positives and warps of one split; draws the crops of a batch.
+/// The aligned pairs and positives of one split; draws the crops of a batch.
 class DetSource {
  public:
   DetSource(const data::Dataset& dataset, const DetectConfig& config,
             const pipeline::Aligner* aligner)
-      : config_(config), frames_(dataset, config.reader, config.data.cache_mb), aligner_(aligner) {
-    data::SequenceParams seq;
-    seq.max_frame_gap = config.data.max_frame_gap;
-    pairs_ = data::index_pairs(dataset, {}, seq);
+      : config_(config),
+        pairs_(dataset, config.reader, config.data.cache_mb, config.data.max_frame_gap,
+               config.alignment, aligner) {
     for (std::size_t p = 0; p < pairs_.size(); ++p) {
-      const data::FramePair& fp = pairs_[p];
-      pair_of_frame_[{fp.flight, fp.cur}] = int(p);
-      const auto& objects =
-          dataset.flights[std::size_t(fp.flight)].frames[std::size_t(fp.cur)].objects;
+      const data::FramePair& fp = pairs_.pairs()[p];
+      const auto& objects = pairs_.frame(fp.flight, fp.cur).objects;
       for (std::size_t o = 0; o < objects.size(); ++o)
         if (objects[o].box.area() > 0) positives_.push_back({int(p), int(o)});
     }
     for (std::size_t f = 0; f < dataset.flights.size(); ++f)
       flight_index_[dataset.flights[f].id] = int(f);
-    if (config.alignment.mode == "truth") load_truth();
   }
 
-  const data::Dataset& dataset() const { return frames_.dataset(); }
-  bool empty() const { return pairs_.empty(); }
+  const data::Dataset& dataset() const { return pairs_.dataset(); }
+  AlignedPairs& aligned() { return pairs_; }
+  bool empty() const { return pairs_.size() == 0; }
   std::size_t num_pairs() const { return pairs_.size(); }
   bool has_positives() const { return !positives_.empty(); }
-  const std::vector<data::FramePair>& pairs() const { return pairs_; }
+  const std::vector<data::FramePair>& pairs() const { return pairs_.pairs(); }
+  /// The pair whose frame t is `frame` of flight `flight` (it exists for every crop drawn).
+  const data::FramePair& pair_of(int flight, int frame) const {
+    return pairs_.pairs()[std::size_t(pairs_.pair_of(flight, frame))];
+  }
 
   /// The batch of `step`, a pure function of (seed, step, eligible bank entries).
-  DetBatch batch(std::int64_t step, const std::vector<data::HardNegative>& bank) {
+  DetBatch batch(std::int64_t step, const std::vector<data::MinedDetection>& bank) {
     std::mt19937_64 rng = step_rng(config_.seed, step, 0);
     const std::vector<CropKind> kinds =
         data::batch_composition(config_.batch_size, config_.crops, bank.empty(), has_positives());
@@ -162,46 +162,43 @@ class DetSource {
   }
 
   /// One crop of the given kind.
-  DetSample draw(CropKind kind, const std::vector<data::HardNegative>& bank, std::mt19937_64& rng) {
+  DetSample draw(CropKind kind, const std::vector<data::MinedDetection>& bank,
+                 std::mt19937_64& rng) {
     const cv::Size crop(config_.crops.width, config_.crops.height);
     auto pick = [&rng](std::size_t n) {
       return std::uniform_int_distribution<std::size_t>(0, n - 1)(rng);
     };
     if (kind == CropKind::kPositive && !positives_.empty()) {
       const auto [p, o] = positives_[pick(positives_.size())];
-      const data::FramePair& fp = pairs_[std::size_t(p)];
+      const data::FramePair& fp = pairs()[std::size_t(p)];
       const Box& box = frame(fp.flight, fp.cur).objects[std::size_t(o)].box;
       return sample(p,
-                    data::crop_around({box.cx(), box.cy()}, frame_size(fp.flight), crop,
+                    data::crop_around({box.cx(), box.cy()}, pairs_.frame_size(fp.flight), crop,
                                       config_.crops.jitter, rng),
                     kind);
     }
     if (kind == CropKind::kHardNegative && !bank.empty()) {
-      const data::HardNegative& e = bank[pick(bank.size())];
+      const data::MinedDetection& e = bank[pick(bank.size())];
       const auto f = flight_index_.find(e.flight_id);
-      const auto p = f == flight_index_.end() ? pair_of_frame_.end()
-                                              : pair_of_frame_.find({f->second, e.frame});
-      if (p != pair_of_frame_.end())
-        return sample(p->second,
-                      data::crop_around({e.box.cx(), e.box.cy()}, frame_size(f->second), crop,
-                                        config_.crops.jitter, rng),
+      const int p = f == flight_index_.end() ? -1 : pairs_.pair_of(f->second, e.frame);
+      if (p >= 0)
+        return sample(p,
+                      data::crop_around({e.box.cx(), e.box.cy()}, pairs_.frame_size(f->second),
+                                        crop, config_.crops.jitter, rng),
                       kind);
       // An entry of another dataset or split (a bank shared with `mine`): a random crop.
     }
     const int p = int(pick(pairs_.size()));
-    return sample(p, data::random_crop(frame_size(pairs_[std::size_t(p)].flight), crop, rng),
+    return sample(p,
+                  data::random_crop(pairs_.frame_size(pairs()[std::size_t(p)].flight), crop, rng),
                   CropKind::kRandom);
   }
 
   /// The crop `rect` of pair `p`: I_t, I_{t-1} warped by the alignment, targets, truth.
   DetSample sample(int p, cv::Rect rect, CropKind kind) {
-    const data::FramePair& fp = pairs_[std::size_t(p)];
-    const cv::Mat cur = frames_.load(fp.flight, fp.cur), prev = frames_.load(fp.flight, fp.prev);
-    if (cur.empty() || prev.empty())
-      input_error("train detect: an image of flight " +
-                  dataset().flights[std::size_t(fp.flight)].id +
-                  " was skipped (reader.missing_images); pairs need both frames");
-    const cv::Matx33d h = homography(p, prev, cur);
+    const data::FramePair& fp = pairs()[std::size_t(p)];
+    const auto [cur, prev] = pairs_.images(p);
+    const cv::Matx33d h = pairs_.homography(p, prev, cur);
     DetSample s;
     s.cur = data::extract_crop(cur, rect);
     // dst(q) = prev(H^-1 (q + origin)): the crop of the warped previous frame, in one pass.
@@ -229,85 +226,23 @@ class DetSource {
     s.info.frame = fp.cur;
     s.info.rect = rect;
     s.info.kind = kind;
+    s.info.prev_to_cur = h;
     return s;
   }
 
   /// The full frames of pair `p` (I_t, warped I_{t-1}) for validation.
   std::pair<cv::Mat, cv::Mat> full(int p) {
-    const data::FramePair& fp = pairs_[std::size_t(p)];
-    const cv::Mat cur = frames_.load(fp.flight, fp.cur), prev = frames_.load(fp.flight, fp.prev);
-    cv::Mat warped;
-    cv::warpPerspective(prev, warped, homography(p, prev, cur), cur.size(), cv::INTER_LINEAR,
-                        cv::BORDER_CONSTANT, 0);
-    return {cur, warped};
+    AlignedFrame f = pairs_.full(p);
+    return {f.cur, f.warped};
   }
 
-  const data::Frame& frame(int flight, int index) const {
-    return dataset().flights[std::size_t(flight)].frames[std::size_t(index)];
-  }
+  const data::Frame& frame(int flight, int index) const { return pairs_.frame(flight, index); }
 
  private:
-  cv::Size frame_size(int flight) const {
-    const data::Flight& f = dataset().flights[std::size_t(flight)];
-    return {f.width, f.height};
-  }
-
-  /// t-1 -> t in full-frame pixels, by the configured alignment; estimates are cached per pair.
-  cv::Matx33d homography(int p, const cv::Mat& prev, const cv::Mat& cur) {
-    const std::string& mode = config_.alignment.mode;
-    if (mode == "none") return cv::Matx33d::eye();
-    if (mode == "truth") return truth_homography(pairs_[std::size_t(p)]);
-    {
-      std::lock_guard<std::mutex> lock(warp_mutex_);
-      const auto it = warps_.find(p);
-      if (it != warps_.end()) return it->second;
-    }
-    const cv::Matx23d a = aligner_->estimate(prev, cur).affine;
-    const cv::Matx33d h(a(0, 0), a(0, 1), a(0, 2), a(1, 0), a(1, 1), a(1, 2), 0, 0, 1);
-    std::lock_guard<std::mutex> lock(warp_mutex_);
-    warps_.emplace(p, h);
-    return h;
-  }
-
-  /// The product of the sidecar's per-frame homographies from frame prev to frame cur.
-  cv::Matx33d truth_homography(const data::FramePair& fp) const {
-    const data::Flight& f = dataset().flights[std::size_t(fp.flight)];
-    const auto& by_index = truth_.at(fp.flight);
-    cv::Matx33d h = cv::Matx33d::eye();
-    for (int i = f.frames[std::size_t(fp.prev)].index + 1; i <= f.frames[std::size_t(fp.cur)].index;
-         ++i) {
-      const auto it = by_index.find(i);
-      if (it == by_index.end())
-        input_error(data::sidecar_path(f.image_dir.parent_path().parent_path(), f.id).string() +
-                    ": no homography for frame " + std::to_string(i));
-      h = it->second * h;
-    }
-    return h;
-  }
-
-  void load_truth() {
-    for (std::size_t fi = 0; fi < dataset().flights.size(); ++fi) {
-      const data::Flight& f = dataset().flights[fi];
-      const auto file = data::sidecar_path(f.image_dir.parent_path().parent_path(), f.id);
-      if (!std::filesystem::exists(file))
-        config_error("alignment.mode: \"truth\" needs the generator's sidecar " + file.string() +
-                     " (missing); use \"lk\" or \"flownet\" on AOT data");
-      auto& by_index = truth_[int(fi)];
-      for (const data::FrameTruth& ft : data::read_sidecar(file).frames)
-        by_index[ft.frame] = ft.homography;
-    }
-  }
-
   const DetectConfig& config_;
-  FrameCache frames_;
-  const pipeline::Aligner* aligner_;
-  std::vector<data::FramePair> pairs_;
-  std::map<std::pair<int, int>, int> pair_of_frame_;  ///< (flight, cur frame) -> pair
-  std::vector<std::pair<int, int>> positives_;        ///< (pair, object)
+  AlignedPairs pairs_;
+  std::vector<std::pair<int, int>> positives_;  ///< (pair, object)
   std::map<std::string, int> flight_index_;
-  std::map<int, std::map<int, cv::Matx33d>> truth_;  ///< flight -> blob.frame -> H
-  std::mutex warp_mutex_;
-  std::map<int, cv::Matx33d> warps_;
 };
 
 double mean_of(const std::vector<double>& v) {
@@ -316,21 +251,12 @@ double mean_of(const std::vector<double>& v) {
   return v.empty() ? std::nan("") : s / double(v.size());
 }
 
-/// The estimator of alignment modes lk and flownet (none for truth and none).
-std::unique_ptr<pipeline::Aligner> make_aligner(const DetectConfig& c, c10::Device device) {
-  if (c.alignment.mode == "lk") return std::make_unique<pipeline::Aligner>(c.alignment.aligner);
-  if (c.alignment.mode == "flownet")
-    return std::make_unique<pipeline::Aligner>(
-        c.alignment.aligner, load_flownet(c.alignment.checkpoint, device), device);
-  return nullptr;
-}
-
 class DetectTask : public Task {
  public:
   DetectTask(const DetectConfig& config, const data::Dataset& train, const data::Dataset& val,
              const std::filesystem::path& out, c10::Device device)
       : config_(config),
-        aligner_(make_aligner(config, device)),
+        aligner_(make_aligner(config.alignment, device)),
         train_(train, config, aligner_.get()),
         val_(val, config, aligner_.get()),
         bank_(out / kBankFile),
@@ -438,6 +364,12 @@ class DetectTask : public Task {
   std::size_t bank_size() const { return bank_.size(); }
 
  private:
+  /// A false positive found before `cutoff` (a bank shared with `mine` holds true positives
+  /// too, and entries of `mine` runs, step -1, are always eligible).
+  static bool hard_negative(const data::MinedDetection& e, std::int64_t cutoff) {
+    return e.label == data::MinedLabel::kFalsePositive && e.step < cutoff;
+  }
+
   /// Epoch e's batches sample only the entries found before epoch e began.
   std::int64_t epoch_start(std::int64_t step) const {
     return step / config_.trainer.steps_per_epoch * config_.trainer.steps_per_epoch;
@@ -445,23 +377,25 @@ class DetectTask : public Task {
 
   std::size_t eligible_count(std::int64_t step) const {
     const std::int64_t cutoff = epoch_start(step);
-    const std::vector<data::HardNegative> all = bank_.snapshot();
-    return std::size_t(std::count_if(all.begin(), all.end(),
-                                     [&](const data::HardNegative& e) { return e.step < cutoff; }));
+    const std::vector<data::MinedDetection> all = bank_.snapshot();
+    return std::size_t(std::count_if(all.begin(), all.end(), [&](const data::MinedDetection& e) {
+      return hard_negative(e, cutoff);
+    }));
   }
 
   /// The entries a batch of `step` may sample, once the steps before its epoch are mined.
-  std::vector<data::HardNegative> eligible_bank(std::int64_t step) {
+  std::vector<data::MinedDetection> eligible_bank(std::int64_t step) {
     const std::int64_t cutoff = epoch_start(step);
     {
       std::unique_lock<std::mutex> lock(mined_mutex_);
       mined_cv_.wait(lock, [&] { return stopping_ || mined_through_ >= cutoff - 1; });
       if (stopping_) throw std::runtime_error("train detect: stopping");
     }
-    std::vector<data::HardNegative> all = bank_.snapshot();
-    all.erase(std::remove_if(all.begin(), all.end(),
-                             [&](const data::HardNegative& e) { return e.step >= cutoff; }),
-              all.end());
+    std::vector<data::MinedDetection> all = bank_.snapshot();
+    all.erase(
+        std::remove_if(all.begin(), all.end(),
+                       [&](const data::MinedDetection& e) { return !hard_negative(e, cutoff); }),
+        all.end());
     return all;
   }
 
@@ -482,7 +416,7 @@ class DetectTask : public Task {
     models::DetectorOutput detached{out.heatmap.detach(), out.size.detach(), out.offset.detach(),
                                     out.track.detach(), out.log_distance.detach()};
     const auto dets = models::decode(detached, d);
-    std::vector<data::HardNegative> found;
+    std::vector<data::MinedDetection> found;
     for (std::size_t i = 0; i < dets.size(); ++i) {
       const CropInfo& c = b.crops[i];
       const data::Flight& fl = train_.dataset().flights[std::size_t(c.flight)];
@@ -492,11 +426,19 @@ class DetectTask : public Task {
         const Box& box = dets[i][k].box;
         const double cx = box.cx() + c.rect.x, cy = box.cy() + c.rect.y;
         if (cx < 0 || cy < 0 || cx >= fl.width || cy >= fl.height) continue;  // padding
-        found.push_back({fl.id,
-                         c.frame,
-                         {box.x + c.rect.x, box.y + c.rect.y, box.w, box.h},
-                         dets[i][k].score,
-                         step});
+        data::MinedDetection e;
+        e.flight_id = fl.id;
+        e.frame = c.frame;
+        e.box = {box.x + c.rect.x, box.y + c.rect.y, box.w, box.h};
+        e.score = dets[i][k].score;
+        e.step = step;
+        e.source = "train detect";
+        const data::FramePair& fp = train_.pair_of(c.flight, c.frame);
+        e.image = std::filesystem::absolute(fl.image_path(fl.frames[std::size_t(fp.cur)])).string();
+        e.prev_image =
+            std::filesystem::absolute(fl.image_path(fl.frames[std::size_t(fp.prev)])).string();
+        for (int r = 0; r < 9; ++r) e.prev_to_cur[std::size_t(r)] = c.prev_to_cur.val[r];
+        found.push_back(std::move(e));
       }
     }
     if (!found.empty()) bank_.add(found);
@@ -594,7 +536,7 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   if (dataset.flights.empty())
     usage_error(data_root.string() + ": the run held out no flights (data.val_fraction " +
                 std::to_string(config.data.val_fraction) + "); use --split all");
-  const std::unique_ptr<pipeline::Aligner> aligner = make_aligner(config, device);
+  const std::unique_ptr<pipeline::Aligner> aligner = make_aligner(config.alignment, device);
   DetSource source(dataset, config, aligner.get());
   eval::DetectionMetricsParams params = config.validation.metrics;
   const double threshold =

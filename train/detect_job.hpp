@@ -33,7 +33,7 @@
 #include "losses/det_loss.hpp"
 #include "models/decode.hpp"
 #include "models/detector.hpp"
-#include "pipeline/aligner.hpp"
+#include "train/aligned_pairs.hpp"
 #include "train/trainer.hpp"
 
 namespace airtrack::train {
@@ -56,23 +56,6 @@ struct DetectDataConfig {
     v("loader_threads", loader_threads, config::in_range(1, 64));
     v("prefetch_batches", prefetch_batches, config::in_range(1, 1024));
     v("cache_mb", cache_mb, config::in_range(0, 1 << 20));
-  }
-};
-
-/// How frame t-1 is aligned onto frame t. "truth": the generator's ground homography from the
-/// sidecar (generated data only; the ablation baseline); "lk": Lucas-Kanade + RANSAC affine;
-/// "flownet": a trained FlowNet (`checkpoint`), falling back as pipeline::Aligner does; "none":
-/// no warp. Estimated warps are computed once per pair and cached.
-struct DetectAlignConfig {
-  std::string mode = "truth";
-  std::string checkpoint;  ///< `train align` checkpoint, for mode "flownet"
-  pipeline::AlignerParams aligner;
-
-  template <class V>
-  void fields(V& v) {
-    v("mode", mode, config::one_of({"truth", "lk", "flownet", "none"}));
-    v("checkpoint", checkpoint);
-    v("aligner", aligner);
   }
 };
 

@@ -4,6 +4,8 @@
 
 #include <unistd.h>
 
+#include <cmath>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
@@ -17,13 +19,52 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Bytes of a file: header 8 magic + 4 version = 12; a record for a 2-character flight id is
-// 8 (length, CRC) + payload 4 + 2 + 4 (frame) + 32 (box) + 4 (score) + 8 (step) = 62.
-constexpr std::uintmax_t kHeader = 12, kRecord = 62;
+// Bytes of a file: header 8 magic + 4 version = 12; a detection record for a 2-character flight
+// id and empty strings is 8 (length, CRC) + payload 1 (kind) + 4 + 2 (flight) + 4 (frame) + 32
+// (box) + 4 (score) + 8 (step) + 1 (label) + 1 (class) + 4 (range) + 3 * 4 (source, image,
+// prev_image) + 72 (homography) = 153.
+constexpr std::uintmax_t kHeader = 12, kRecord = 153;
 
-HardNegative neg(const std::string& flight, int frame, double x, float score = 0.5f,
-                 std::int64_t step = 7) {
-  return {flight, frame, {x, 20.5, 10, 10}, score, step};
+MinedDetection neg(const std::string& flight, int frame, double x, float score = 0.5f,
+                   std::int64_t step = 7) {
+  MinedDetection e;
+  e.flight_id = flight;
+  e.frame = frame;
+  e.box = {x, 20.5, 10, 10};
+  e.score = score;
+  e.step = step;
+  return e;
+}
+
+/// A version-1 record (no kind byte, fields up to step) as session-2 builds wrote them.
+std::string v1_record(const std::string& flight, int frame, double x, float score,
+                      std::int64_t step) {
+  std::string p;
+  auto u32 = [&p](std::uint32_t v) {
+    for (int i = 0; i < 4; ++i) p.push_back(char((v >> (8 * i)) & 0xFF));
+  };
+  auto u64 = [&p](std::uint64_t v) {
+    for (int i = 0; i < 8; ++i) p.push_back(char((v >> (8 * i)) & 0xFF));
+  };
+  auto f64 = [&](double v) {
+    std::uint64_t b;
+    std::memcpy(&b, &v, 8);
+    u64(b);
+  };
+  u32(std::uint32_t(flight.size()));
+  p += flight;
+  u32(std::uint32_t(frame));
+  for (const double v : {x, 20.5, 10.0, 10.0}) f64(v);
+  std::uint32_t sb;
+  std::memcpy(&sb, &score, 4);
+  u32(sb);
+  u64(std::uint64_t(step));
+  std::string length;
+  for (int i = 0; i < 4; ++i) length.push_back(char((p.size() >> (8 * i)) & 0xFF));
+  const std::uint32_t crc = crc32(p.data(), p.size(), crc32(length.data(), 4));
+  std::string rec = length;
+  for (int i = 0; i < 4; ++i) rec.push_back(char((crc >> (8 * i)) & 0xFF));
+  return rec + p;
 }
 
 class HardNegativeBankTest : public ::testing::Test {
@@ -53,8 +94,8 @@ TEST(Crc32, CheckValue) {
 }
 
 TEST_F(HardNegativeBankTest, RoundTripThroughReopen) {
-  const std::vector<HardNegative> in = {neg("f1", 3, 100, 0.25f, 123456789012), neg("f1", 4, 100),
-                                        neg("f2", 3, -7.125)};
+  const std::vector<MinedDetection> in = {neg("f1", 3, 100, 0.25f, 123456789012), neg("f1", 4, 100),
+                                          neg("f2", 3, -7.125)};
   {
     HardNegativeBank bank(file_);  // creates the folders and the file
     EXPECT_EQ(bank.size(), 0u);
@@ -90,7 +131,7 @@ TEST_F(HardNegativeBankTest, TornLastRecordIsDroppedAndTheNextAddWorks) {
     HardNegativeBank bank(file_);
     bank.add({neg("f1", 1, 0), neg("f1", 2, 0)});
   }
-  // A crash in the middle of the second record: 5 of its 62 bytes missing.
+  // A crash in the middle of the second record: 5 of its 153 bytes missing.
   fs::resize_file(file_, kHeader + 2 * kRecord - 5);
   std::ostringstream log;
   auto previous = spdlog::default_logger();
@@ -103,8 +144,8 @@ TEST_F(HardNegativeBankTest, TornLastRecordIsDroppedAndTheNextAddWorks) {
     bank.add({neg("f1", 9, 0)});
   }
   spdlog::set_default_logger(previous);
-  // 62 - 5 = 57 bytes of the torn record remained and were dropped.
-  EXPECT_NE(log.str().find(file_.string() + ": dropped 57 bytes"), std::string::npos) << log.str();
+  // 153 - 5 = 148 bytes of the torn record remained and were dropped.
+  EXPECT_NE(log.str().find(file_.string() + ": dropped 148 bytes"), std::string::npos) << log.str();
   HardNegativeBank bank(file_);
   ASSERT_EQ(bank.size(), 2u);
   EXPECT_EQ(bank[0].frame, 1);
@@ -117,9 +158,9 @@ TEST_F(HardNegativeBankTest, CorruptRecordDropsItAndEverythingAfter) {
     bank.add({neg("f1", 1, 0), neg("f1", 2, 0), neg("f1", 3, 0)});
   }
   {
-    // Flip one byte of the second record's payload (the frame field, at byte 8 + 4 + 2).
+    // Flip one byte of the second record's payload (the frame field, at byte 8 + 1 + 4 + 2).
     std::fstream f(file_, std::ios::binary | std::ios::in | std::ios::out);
-    f.seekp(std::streamoff(kHeader + kRecord + 14));
+    f.seekp(std::streamoff(kHeader + kRecord + 15));
     f.put(char(0x7F));
   }
   HardNegativeBank bank(file_);
@@ -155,15 +196,96 @@ TEST_F(HardNegativeBankTest, WrongMagicOrVersionIsAnInputError) {
     EXPECT_EQ(e.kind(), ErrorKind::kInput);
     EXPECT_NE(std::string(e.what()).find(file_.string()), std::string::npos) << e.what();
   }
-  write_bytes(std::string("ATHNBANK\x02\x00\x00\x00", 12));
+  write_bytes(std::string("ATHNBANK\x03\x00\x00\x00", 12));
   try {
     HardNegativeBank bank(file_);
     FAIL();
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("version 2"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("version 3"), std::string::npos) << e.what();
   }
   write_bytes("ATHN");  // shorter than a header
   EXPECT_THROW(HardNegativeBank{file_}, Error);
+}
+
+TEST_F(HardNegativeBankTest, EveryFieldOfAMinedDetectionRoundTrips) {
+  MinedDetection tp = neg("flight", 12, 640.25, 0.875f, -1);
+  tp.label = MinedLabel::kTruePositive;
+  tp.object_class = 1;
+  tp.range_m = 812.5f;
+  tp.source = "runs/d/checkpoints/best.pt#1a2b3c4d";
+  tp.image = "/data/Images/flight/12.png";
+  tp.prev_image = "/data/Images/flight/11.png";
+  tp.prev_to_cur = {1.01, 0.02, -3.5, -0.02, 0.99, 7.25, 1e-6, -2e-6, 1};
+  const MinedDetection fp = neg("flight", 12, 900);  // NaN range, empty strings, identity
+  {
+    HardNegativeBank bank(file_);
+    ASSERT_EQ(bank.add({tp, fp}), 2u);
+  }
+  HardNegativeBank bank(file_);
+  ASSERT_EQ(bank.size(), 2u);
+  EXPECT_EQ(bank[0], tp);
+  EXPECT_EQ(bank[1], fp);
+  EXPECT_TRUE(std::isnan(bank[1].range_m));
+  EXPECT_EQ(bank[1].label, MinedLabel::kFalsePositive);
+  EXPECT_STREQ(mined_label_name(bank[0].label), "true_positive");
+}
+
+TEST_F(HardNegativeBankTest, FrameMarksPersistAndATornMarkIsForgotten) {
+  {
+    HardNegativeBank bank(file_);
+    EXPECT_EQ(bank.add({neg("f1", 1, 0)}, {{"det#1", "f1", 1}}), 1u);
+    EXPECT_EQ(bank.add({}, {{"det#1", "f1", 2}, {"det#1", "f1", 2}}), 0u);  // no detections
+    EXPECT_EQ(bank.marks(), 2u);
+  }
+  {
+    HardNegativeBank bank(file_);
+    EXPECT_TRUE(bank.is_marked("det#1", "f1", 1));
+    EXPECT_TRUE(bank.is_marked("det#1", "f1", 2));
+    EXPECT_FALSE(bank.is_marked("det#2", "f1", 1));  // another model has not mined it
+    EXPECT_FALSE(bank.is_marked("det#1", "f1", 3));
+  }
+  // The last mark record is 8 + 1 + (4 + 5) + (4 + 2) + 4 = 28 bytes; tear it.
+  fs::resize_file(file_, fs::file_size(file_) - 3);
+  HardNegativeBank bank(file_);
+  EXPECT_TRUE(bank.is_marked("det#1", "f1", 1));
+  EXPECT_FALSE(bank.is_marked("det#1", "f1", 2));
+  EXPECT_EQ(bank.size(), 1u);
+  EXPECT_EQ(fs::file_size(file_), kHeader + kRecord + 28);
+}
+
+TEST_F(HardNegativeBankTest, TruncateDropsTheMarksAfterTheKeptEntries) {
+  HardNegativeBank bank(file_);
+  bank.add({neg("f1", 1, 0)}, {{"d", "f1", 1}});
+  bank.add({neg("f1", 2, 0)}, {{"d", "f1", 2}});
+  bank.truncate(1);
+  EXPECT_TRUE(bank.is_marked("d", "f1", 1));
+  EXPECT_FALSE(bank.is_marked("d", "f1", 2));
+  // The kept mark: 8 + 1 + (4 + 1) + (4 + 2) + 4 = 24 bytes.
+  EXPECT_EQ(fs::file_size(file_), kHeader + kRecord + 24);
+}
+
+TEST_F(HardNegativeBankTest, AVersion1FileIsUpgradedWithEveryEntry) {
+  write_bytes(std::string("ATHNBANK\x01\x00\x00\x00", 12) + v1_record("f1", 3, 100, 0.25f, 42) +
+              v1_record("f2", 4, -7.5, 0.75f, 9));
+  {
+    HardNegativeBank bank(file_);
+    ASSERT_EQ(bank.size(), 2u);
+    EXPECT_EQ(bank[0], [] {
+      MinedDetection e = neg("f1", 3, 100, 0.25f, 42);
+      e.source = "train detect";
+      return e;
+    }());
+    EXPECT_EQ(bank[1].box.x, -7.5);
+    EXPECT_EQ(bank.add({neg("f1", 3, 100)}), 0u);  // still a duplicate after the upgrade
+    EXPECT_EQ(bank.add({neg("f3", 0, 0)}), 1u);
+  }
+  std::ifstream in(file_, std::ios::binary);
+  std::string header(12, '\0');
+  in.read(header.data(), 12);
+  EXPECT_EQ(header, std::string("ATHNBANK\x02\x00\x00\x00", 12));
+  HardNegativeBank bank(file_);
+  EXPECT_EQ(bank.size(), 3u);
+  EXPECT_EQ(bank[1].flight_id, "f2");
 }
 
 TEST_F(HardNegativeBankTest, OneOpenerAtATime) {

@@ -2,6 +2,7 @@
 
 #include <array>
 #include <cerrno>
+#include <cmath>
 #include <cstring>
 
 #include <fcntl.h>
@@ -20,8 +21,22 @@ namespace {
 constexpr char kMagic[8] = {'A', 'T', 'H', 'N', 'B', 'A', 'N', 'K'};
 constexpr std::size_t kHeaderSize = sizeof kMagic + 4;
 constexpr std::size_t kRecordHeaderSize = 8;  // u32 length, u32 CRC
-// Two entries at the same place in the same frame are one false positive found twice.
+// Two entries at the same place in the same frame are one detection found twice.
 constexpr double kDuplicateIou = 0.5;
+// Boxes under this area are grown to it (centre and aspect kept) before the duplicate IoU, as
+// the AOT extended IoU grows small boxes: aircraft boxes of a few pixels shifted by one pixel,
+// and degenerate boxes of an untrained size head, are still the same detection.
+constexpr double kDuplicateMinArea = 100;
+
+Box grown(const Box& b) {
+  if (b.area() >= kDuplicateMinArea) return b;
+  double w = std::sqrt(kDuplicateMinArea), h = w;  // a zero side: a square
+  if (b.w > 0 && b.h > 0) {
+    w = std::sqrt(kDuplicateMinArea * b.w / b.h);
+    h = kDuplicateMinArea / w;
+  }
+  return {b.cx() - w / 2, b.cy() - h / 2, w, h};
+}
 
 constexpr std::array<std::uint32_t, 256> make_crc_table() {
   std::array<std::uint32_t, 256> t{};
@@ -313,7 +328,7 @@ bool HardNegativeBank::is_duplicate(const MinedDetection& e) const {
   const auto it = by_frame_.find({e.flight_id, e.frame});
   if (it == by_frame_.end()) return false;
   for (const std::size_t i : it->second)
-    if (iou(entries_[i].box, e.box) >= kDuplicateIou) return true;
+    if (iou(grown(entries_[i].box), grown(e.box)) >= kDuplicateIou) return true;
   return false;
 }
 

@@ -97,8 +97,9 @@ class HardNegativeBank {
 
   /// Appends the entries that are not duplicates, and then the marks, in one write flushed to
   /// disk (fsync) before returning. A duplicate has the same flight and frame as an entry
-  /// already in the bank (or earlier in `entries`) and IoU >= 0.5 with its box, whatever its
-  /// label or source. Returns how many entries were added.
+  /// already in the bank (or earlier in `entries`) and IoU >= 0.5 with its box, boxes under
+  /// 100 px^2 grown to 100 px^2 first (centre and aspect kept, as the AOT extended IoU; a box
+  /// with a zero side becomes a 10 x 10 square), whatever its label or source. Returns how many entries were added.
   std::size_t add(const std::vector<MinedDetection>& entries,
                   const std::vector<FrameMark>& marks = {});
 

@@ -18,6 +18,7 @@
 #include <thread>
 #include <vector>
 
+#include <torch/types.h>
 #include <opencv2/core.hpp>
 
 #include "data/aot.hpp"
@@ -44,6 +45,12 @@ std::mt19937_64 step_rng(std::int64_t seed, std::int64_t step, std::int64_t stre
 
 /// Decoded frames of one dataset kept in memory up to a byte budget (PNG decoding of full frames
 /// otherwise dominates small steps). Thread-safe; the returned Mats are shared and read-only.
+/// [n, 2, H, W] float in [0, 1] from n pairs (I_t, aligned I_{t-1}) of CV_8UC1 images of one
+/// size, written by OpenCV straight into the tensor's memory. No ATen operator runs here: in a
+/// loader thread, ATen's intra-op parallelism would start a second OpenMP team that fights the
+/// training step for the cores.
+torch::Tensor pair_tensor(const std::vector<std::pair<cv::Mat, cv::Mat>>& pairs);
+
 class FrameCache {
  public:
   FrameCache(const data::Dataset& dataset, const data::ReaderConfig& reader, int budget_mb);

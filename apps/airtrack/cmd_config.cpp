@@ -6,6 +6,7 @@
 #include "data/generator.hpp"
 #include "train/align_job.hpp"
 #include "train/detect_job.hpp"
+#include "train/mine_job.hpp"
 #include "workflow/demo.hpp"
 
 namespace airtrack::cli {
@@ -31,6 +32,7 @@ std::vector<Kind> kinds() {
   return {
       kind<data::GenerateConfig>("generate", "airtrack generate"),
       kind<workflow::DemoConfig>("demo", "airtrack demo"),
+      kind<train::MineConfig>("mine", "airtrack mine"),
       kind<train::AlignConfig>("align", "airtrack train align"),
       kind<train::DetectConfig>("detect", "airtrack train detect"),
   };

@@ -126,6 +126,30 @@ TEST_F(HardNegativeBankTest, SkipsDuplicates) {
   EXPECT_EQ(fs::file_size(file_), kHeader + 5 * kRecord);
 }
 
+TEST_F(HardNegativeBankTest, SmallAndDegenerateBoxesAreGrownBeforeTheDuplicateTest) {
+  HardNegativeBank bank(file_);
+  auto at = [](double x, double y, double w, double h) {
+    MinedDetection e = neg("f", 0, 0);
+    e.box = {x, y, w, h};
+    return e;
+  };
+  ASSERT_EQ(bank.add({at(100, 100, 3, 3)}), 1u);
+  // A 3x3 box shifted by 1 px: plain IoU 6 / 12 = 0.5 would pass anyway; by 2 px, 3 / 15 =
+  // 0.2, but grown to 10x10 (same centres, 2 px apart) it is 80 / 120 = 0.67: a duplicate.
+  EXPECT_EQ(bank.add({at(102, 100, 3, 3)}), 0u);
+  // Grown to 10x10 and 6 px apart: 40 / 160 = 0.25, a new detection.
+  EXPECT_EQ(bank.add({at(106, 100, 3, 3)}), 1u);
+  // A zero-width box (IoU 0 with itself) is a 10x10 square at its centre: the same one again
+  // is a duplicate.
+  ASSERT_EQ(bank.add({at(300, 300, 0, 4)}), 1u);
+  EXPECT_EQ(bank.add({at(300, 300, 0, 4)}), 0u);
+  // A 2x8 box grows to 5x20 keeping its aspect: 1.5 px to the side is 3.5 * 20 / (2 * 100 -
+  // 70) = 70 / 130 = 0.54, a duplicate.
+  ASSERT_EQ(bank.add({at(500, 500, 2, 8)}), 1u);
+  EXPECT_EQ(bank.add({at(501.5, 500, 2, 8)}), 0u);
+  EXPECT_EQ(bank.size(), 4u);
+}
+
 TEST_F(HardNegativeBankTest, TornLastRecordIsDroppedAndTheNextAddWorks) {
   {
     HardNegativeBank bank(file_);

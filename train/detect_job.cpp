@@ -19,6 +19,8 @@
 #include "core/progress.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "data/split.hpp"
+#include "pipeline/secondary_filter.hpp"
+#include "train/classify_job.hpp"
 #include "train/loader.hpp"
 
 namespace airtrack::train {
@@ -527,21 +529,32 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   models::DecodeOptions decode = config.validation.decode;
   decode.threshold = std::min({decode.threshold, threshold, 0.1});
   params.score_threshold = decode.threshold;  // count low scores too, for the sweep
-  eval::DetectionCounter counter(params);
+  eval::DetectionCounter counter(params), sc_counter(params);
+  std::unique_ptr<pipeline::SecondaryFilter> classifier;
+  if (!options.classifier.empty())
+    classifier = std::make_unique<pipeline::SecondaryFilter>(
+        load_secondary_filter(options.classifier, device, options.classifier_threshold));
   const std::size_t pairs = source.num_pairs();
   const std::size_t n =
       options.max_frames > 0 ? std::min(pairs, std::size_t(options.max_frames)) : pairs;
   Progress progress("eval detect", std::int64_t(n), "frames");
-  double seconds = 0;
+  double seconds = 0, sc_seconds = 0;
   torch::NoGradGuard no_grad;
   for (std::size_t i = 0; i < n; ++i) {
     const int p = int(i * pairs / n);
     const auto [cur, warped] = source.full(p);
-    const auto t0 = std::chrono::steady_clock::now();
+    auto t0 = std::chrono::steady_clock::now();
     const auto dets = models::decode(net->forward(pair_tensor({{cur, warped}}).to(device)), decode);
     seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const data::FramePair& fp = source.pairs()[std::size_t(p)];
-    counter.add_frame(dets[0], source.frame(fp.flight, fp.cur).objects);
+    const auto& objects = source.frame(fp.flight, fp.cur).objects;
+    counter.add_frame(dets[0], objects);
+    if (classifier) {
+      t0 = std::chrono::steady_clock::now();
+      const std::vector<Detection> kept = classifier->filter(cur, warped, dets[0]);
+      sc_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      sc_counter.add_frame(kept, objects);
+    }
     progress.advance();
   }
   progress.finish();
@@ -551,6 +564,14 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
     if (0.1 * k >= decode.threshold - 1e-12) r.sweep.push_back(counter.metrics(0.1 * k));
   r.flights = int(dataset.flights.size());
   r.ms_per_frame = n ? 1000 * seconds / double(n) : 0;
+  if (classifier) {
+    r.has_sc = true;
+    r.sc_on = sc_counter.metrics(threshold);
+    for (const eval::DetectionMetrics& m : r.sweep)
+      r.sc_on_sweep.push_back(sc_counter.metrics(m.score_threshold));
+    r.classifier_threshold = classifier->threshold();
+    r.classifier_ms_per_frame = n ? 1000 * sc_seconds / double(n) : 0;
+  }
   return r;
 }
 
@@ -560,10 +581,19 @@ Json to_json(const DetectEvalResult& r) {
   j["ms_per_frame"] = r.ms_per_frame;
   j["sweep"] = Json::array();
   for (const eval::DetectionMetrics& m : r.sweep) j["sweep"].push_back(eval::to_json(m));
+  if (r.has_sc) {
+    Json sc = eval::to_json(r.sc_on);
+    sc["classifier_threshold"] = r.classifier_threshold;
+    sc["classifier_ms_per_frame"] = r.classifier_ms_per_frame;
+    sc["sweep"] = Json::array();
+    for (const eval::DetectionMetrics& m : r.sc_on_sweep) sc["sweep"].push_back(eval::to_json(m));
+    j["sc_on"] = sc;
+  }
   return j;
 }
 
-std::string format_sweep(const std::vector<eval::DetectionMetrics>& sweep) {
+std::string format_sweep(const std::vector<eval::DetectionMetrics>& sweep,
+                         const std::vector<eval::DetectionMetrics>& sc_on) {
   auto cell = [](double v) {
     char b[16];
     if (std::isnan(v))
@@ -572,11 +602,18 @@ std::string format_sweep(const std::vector<eval::DetectionMetrics>& sweep) {
       std::snprintf(b, sizeof b, "%9.4f", v);
     return std::string(b);
   };
-  std::string out = "threshold        P        R     FPPI\n";
-  for (const eval::DetectionMetrics& m : sweep) {
+  std::string out = sc_on.empty()
+                        ? "threshold        P        R     FPPI\n"
+                        : "          |         SC off           |          SC on\n"
+                          "threshold        P        R     FPPI        P        R     FPPI\n";
+  for (std::size_t i = 0; i < sweep.size(); ++i) {
+    const eval::DetectionMetrics& m = sweep[i];
     char t[16];
     std::snprintf(t, sizeof t, "%9.2f", m.score_threshold);
-    out += std::string(t) + cell(m.precision) + cell(m.recall) + cell(m.fppi) + "\n";
+    out += std::string(t) + cell(m.precision) + cell(m.recall) + cell(m.fppi);
+    if (i < sc_on.size())
+      out += cell(sc_on[i].precision) + cell(sc_on[i].recall) + cell(sc_on[i].fppi);
+    out += "\n";
   }
   return out;
 }

@@ -145,6 +145,10 @@ struct DetectEvalOptions {
   std::string split = "val";    ///< "val": the checkpoint run's held-out flights; "all"
   int max_frames = 200;         ///< frames evaluated, spread evenly over the pairs (0 = all)
   double score_threshold = -1;  ///< -1: the checkpoint config's validation threshold
+  /// A `train classify` checkpoint: also score with the secondary classifier on (paper
+  /// III-D, Table II "SC: on"): detections it rejects are dropped.
+  std::string classifier;
+  double classifier_threshold = -1;  ///< -1: the classifier run's operating threshold
 };
 
 struct DetectEvalResult {
@@ -154,6 +158,13 @@ struct DetectEvalResult {
   std::vector<eval::DetectionMetrics> sweep;
   int flights = 0;
   double ms_per_frame = 0;  ///< detector forward + decode on the full frame
+  /// With a classifier: the same at the same detector thresholds, the rejected detections
+  /// dropped ("SC: on"); the above is "SC: off".
+  bool has_sc = false;
+  eval::DetectionMetrics sc_on;
+  std::vector<eval::DetectionMetrics> sc_on_sweep;
+  double classifier_threshold = 0;
+  double classifier_ms_per_frame = 0;  ///< crops + classifier forward
 };
 
 /// The detector of `checkpoint` on full frames of `data_root` (each frame t with its aligned
@@ -166,10 +177,13 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
                                    c10::Device device = c10::Device(c10::kCPU));
 
 /// The metrics at the threshold plus `flights`, `ms_per_frame` and `sweep` (a list of the same
-/// objects at each swept threshold).
+/// objects at each swept threshold); with a classifier, `sc_on` holds the SC-on metrics with
+/// their `sweep`, `classifier_threshold` and `classifier_ms_per_frame`.
 Json to_json(const DetectEvalResult& r);
-/// The sweep as a small text table: threshold, P, R, FPPI.
-std::string format_sweep(const std::vector<eval::DetectionMetrics>& sweep);
+/// The sweep as a small text table: threshold, P, R, FPPI; with `sc_on` (the same
+/// thresholds), SC off and SC on side by side.
+std::string format_sweep(const std::vector<eval::DetectionMetrics>& sweep,
+                         const std::vector<eval::DetectionMetrics>& sc_on = {});
 
 /// Builds a Detector from a `train detect` checkpoint (weights, eval mode, on `device`); its
 /// config is returned through `config` when not null.

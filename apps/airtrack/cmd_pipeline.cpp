@@ -93,12 +93,21 @@ void add_eval_detect(CLI::App& eval) {
       ->capture_default_str();
   cmd->add_option("--threshold", args->options.score_threshold,
                   "score threshold (default: the checkpoint config's validation threshold)");
+  cmd->add_option("--classifier", args->options.classifier,
+                  "`train classify` checkpoint: also report SC on (paper Table II)");
+  cmd->add_option("--classifier-threshold", args->options.classifier_threshold,
+                  "classifier probability to keep a detection (default: the run's operating "
+                  "threshold)");
   on_run(*cmd, [args]() {
     const train::DetectEvalResult r = train::evaluate_detector(
         args->checkpoint, args->data, args->options, parse_device(runtime_options().device));
-    std::cout << eval::format_metrics(r.metrics) << r.flights << " flights, " << r.ms_per_frame
-              << " ms per frame (forward + decode)\n"
-              << train::format_sweep(r.sweep);
+    std::cout << (r.has_sc ? "SC off:\n" : "") << eval::format_metrics(r.metrics);
+    if (r.has_sc)
+      std::cout << "SC on (classifier threshold " << r.classifier_threshold << ", "
+                << r.classifier_ms_per_frame << " ms per frame):\n"
+                << eval::format_metrics(r.sc_on);
+    std::cout << r.flights << " flights, " << r.ms_per_frame << " ms per frame (forward + decode)\n"
+              << train::format_sweep(r.sweep, r.sc_on_sweep);
     if (!args->json.empty()) write_json_atomic(args->json, train::to_json(r));
     return 0;
   });

@@ -1,5 +1,7 @@
 #include "train/loader.hpp"
 
+#include <opencv2/imgcodecs.hpp>
+
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/log.hpp"
@@ -8,9 +10,7 @@
 
 namespace airtrack::train {
 
-RunData open_run(const std::filesystem::path& out, bool resume, bool init,
-                 const std::filesystem::path& data_root, const data::ReaderConfig& reader,
-                 double val_fraction, std::int64_t seed) {
+void check_run_folder(const std::filesystem::path& out, bool resume, bool init) {
   if (resume && init) usage_error("--resume and --init exclude each other");
   if (resume) {
     if (!std::filesystem::exists(last_checkpoint(out)))
@@ -23,10 +23,20 @@ RunData open_run(const std::filesystem::path& out, bool resume, bool init,
                   ": folder exists and is not empty (pass --resume to continue its run, or "
                   "choose a new --out)");
   }
-  RunData d;
-  d.all = data::read_aot(data_root, reader);
+}
+
+void make_run_folder(const std::filesystem::path& out, bool resume) {
   if (!resume) prepare_output_dir(out, /*overwrite=*/false);
   add_log_file(out / "log.txt");
+}
+
+RunData open_run(const std::filesystem::path& out, bool resume, bool init,
+                 const std::filesystem::path& data_root, const data::ReaderConfig& reader,
+                 double val_fraction, std::int64_t seed) {
+  check_run_folder(out, resume, init);
+  RunData d;
+  d.all = data::read_aot(data_root, reader);
+  make_run_folder(out, resume);
   data::SplitParams sp;
   sp.val_fraction = val_fraction;
   sp.seed = std::uint64_t(seed);
@@ -57,6 +67,26 @@ cv::Mat FrameCache::load(int flight, int frame) {
   const std::size_t bytes = m.total() * m.elemSize();
   std::lock_guard<std::mutex> lock(mutex_);
   if (!m.empty() && bytes_ + bytes <= budget_ && cache_.emplace(key, m).second) bytes_ += bytes;
+  return m;
+}
+
+ImageFileCache::ImageFileCache(int budget_mb, std::string owner)
+    : owner_(std::move(owner)), budget_(std::size_t(budget_mb) << 20) {}
+
+cv::Mat ImageFileCache::load(const std::string& path) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const auto it = cache_.find(path);
+    if (it != cache_.end()) return it->second;
+  }
+  // Decoded outside the lock, so loader threads decode in parallel (two may decode the same
+  // file once; the first one cached wins).
+  if (!std::filesystem::exists(path)) input_error(owner_ + ": image " + path + " does not exist");
+  cv::Mat m = cv::imread(path, cv::IMREAD_GRAYSCALE);
+  if (m.empty()) input_error(owner_ + ": cannot read image " + path);
+  const std::size_t bytes = m.total() * m.elemSize();
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (bytes_ + bytes <= budget_ && cache_.emplace(path, m).second) bytes_ += bytes;
   return m;
 }
 

@@ -15,6 +15,7 @@
 #include <mutex>
 #include <random>
 #include <stdexcept>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -39,6 +40,13 @@ RunData open_run(const std::filesystem::path& out, bool resume, bool init,
                  const std::filesystem::path& data_root, const data::ReaderConfig& reader,
                  double val_fraction, std::int64_t seed);
 
+/// The checks of open_run on the run folder alone, for jobs whose data is not an AOT dataset
+/// (`train classify` reads a bank): `init` and `resume` exclude each other, `resume` needs
+/// `checkpoints/last.pt`, otherwise `out` must be new or empty. Usage Errors.
+void check_run_folder(const std::filesystem::path& out, bool resume, bool init);
+/// Makes the run folder (unless resuming) and adds `log.txt`; after the data was read.
+void make_run_folder(const std::filesystem::path& out, bool resume);
+
 /// A generator seeded by (seed, step, stream): the randomness of one step's batch.
 std::mt19937_64 step_rng(std::int64_t seed, std::int64_t step, std::int64_t stream);
 
@@ -58,6 +66,25 @@ class FrameCache {
   std::size_t budget_;
   std::mutex mutex_;
   std::map<std::int64_t, cv::Mat> cache_;
+  std::size_t bytes_ = 0;
+};
+
+/// Decoded grey images by file path (data named by path, e.g. the frames of bank entries), kept in
+/// memory up to a byte budget; once full, further images are decoded on every load. Thread-safe;
+/// the returned Mats are shared and read-only.
+class ImageFileCache {
+ public:
+  /// `owner` names what refers to the files in error messages (e.g. the bank file).
+  ImageFileCache(int budget_mb, std::string owner);
+  /// The image at `path` as CV_8UC1 (cv::imread grayscale); an input Error naming the path and
+  /// the owner when it is missing or unreadable.
+  cv::Mat load(const std::string& path);
+
+ private:
+  std::string owner_;
+  std::size_t budget_;
+  std::mutex mutex_;
+  std::map<std::string, cv::Mat> cache_;
   std::size_t bytes_ = 0;
 };
 

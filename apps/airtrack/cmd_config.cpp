@@ -5,6 +5,7 @@
 #include "core/error.hpp"
 #include "data/generator.hpp"
 #include "train/align_job.hpp"
+#include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
 #include "workflow/demo.hpp"
 
@@ -33,6 +34,7 @@ std::vector<Kind> kinds() {
       kind<workflow::DemoConfig>("demo", "airtrack demo"),
       kind<train::AlignConfig>("align", "airtrack train align"),
       kind<train::DetectConfig>("detect", "airtrack train detect"),
+      kind<train::ClassifyConfig>("classify", "airtrack train classify"),
   };
 }
 

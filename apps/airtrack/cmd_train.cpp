@@ -4,6 +4,7 @@
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
 #include "train/align_job.hpp"
+#include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
 
 namespace airtrack::cli {
@@ -11,7 +12,7 @@ namespace {
 
 struct TrainArgs {
   ConfigArgs config;
-  std::string data, out;
+  std::string data, bank, out;
   bool resume = false;
   std::string init;
 
@@ -20,12 +21,19 @@ struct TrainArgs {
   }
 };
 
+/// The arguments of every trainer: `--data` (an AOT dataset), or with `bank` `--bank` (a
+/// detection bank, for classify).
 CLI::App* add_train_args(CLI::App& train, const std::string& name, const std::string& about,
-                         const std::string& presets, TrainArgs& args) {
+                         const std::string& presets, TrainArgs& args, bool bank = false) {
   CLI::App* cmd = train.add_subcommand(name, about);
   args.config.add_to(*cmd, presets);
-  cmd->add_option("--data", args.data, "AOT-layout dataset root (or a mined bank for classify)");
-  cmd->add_option("--out", args.out, "run folder for checkpoints, logs and plots");
+  if (bank)
+    cmd->add_option("--bank", args.bank,
+                    "detection bank of mined true and false positives (airtrack mine)")
+        ->required();
+  else
+    cmd->add_option("--data", args.data, "AOT-layout dataset root")->required();
+  cmd->add_option("--out", args.out, "run folder for checkpoints, logs and plots")->required();
   cmd->add_flag("--resume", args.resume, "continue from the last checkpoint in --out");
   cmd->add_option("--init", args.init,
                   "start a new run from this checkpoint's weights (fine-tuning, retraining)")
@@ -33,22 +41,11 @@ CLI::App* add_train_args(CLI::App& train, const std::string& name, const std::st
   return cmd;
 }
 
-void add_trainer(CLI::App& train, const std::string& name, const std::string& about,
-                 const std::string& presets, const std::string& issue) {
-  auto args = std::make_shared<TrainArgs>();
-  CLI::App* cmd = add_train_args(train, name, about, presets, *args);
-  on_run(*cmd, [name, issue]() -> int {
-    runtime_error("train " + name + " is not in this build yet (" + issue + ")");
-  });
-}
-
 void add_align_trainer(CLI::App& train) {
   auto args = std::make_shared<TrainArgs>();
   CLI::App* cmd =
       add_train_args(train, "align", "train the ResNet-34 frame-alignment network (paper III-A)",
                      "configs/align/{smoke,default,paper}.json", *args);
-  cmd->get_option("--data")->required();
-  cmd->get_option("--out")->required();
   on_run(*cmd, [args]() {
     const auto config = args->config.load<train::AlignConfig>();
     const auto s = train::train_align(config, args->data, args->out, args->resume,
@@ -66,8 +63,6 @@ void add_detect_trainer(CLI::App& train) {
   CLI::App* cmd = add_train_args(
       train, "detect", "train a primary or secondary HRNet detector (paper III-B, IV)",
       "configs/detect/{smoke,default,paper_primary,paper_secondary}.json", *args);
-  cmd->get_option("--data")->required();
-  cmd->get_option("--out")->required();
   on_run(*cmd, [args]() {
     const auto config = args->config.load<train::DetectConfig>();
     const auto s = train::train_detect(config, args->data, args->out, args->resume,
@@ -82,6 +77,31 @@ void add_detect_trainer(CLI::App& train) {
   });
 }
 
+void add_classify_trainer(CLI::App& train) {
+  auto args = std::make_shared<TrainArgs>();
+  CLI::App* cmd = add_train_args(
+      train, "classify", "train the ResNet-18 secondary classifier on a mined bank (paper III-D)",
+      "configs/classify/{smoke,default,paper}.json", *args, /*bank=*/true);
+  on_run(*cmd, [args]() {
+    const auto config = args->config.load<train::ClassifyConfig>();
+    const auto s = train::train_classify(config, args->bank, args->out, args->resume,
+                                         args->init_path(), parse_device(runtime_options().device));
+    std::cout << "train classify: " << s.steps << " steps in " << s.seconds << " s, final loss "
+              << s.final_loss << ", best val loss " << s.best_val << "; " << s.train_entries
+              << " train entries (" << s.train_positives << " TP, " << s.train_negatives << " FP)";
+    if (s.val.entries > 0)
+      std::cout << "; val (" << s.val.entries << " entries, " << s.val_flights << " flights) P "
+                << s.val.at.precision() << " R " << s.val.at.recall() << " at "
+                << s.val.at.threshold << ", operating threshold " << s.val.operating.threshold
+                << " (P " << s.val.operating.precision() << " R " << s.val.operating.recall()
+                << ", target R " << s.val.target_recall << ")";
+    else
+      std::cout << "; no validation flights";
+    std::cout << " -> " << args->out << "\n";
+    return 0;
+  });
+}
+
 }  // namespace
 
 void add_train_commands(CLI::App& app) {
@@ -89,8 +109,7 @@ void add_train_commands(CLI::App& app) {
   train->require_subcommand(1);
   add_align_trainer(*train);
   add_detect_trainer(*train);
-  add_trainer(*train, "classify", "train the ResNet-18 secondary classifier (paper III-D)",
-              "configs/classify/*.json", "issue 6");
+  add_classify_trainer(*train);
 }
 
 }  // namespace airtrack::cli

@@ -5,6 +5,7 @@
 #include "core/error.hpp"
 #include "data/generator.hpp"
 #include "train/align_job.hpp"
+#include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
 #include "train/mine_job.hpp"
 #include "workflow/demo.hpp"
@@ -35,6 +36,7 @@ std::vector<Kind> kinds() {
       kind<train::MineConfig>("mine", "airtrack mine"),
       kind<train::AlignConfig>("align", "airtrack train align"),
       kind<train::DetectConfig>("detect", "airtrack train detect"),
+      kind<train::ClassifyConfig>("classify", "airtrack train classify"),
   };
 }
 

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <set>
+#include <sstream>
 
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
@@ -465,6 +466,22 @@ pipeline::SecondaryFilter load_secondary_filter(const std::filesystem::path& che
     }
   }
   return pipeline::SecondaryFilter(std::move(net), config.crops, config.frames, threshold, device);
+}
+
+std::string format_summary(const ClassifyTrainSummary& s) {
+  std::ostringstream o;
+  o << "train classify: " << s.steps << " steps in " << s.seconds << " s, final loss "
+    << s.final_loss << ", best val loss " << s.best_val << "; " << s.train_entries
+    << " train entries (" << s.train_positives << " TP, " << s.train_negatives << " FP)";
+  if (s.val.entries > 0)
+    o << "; val (" << s.val.entries << " entries, " << s.val_flights << " flights) P "
+      << s.val.at.precision() << " R " << s.val.at.recall() << " at " << s.val.at.threshold
+      << ", operating threshold " << s.val.operating.threshold << " (P "
+      << s.val.operating.precision() << " R " << s.val.operating.recall() << ", target R "
+      << s.val.target_recall << ")";
+  else
+    o << "; no validation flights";
+  return o.str();
 }
 
 }  // namespace airtrack::train

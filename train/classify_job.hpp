@@ -227,6 +227,10 @@ struct ClassifyTrainSummary {
   ClassifyEvalResult val;
 };
 
+/// One line: steps, time, losses, train counts, val P/R at the threshold and the operating
+/// threshold with its P/R.
+std::string format_summary(const ClassifyTrainSummary& s);
+
 /// Trains into `out` (`config.resolved.json`, `metrics.jsonl`, `loss.png`, `checkpoints/`,
 /// `log.txt`) from the bank file `bank`. Without `resume`, `out` must be empty or new (nothing
 /// is made when the bank or its images are unusable); `init` starts from another classify

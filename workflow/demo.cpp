@@ -30,20 +30,46 @@ train::AlignConfig DemoConfig::demo_align() {
 
 train::DetectConfig DemoConfig::demo_detect() {
   train::DetectConfig c;
-  c.batch_size = 4;
+  c.batch_size = 8;
   c.data.val_fraction = 0.34;  // one of the three demo flights
   c.data.val_crops = 4;
   c.data.val_frames = 4;
-  c.alignment.mode = "lk";
+  c.alignment.mode = "truth";
   c.crops.width = c.crops.height = 128;
+  c.targets.min_radius = 1;
   c.model.backbone.preset = "tiny";
   c.model.head.head_channels = 16;
   c.validation.metrics.score_threshold = 0.3;
+  // 300 steps: with 30 the heatmap stayed flat, with 250 it found 5 train-flight objects to
+  // mine for the classifier, with 300 it found 49 (recall 0.53 at 0.05).
+  c.trainer.steps = 300;
+  c.trainer.steps_per_epoch = 100;
+  c.trainer.log_every = 10;
+  c.trainer.optimizer.type = "adam";  // as configs/detect/default.json
+  c.trainer.optimizer.lr = 5e-4;
+  c.trainer.optimizer.grad_clip_norm = 0;
+  return c;
+}
+
+train::MineConfig DemoConfig::demo_mine() {
+  train::MineConfig c;
+  c.split = "train";
+  return c;
+}
+
+train::ClassifyConfig DemoConfig::demo_classify() {
+  train::ClassifyConfig c;
+  c.batch_size = 16;
+  c.data.val_fraction = 0.5;  // one of the two flights the detector trained on
+  c.crops.size = 32;
+  c.model.trunk.blocks = {1, 1, 1, 1};
+  c.model.trunk.widths = {8, 16, 32, 64};
+  c.model.trunk.stem_channels = 8;
   c.trainer.steps = 30;
   c.trainer.steps_per_epoch = 10;
   c.trainer.log_every = 5;
-  c.trainer.optimizer.grad_clip_norm = 10;
-  c.trainer.schedule.warmup_steps = 2;
+  c.trainer.optimizer.type = "adam";
+  c.trainer.optimizer.lr = 0.003;
   return c;
 }
 
@@ -51,6 +77,8 @@ void validate(const DemoConfig& config) {
   data::validate(config.generate);
   train::validate(config.align);
   train::validate(config.detect);
+  train::validate(config.mine);
+  train::validate(config.classify);
 }
 
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
@@ -101,15 +129,37 @@ void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrit
   std::cout << "train detect: " << d.steps << " steps in " << d.seconds << " s, final loss "
             << d.final_loss << ", best val loss " << d.best_val << ", " << d.bank_size
             << " hard negatives banked -> " << detect_dir.string() << "\n";
+  // Stage 5: mining reruns (paper III-D): the trained detector over its own train flights at a
+  // low threshold, true and false positives into a bank.
+  const fs::path bank = out / "mined.bank";
+  if (overwrite) fs::remove(bank);
+  train::MineInputs mi;
+  mi.detector = train::best_checkpoint(detect_dir);
+  mi.data = data_dir;
+  mi.bank = bank;
+  const train::MineSummary m = train::mine(config.mine, mi, device);
+  write_json_atomic(out / "mine.json", train::to_json(m));
+  std::cout << train::format_summary(m);
+  // Stage 6: the secondary classifier on the bank.
+  const fs::path classify_dir = out / "classify";
+  if (overwrite && fs::exists(classify_dir)) fs::remove_all(classify_dir);
+  const train::ClassifyTrainSummary c =
+      train::train_classify(config.classify, bank, classify_dir, /*resume=*/false, {}, device);
+  std::cout << train::format_summary(c) << " -> " << classify_dir.string() << "\n";
+  // Stage 7: the detector on the held-out flight, secondary classifier off and on.
   train::DetectEvalOptions eo;
   eo.max_frames = 0;
+  eo.classifier = train::best_checkpoint(classify_dir).string();
   const train::DetectEvalResult e =
       train::evaluate_detector(train::best_checkpoint(detect_dir), data_dir, eo, device);
   write_json_atomic(detect_dir / "eval.json", train::to_json(e));
-  std::cout << "eval detect (held-out flight, smoke-sized detector):\n"
-            << eval::format_metrics(e.metrics);
+  std::cout << "eval detect (held-out flight, smoke-sized detector and classifier), SC off:\n"
+            << eval::format_metrics(e.metrics) << "SC on (classifier threshold "
+            << e.classifier_threshold << "):\n"
+            << eval::format_metrics(e.sc_on) << train::format_sweep(e.sweep, e.sc_on_sweep);
   std::cout << "demo outputs: " << out.string()
-            << " (data/, stats.json, preview.png, align/, detect/, log.txt)\n";
+            << " (data/, stats.json, preview.png, align/, detect/ with eval.json, mined.bank, "
+               "mine.json, classify/, log.txt)\n";
 }
 
 }  // namespace airtrack::workflow

@@ -9,7 +9,9 @@
 #include "data/aot.hpp"
 #include "data/generator.hpp"
 #include "train/align_job.hpp"
+#include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
+#include "train/mine_job.hpp"
 
 namespace airtrack::workflow {
 
@@ -18,8 +20,10 @@ struct DemoConfig {
   int version = kVersion;
   data::GenerateConfig generate;  ///< the embedded dataset: the generator's defaults
   data::ReaderConfig reader;
-  train::AlignConfig align = demo_align();     ///< `train align`, CPU smoke size
-  train::DetectConfig detect = demo_detect();  ///< `train detect`, CPU smoke size
+  train::AlignConfig align = demo_align();           ///< `train align`, CPU smoke size
+  train::DetectConfig detect = demo_detect();        ///< `train detect`, CPU smoke size
+  train::MineConfig mine = demo_mine();              ///< `mine` over the detector's train flights
+  train::ClassifyConfig classify = demo_classify();  ///< `train classify`, CPU smoke size
 
   template <class V>
   void fields(V& v) {
@@ -28,13 +32,19 @@ struct DemoConfig {
     v("reader", reader);
     v("align", align);
     v("detect", detect);
+    v("mine", mine);
+    v("classify", classify);
   }
 
   /// The alignment job at the size of configs/align/smoke.json: seconds on a CPU.
   static train::AlignConfig demo_align();
-  /// The detector job at the size of configs/detect/smoke.json, aligned by LK + RANSAC (the
-  /// path real AOT data takes: no sidecar there).
+  /// The detector job at the size of configs/detect/smoke.json, aligned by the generator's
+  /// homography (with LK + RANSAC the smoke-sized detector found nothing in this budget).
   static train::DetectConfig demo_detect();
+  /// Mining of the detector's train flights at threshold 0.05.
+  static train::MineConfig demo_mine();
+  /// The classifier job at the size of configs/classify/smoke.json.
+  static train::ClassifyConfig demo_classify();
 };
 
 /// Cross-field checks of every stage's config, before anything is written.

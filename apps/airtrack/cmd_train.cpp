@@ -86,17 +86,7 @@ void add_classify_trainer(CLI::App& train) {
     const auto config = args->config.load<train::ClassifyConfig>();
     const auto s = train::train_classify(config, args->bank, args->out, args->resume,
                                          args->init_path(), parse_device(runtime_options().device));
-    std::cout << "train classify: " << s.steps << " steps in " << s.seconds << " s, final loss "
-              << s.final_loss << ", best val loss " << s.best_val << "; " << s.train_entries
-              << " train entries (" << s.train_positives << " TP, " << s.train_negatives << " FP)";
-    if (s.val.entries > 0)
-      std::cout << "; val (" << s.val.entries << " entries, " << s.val_flights << " flights) P "
-                << s.val.at.precision() << " R " << s.val.at.recall() << " at "
-                << s.val.at.threshold << ", operating threshold " << s.val.operating.threshold
-                << " (P " << s.val.operating.precision() << " R " << s.val.operating.recall()
-                << ", target R " << s.val.target_recall << ")";
-    else
-      std::cout << "; no validation flights";
+    std::cout << train::format_summary(s);
     std::cout << " -> " << args->out << "\n";
     return 0;
   });

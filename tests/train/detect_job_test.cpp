@@ -12,6 +12,8 @@
 #include "core/error.hpp"
 #include "data/generator.hpp"
 #include "data/hard_negative_bank.hpp"
+#include "models/classifier.hpp"
+#include "train/classify_job.hpp"
 
 namespace airtrack::train {
 namespace {
@@ -127,6 +129,46 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
     EXPECT_LE(e.sweep[i].false_positives, e.sweep[i - 1].false_positives);
   }
   EXPECT_EQ(to_json(e)["sweep"].size(), 9u);
+  EXPECT_FALSE(e.has_sc);
+  EXPECT_FALSE(to_json(e).contains("sc_on"));
+
+  // SC on with classifiers of known output (fc 0, bias +-5; no stored operating threshold, so
+  // validation.threshold 0.5): +5 keeps every detection, -5 rejects every one.
+  auto classifier = [&](double bias, const std::string& name) {
+    ClassifyConfig cc;
+    cc.model.trunk.blocks = {1, 1, 1, 1};
+    cc.model.trunk.widths = {4, 4, 4, 4};
+    cc.model.trunk.stem_channels = 4;
+    models::SecondaryClassifier cls(cc.model);
+    torch::NoGradGuard no_grad;
+    cls->fc->weight.zero_();
+    cls->fc->bias.fill_(bias);
+    const fs::path file = root_ / name;
+    save_checkpoint_file(file, *cls, nullptr,
+                         CheckpointInfo{"classify", ClassifyConfig::kVersion, config::to_json(cc),
+                                        0, 1e300, Json::object()});
+    return file.string();
+  };
+  eo.classifier = classifier(5.0, "keep.pt");
+  const DetectEvalResult keep =
+      evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo);
+  ASSERT_TRUE(keep.has_sc);
+  EXPECT_EQ(keep.classifier_threshold, 0.5);
+  ASSERT_EQ(keep.sc_on_sweep.size(), keep.sweep.size());
+  for (std::size_t i = 0; i < keep.sweep.size(); ++i) {
+    EXPECT_EQ(keep.sc_on_sweep[i].detections, keep.sweep[i].detections);
+    EXPECT_EQ(keep.sc_on_sweep[i].true_positives, keep.sweep[i].true_positives);
+  }
+  EXPECT_EQ(to_json(keep)["sc_on"]["sweep"].size(), 9u);
+  eo.classifier = classifier(-5.0, "reject.pt");
+  const DetectEvalResult reject =
+      evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo);
+  EXPECT_GT(reject.sweep.front().detections, 0);
+  EXPECT_EQ(reject.sc_on_sweep.front().detections, 0);
+  EXPECT_EQ(reject.sc_on.true_positives, 0);
+  EXPECT_EQ(reject.sc_on.truth, reject.metrics.truth);
+  EXPECT_NE(format_sweep(reject.sweep, reject.sc_on_sweep).find("SC on"), std::string::npos);
+  eo.classifier.clear();
   eo.split = "all";
   EXPECT_EQ(evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo).flights, 2);
 

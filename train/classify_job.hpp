@@ -32,7 +32,7 @@
 // Presets (configs/classify/): `smoke` (a tiny trunk, 32 px crops, 30 steps: about a second on
 // CPU, for tests); `default` (ResNet-18, 64 px crops, batch 64, Adam 1e-3 with one cosine cycle,
 // 1000 steps = 64k crops, several passes over the true positives of a mined bank, the scarce
-// class; measured 3.8 s a step on the 2-core development machine, so about an hour there; Adam
+// class; 3.5 steps/s on the 2-core development machine alone, 21 minutes while sharing it; Adam
 // because the classifier has to be quick to retrain, paper III-D); `paper` (ResNet-18, SGD with
 // momentum and cosine warm restarts as the paper trains its networks, and FP-heavy batches,
 // positive_fraction 0.25, with RetinaNet's alpha 0.25 and prior: "a training batch contains more

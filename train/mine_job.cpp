@@ -270,6 +270,7 @@ std::string format_summary(const MineSummary& s) {
   std::snprintf(line, sizeof line, "%.2f frames/s, network %.0f%% of the time\n", s.frames_per_s,
                 s.seconds > 0 ? 100 * s.network_seconds / s.seconds : 0.0);
   out += line;
+  if (s.frames == 0) return out + "nothing new to mine: every frame was mined by this model\n";
   out += "threshold     TP     FP        P        R     FPPI\n";
   for (const eval::DetectionMetrics& m : s.sweep) {
     std::snprintf(line, sizeof line, "%9.2f %6lld %6lld %8.4f %8.4f %8.4f\n", m.score_threshold,

@@ -1,0 +1,82 @@
+#include "pipeline/offset_tracker.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <string>
+
+#include "core/error.hpp"
+
+namespace airtrack::pipeline {
+
+OffsetTracker::OffsetTracker(OffsetTrackerParams params) : params_(params) {
+  if (!(params_.kappa >= 0))
+    config_error("offset tracker: kappa must be >= 0 px, got " + std::to_string(params_.kappa));
+  if (params_.max_age < 0)
+    config_error("offset tracker: max_age must be >= 0, got " + std::to_string(params_.max_age));
+}
+
+std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detections,
+                                             const cv::Matx33d& prev_to_cur) {
+  // 1. Last centres into the current frame.
+  for (Track& tr : tracks_) {
+    const cv::Vec3d p = prev_to_cur * cv::Vec3d(tr.centre.x, tr.centre.y, 1.0);
+    tr.centre = {p[0] / p[2], p[1] / p[2]};
+  }
+
+  // 2-3. Greedy by descending score; stable, so equal scores keep the input order.
+  std::vector<std::size_t> order(detections.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return detections[a].score > detections[b].score;
+  });
+
+  const std::size_t n_old = tracks_.size();  // only these may match; new ones are appended
+  std::vector<bool> matched(n_old, false);
+  std::vector<Detection> out = detections;
+  for (std::size_t k : order) {
+    Detection& d = out[k];
+    const cv::Point2d centre(d.box.cx(), d.box.cy());
+    const cv::Point2d prev = centre + cv::Point2d(d.track_dx, d.track_dy);
+    std::size_t best = n_old;
+    double best_dist = params_.kappa;
+    for (std::size_t i = 0; i < n_old; ++i) {  // ascending id: the lower id wins a tie
+      if (matched[i]) continue;
+      const double dist = cv::norm(tracks_[i].centre - prev);
+      if (dist <= best_dist && (best == n_old || dist < best_dist)) {
+        best = i;
+        best_dist = dist;
+      }
+    }
+    if (best < n_old) {
+      Track& tr = tracks_[best];
+      matched[best] = true;
+      tr.centre = centre;
+      tr.age = 0;
+      ++tr.hits;
+      d.track_id = tr.id;
+    } else {
+      tracks_.push_back({next_id_, centre, 0, 1});
+      d.track_id = next_id_++;
+    }
+  }
+
+  // 4. Age the unmatched old tracks; end those unmatched for more than max_age frames. New
+  // tracks have the highest ids, so the vector stays sorted by id.
+  std::vector<Track> live;
+  live.reserve(tracks_.size());
+  for (std::size_t i = 0; i < tracks_.size(); ++i) {
+    Track tr = tracks_[i];
+    if (i < n_old && !matched[i]) ++tr.age;
+    if (tr.age <= params_.max_age) live.push_back(tr);
+  }
+  tracks_ = std::move(live);
+  return out;
+}
+
+void OffsetTracker::reset() {
+  tracks_.clear();
+  next_id_ = 0;
+}
+
+}  // namespace airtrack::pipeline

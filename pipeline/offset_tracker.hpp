@@ -1,0 +1,78 @@
+#pragma once
+// Offset tracking (paper section III-C, after CenterTrack): the detector predicts for each
+// detection a track offset, its previous centre minus its current centre; the previous centre
+// recovered from it is matched to the last centre of a live track within kappa pixels, and the
+// track's id is propagated. DESIGN.md section 4, "Tracking".
+//
+// Coordinates: frame pixels of the current frame t; boxes x_left, y_top, w, h (core/types.hpp);
+// a detection's centre is box.cx(), box.cy(). The detector's track offset is in the aligned
+// frame (I_{t-1} warped onto I_t), so before matching every live track's last centre (frame t-1
+// px) is moved into frame t by the alignment's t-1 -> t warp; camera motion then does not break
+// tracks.
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/config.hpp"
+#include "core/types.hpp"
+
+namespace airtrack::pipeline {
+
+struct OffsetTrackerParams {
+  double kappa = 20.0;  ///< px: a previous centre matches a track within this distance (<=)
+  int max_age = 5;      ///< frames a track survives unmatched; unmatched for more, it ends
+
+  template <class V>
+  void fields(V& v) {
+    v("kappa", kappa, config::in_range(0.0, 1.0e6));
+    v("max_age", max_age, config::in_range(0, 1000000));
+  }
+};
+
+/// One live track, in the coordinates of the last frame given to `update`.
+struct Track {
+  std::int64_t id = -1;
+  cv::Point2d centre;  ///< px: centre of the last matched detection, warped into the last frame
+  int age = 0;         ///< consecutive frames unmatched (0: matched in the last frame)
+  int hits = 0;        ///< frames in which the track was matched, its first included
+};
+
+class OffsetTracker {
+ public:
+  using Params = OffsetTrackerParams;
+
+  explicit OffsetTracker(OffsetTrackerParams params = {});
+
+  /// One frame. `prev_to_cur`: the homography mapping frame t-1 px to frame t px (the aligner's
+  /// affine as [A; 0 0 1]); the identity when the frames are not aligned.
+  ///  1. Every live track's centre c becomes prev_to_cur * c (homogeneous, divided by w).
+  ///  2. Detections in descending score (ties: input order), each with previous centre
+  ///     p = centre + (track_dx, track_dy), take the nearest live track not yet matched this
+  ///     frame with |c - p| <= kappa (ties: lowest id); that track's id is set, its centre becomes
+  ///     the detection's centre, age 0, hits + 1. Only tracks alive before this frame match.
+  ///  3. A detection without a match starts a track with the next id (0, 1, 2, ...; never
+  ///     reused), age 0, hits 1.
+  ///  4. Tracks not matched this frame age by one; those with age > max_age end. So a track
+  ///     missing for max_age frames can still be continued, one missing for max_age + 1 cannot.
+  /// Returns `detections` in their input order with track_id set; nothing else changes.
+  std::vector<Detection> update(const std::vector<Detection>& detections,
+                                const cv::Matx33d& prev_to_cur = cv::Matx33d::eye());
+
+  /// Live tracks by ascending id.
+  const std::vector<Track>& tracks() const { return tracks_; }
+  /// The id the next new track gets.
+  std::int64_t next_id() const { return next_id_; }
+  /// Ends every track and restarts ids at 0 (a new flight).
+  void reset();
+
+  const Params& params() const { return params_; }
+
+ private:
+  Params params_;
+  std::vector<Track> tracks_;
+  std::int64_t next_id_ = 0;
+};
+
+}  // namespace airtrack::pipeline

@@ -1,0 +1,183 @@
+// Offset tracking (paper III-C) on hand-made sequences: crossing objects, a wrong offset, the
+// kappa boundary, max_age, camera motion through the alignment warp, and greedy matching by
+// score.
+#include "pipeline/offset_tracker.hpp"
+
+#include <gtest/gtest.h>
+
+#include "core/error.hpp"
+
+namespace airtrack::pipeline {
+namespace {
+
+/// A 10 x 10 box centred on (cx, cy) with track offset (dx, dy) = previous centre - centre.
+Detection det(double cx, double cy, double dx = 0, double dy = 0, float score = 0.9f) {
+  Detection d;
+  d.box = Box::from_center(cx, cy, 10, 10);
+  d.score = score;
+  d.track_dx = dx;
+  d.track_dy = dy;
+  return d;
+}
+
+cv::Matx33d translation(double tx, double ty) { return {1, 0, tx, 0, 1, ty, 0, 0, 1}; }
+
+TEST(OffsetTracker, FirstFrameStartsTracksInInputOrder) {
+  OffsetTracker tracker;
+  const auto out = tracker.update({det(10, 10, 0, 0, 0.5f), det(50, 50, 0, 0, 0.9f)});
+  ASSERT_EQ(out.size(), 2u);
+  // The higher score is matched (here: started) first, so it gets id 0; the output keeps the
+  // input order.
+  EXPECT_EQ(out[0].track_id, 1);
+  EXPECT_EQ(out[1].track_id, 0);
+  EXPECT_EQ(out[0].box, det(10, 10).box);
+  ASSERT_EQ(tracker.tracks().size(), 2u);
+  EXPECT_EQ(tracker.tracks()[0].id, 0);
+  EXPECT_EQ(tracker.tracks()[0].centre, cv::Point2d(50, 50));
+  EXPECT_EQ(tracker.tracks()[0].hits, 1);
+  EXPECT_EQ(tracker.next_id(), 2);
+}
+
+// A moves (+8, +8) per frame from (100, 100), B (-8, +8) from (184, 100); they cross between
+// frames 5 and 6 (A (140, 140) and B (144, 140) at frame 5). Their true offsets are (-8, -8) and
+// (+8, -8). B has the higher score, so it is matched first.
+std::vector<Detection> crossing_frame(int k, bool with_offsets) {
+  const double s = with_offsets ? 1 : 0;
+  return {det(100 + 8 * k, 100 + 8 * k, -8 * s, -8 * s, 0.6f),
+          det(184 - 8 * k, 100 + 8 * k, 8 * s, -8 * s, 0.8f)};
+}
+
+TEST(OffsetTracker, CrossingObjectsKeepTheirIds) {
+  OffsetTracker tracker;  // kappa 20: the two tracks are within kappa of each other near the cross
+  for (int k = 0; k <= 10; ++k) {
+    const auto out = tracker.update(crossing_frame(k, true));
+    EXPECT_EQ(out[0].track_id, 1) << "frame " << k;  // A started second (lower score)
+    EXPECT_EQ(out[1].track_id, 0) << "frame " << k;
+  }
+  ASSERT_EQ(tracker.tracks().size(), 2u);
+  EXPECT_EQ(tracker.tracks()[0].hits, 11);
+  EXPECT_EQ(tracker.tracks()[1].hits, 11);
+}
+
+TEST(OffsetTracker, CrossingWithoutOffsetsSwapsIds) {
+  // The control: with zero offsets at frame 6 B's centre (136, 148) is nearer A's last centre
+  // (140, 140) (8.9 px) than its own (144, 140) (11.3 px), so the ids swap.
+  OffsetTracker tracker;
+  for (int k = 0; k <= 5; ++k) tracker.update(crossing_frame(k, false));
+  const auto out = tracker.update(crossing_frame(6, false));
+  EXPECT_EQ(out[0].track_id, 0);
+  EXPECT_EQ(out[1].track_id, 1);
+}
+
+TEST(OffsetTracker, WrongOffsetStartsANewTrack) {
+  OffsetTracker tracker;
+  tracker.update({det(100, 100)});
+  // Moved to (110, 100), but the offset points to (140, 100): 40 px from the track.
+  const auto out = tracker.update({det(110, 100, 30, 0)});
+  EXPECT_EQ(out[0].track_id, 1);
+  ASSERT_EQ(tracker.tracks().size(), 2u);
+  EXPECT_EQ(tracker.tracks()[0].age, 1);  // track 0 unmatched, still live
+  EXPECT_EQ(tracker.tracks()[1].age, 0);
+}
+
+std::int64_t id_after_offset(double dx) {
+  OffsetTracker tracker;  // kappa 20
+  tracker.update({det(100, 100)});
+  return tracker.update({det(150, 100, dx, 0)})[0].track_id;
+}
+
+TEST(OffsetTracker, KappaBoundaryIsInclusive) {
+  EXPECT_EQ(id_after_offset(-30.1), 0);  // previous centre 119.9: 19.9 px from the track
+  EXPECT_EQ(id_after_offset(-30.0), 0);  // exactly kappa
+  EXPECT_EQ(id_after_offset(-29.9), 1);  // 20.1 px: a new track
+}
+
+TEST(OffsetTracker, TrackMissingForMaxAgeFramesIsContinued) {
+  OffsetTrackerParams p;
+  p.max_age = 2;
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100)});
+  tracker.update({});
+  tracker.update({});
+  ASSERT_EQ(tracker.tracks().size(), 1u);
+  EXPECT_EQ(tracker.tracks()[0].age, 2);
+  EXPECT_EQ(tracker.update({det(100, 100)})[0].track_id, 0);
+  EXPECT_EQ(tracker.tracks()[0].age, 0);
+  EXPECT_EQ(tracker.tracks()[0].hits, 2);
+}
+
+TEST(OffsetTracker, TrackMissingForMaxAgePlusOneFramesEnds) {
+  OffsetTrackerParams p;
+  p.max_age = 2;
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100)});
+  for (int k = 0; k < 3; ++k) tracker.update({});
+  EXPECT_TRUE(tracker.tracks().empty());
+  EXPECT_EQ(tracker.update({det(100, 100)})[0].track_id, 1);  // ids are never reused
+}
+
+TEST(OffsetTracker, AlignmentWarpKeepsTrackThroughCameraMotion) {
+  // The background jumps 30 px right: the still object is at (130, 100) in frame 1 and the
+  // detector, working in the aligned frame, predicts a zero offset.
+  OffsetTracker with_warp;
+  with_warp.update({det(100, 100)});
+  EXPECT_EQ(with_warp.update({det(130, 100)}, translation(30, 0))[0].track_id, 0);
+  EXPECT_EQ(with_warp.tracks()[0].centre, cv::Point2d(130, 100));
+
+  OffsetTracker without_warp;  // identity: 30 px > kappa 20 apart
+  without_warp.update({det(100, 100)});
+  EXPECT_EQ(without_warp.update({det(130, 100)})[0].track_id, 1);
+}
+
+TEST(OffsetTracker, WarpIsAppliedToUnmatchedTracksToo) {
+  // Two frames of 30 px camera motion while the object is missed: its last centre follows.
+  OffsetTracker tracker;
+  tracker.update({det(100, 100)});
+  tracker.update({}, translation(30, 0));
+  EXPECT_EQ(tracker.tracks()[0].centre, cv::Point2d(130, 100));
+  EXPECT_EQ(tracker.update({det(160, 100)}, translation(30, 0))[0].track_id, 0);
+}
+
+TEST(OffsetTracker, HigherScoreWinsAContestedTrack) {
+  OffsetTracker tracker;
+  tracker.update({det(100, 100)});
+  // Both previous centres are within kappa of track 0; the nearer one (5 px) has the lower
+  // score, so the 10 px one takes the track and the other starts track 1.
+  const auto out = tracker.update({det(105, 100, 0, 0, 0.4f), det(110, 100, 0, 0, 0.9f)});
+  EXPECT_EQ(out[0].track_id, 1);
+  EXPECT_EQ(out[1].track_id, 0);
+}
+
+TEST(OffsetTracker, NearestTrackWins) {
+  OffsetTracker tracker;
+  tracker.update({det(100, 100, 0, 0, 0.9f), det(115, 100, 0, 0, 0.8f)});
+  // Previous centre (112, 100): 12 px from track 0, 3 px from track 1.
+  EXPECT_EQ(tracker.update({det(112, 100)})[0].track_id, 1);
+}
+
+TEST(OffsetTracker, ResetRestartsIds) {
+  OffsetTracker tracker;
+  tracker.update({det(100, 100), det(200, 100)});
+  tracker.reset();
+  EXPECT_TRUE(tracker.tracks().empty());
+  EXPECT_EQ(tracker.update({det(100, 100)})[0].track_id, 0);
+}
+
+TEST(OffsetTracker, ParamsAreValidated) {
+  OffsetTrackerParams p;
+  config::Reader::read_struct(Json::parse(R"({"kappa": 12.5, "max_age": 3})"), "t.json", "tracker",
+                              p);
+  EXPECT_DOUBLE_EQ(p.kappa, 12.5);
+  EXPECT_EQ(p.max_age, 3);
+  try {
+    config::Reader::read_struct(Json::parse(R"({"kappa": -1})"), "t.json", "tracker", p);
+    FAIL() << "negative kappa accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("tracker.kappa"), std::string::npos) << e.what();
+  }
+  p.max_age = -1;
+  EXPECT_THROW(OffsetTracker{p}, Error);
+}
+
+}  // namespace
+}  // namespace airtrack::pipeline

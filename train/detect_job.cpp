@@ -9,6 +9,7 @@
 #include <map>
 #include <mutex>
 #include <random>
+#include <set>
 #include <vector>
 
 #include <spdlog/spdlog.h>
@@ -267,8 +268,57 @@ class DetectTask : public Task {
   std::int64_t batch_size() const override { return config_.batch_size; }
   std::string best_metric() const override { return "loss"; }
 
-  Json state() const override { return Json{{"bank_size", bank_.size()}}; }
+  /// Adds the false positives of a mined bank (`airtrack mine`) on this run's train flights to
+  /// the hard-negative share, eligible from the first step. Only the bank's first `count`
+  /// entries when given (a resume replays what the checkpoint saw); the bank is read and closed.
+  void use_mined(const std::filesystem::path& file, std::optional<std::size_t> count = {}) {
+    if (!std::filesystem::is_regular_file(file))
+      input_error(file.string() + ": no such detection bank (--bank)");
+    std::vector<data::MinedDetection> all;
+    {
+      const data::HardNegativeBank bank(file);
+      all = bank.snapshot();
+    }
+    if (count) {
+      if (all.size() < *count)
+        input_error(file.string() + ": holds " + std::to_string(all.size()) +
+                    " entries, the checkpoint used " + std::to_string(*count));
+      all.resize(*count);
+    }
+    std::set<std::string> flights;
+    for (const data::Flight& f : train_.dataset().flights) flights.insert(f.id);
+    mined_.clear();
+    for (data::MinedDetection& e : all)
+      if (e.label == data::MinedLabel::kFalsePositive && flights.count(e.flight_id)) {
+        e.step = -1;  // eligible from the first epoch
+        mined_.push_back(std::move(e));
+      }
+    mined_file_ = std::filesystem::absolute(file);
+    mined_entries_ = all.size();
+    spdlog::info("train detect: {} false positives on the train flights from {} ({} entries)",
+                 mined_.size(), file.string(), all.size());
+  }
+
+  std::size_t mined_size() const { return mined_.size(); }
+
+  Json state() const override {
+    Json j{{"bank_size", bank_.size()}};
+    if (!mined_file_.empty()) {
+      j["mined_bank"] = mined_file_.string();
+      j["mined_entries"] = mined_entries_;
+    }
+    return j;
+  }
   void restore(const Json& s) override {
+    if (s.contains("mined_bank")) {
+      const std::filesystem::path file = s["mined_bank"].get<std::string>();
+      if (!mined_file_.empty() && mined_file_ != file)
+        usage_error("--bank " + mined_file_.string() + ": the run was trained with " +
+                    file.string());
+      use_mined(file, s.value("mined_entries", std::size_t(0)));
+    } else if (!mined_file_.empty()) {
+      usage_error("--bank: the run was trained without a mined bank; resume it without --bank");
+    }
     const std::size_t n = s.value("bank_size", std::size_t(0));
     if (bank_.size() < n)
       input_error(bank_.file().string() + ": holds " + std::to_string(bank_.size()) +
@@ -363,9 +413,10 @@ class DetectTask : public Task {
   std::size_t eligible_count(std::int64_t step) const {
     const std::int64_t cutoff = epoch_start(step);
     const std::vector<data::MinedDetection> all = bank_.snapshot();
-    return std::size_t(std::count_if(all.begin(), all.end(), [&](const data::MinedDetection& e) {
-      return hard_negative(e, cutoff);
-    }));
+    return mined_.size() +
+           std::size_t(std::count_if(all.begin(), all.end(), [&](const data::MinedDetection& e) {
+             return hard_negative(e, cutoff);
+           }));
   }
 
   /// The entries a batch of `step` may sample, once the steps before its epoch are mined.
@@ -443,6 +494,9 @@ class DetectTask : public Task {
   std::unique_ptr<pipeline::Aligner> aligner_;
   DetSource train_, val_;
   data::HardNegativeBank bank_;
+  std::vector<data::MinedDetection> mined_;  ///< false positives of a `mine` bank (--bank)
+  std::filesystem::path mined_file_;
+  std::size_t mined_entries_ = 0;
   c10::Device device_;
   models::Detector model_{nullptr};
   std::unique_ptr<Prefetcher<DetBatch>> prefetch_;
@@ -477,7 +531,8 @@ void validate(const DetectConfig& c) {
 DetectTrainSummary train_detect(const DetectConfig& config, const std::filesystem::path& data_root,
                                 const std::filesystem::path& out, bool resume,
                                 const std::optional<std::filesystem::path>& init,
-                                c10::Device device) {
+                                c10::Device device,
+                                const std::optional<std::filesystem::path>& mined_bank) {
   validate(config);
   const auto t0 = std::chrono::steady_clock::now();
   const RunData d = open_run(out, resume, bool(init), data_root, config.reader,
@@ -489,6 +544,7 @@ DetectTrainSummary train_detect(const DetectConfig& config, const std::filesyste
       device.str());
 
   DetectTask task(config, train, val, out, device);
+  if (mined_bank) task.use_mined(*mined_bank);
   Trainer trainer(config.trainer, task, out, "detect", DetectConfig::kVersion,
                   config::to_json(config));
   if (resume) trainer.resume();
@@ -500,6 +556,7 @@ DetectTrainSummary train_detect(const DetectConfig& config, const std::filesyste
   s.final_loss = trainer.train_history.empty() ? std::nan("") : trainer.train_history.back().value;
   s.best_val = trainer.best_metric() < 1e299 ? trainer.best_metric() : std::nan("");
   s.bank_size = task.bank_size();
+  s.mined_size = task.mined_size();
   for (const auto& [k, v] : trainer.last_val_metrics) s.last_val[k] = v;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return s;

@@ -129,17 +129,23 @@ struct DetectTrainSummary {
   double final_loss = 0;
   double best_val = 0;             ///< best validation loss (NaN without validation)
   std::size_t bank_size = 0;       ///< hard negatives in the bank at the end
+  std::size_t mined_size = 0;      ///< false positives taken from a mined bank (--bank)
   Json last_val = Json::object();  ///< the last validation line (losses, P, R, FPPI)
   double seconds = 0;
 };
 
 /// Trains into `out` (`config.resolved.json`, `metrics.jsonl`, `loss.png`, `checkpoints/`,
 /// `hard_negatives.bank`, `log.txt`). Without `resume`, `out` must be empty or new; `init`
-/// starts from another detect checkpoint's weights.
-DetectTrainSummary train_detect(const DetectConfig& config, const std::filesystem::path& data_root,
-                                const std::filesystem::path& out, bool resume,
-                                const std::optional<std::filesystem::path>& init = std::nullopt,
-                                c10::Device device = c10::Device(c10::kCPU));
+/// starts from another detect checkpoint's weights. `mined_bank`: a bank of `airtrack mine`
+/// whose false positives on the train flights join the hard-negative share from the first
+/// step (the paper's mining-and-retraining loop: mine with a detector, retrain with --init and
+/// the bank); a resumed run reads the same bank's first entries again by itself.
+DetectTrainSummary train_detect(
+    const DetectConfig& config, const std::filesystem::path& data_root,
+    const std::filesystem::path& out, bool resume,
+    const std::optional<std::filesystem::path>& init = std::nullopt,
+    c10::Device device = c10::Device(c10::kCPU),
+    const std::optional<std::filesystem::path>& mined_bank = std::nullopt);
 
 struct DetectEvalOptions {
   std::string split = "val";    ///< "val": the checkpoint run's held-out flights; "all"

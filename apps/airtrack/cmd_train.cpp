@@ -63,13 +63,18 @@ void add_detect_trainer(CLI::App& train) {
   CLI::App* cmd = add_train_args(
       train, "detect", "train a primary or secondary HRNet detector (paper III-B, IV)",
       "configs/detect/{smoke,default,paper_primary,paper_secondary}.json", *args);
+  cmd->add_option("--bank", args->bank,
+                  "a bank of `airtrack mine`: its false positives join the hard negatives");
   on_run(*cmd, [args]() {
     const auto config = args->config.load<train::DetectConfig>();
-    const auto s = train::train_detect(config, args->data, args->out, args->resume,
-                                       args->init_path(), parse_device(runtime_options().device));
+    const auto s = train::train_detect(
+        config, args->data, args->out, args->resume, args->init_path(),
+        parse_device(runtime_options().device),
+        args->bank.empty() ? std::nullopt : std::optional<std::filesystem::path>(args->bank));
     std::cout << "train detect: " << s.steps << " steps in " << s.seconds << " s, final loss "
               << s.final_loss << ", best val loss " << s.best_val << ", " << s.bank_size
               << " hard negatives banked";
+    if (s.mined_size) std::cout << " (+" << s.mined_size << " from --bank)";
     for (const char* k : {"precision", "recall", "fppi"})
       if (s.last_val.contains(k)) std::cout << ", val " << k << " " << s.last_val[k].dump();
     std::cout << " -> " << args->out << "\n";

@@ -1,0 +1,252 @@
+#include "eval/track_metrics.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <unordered_map>
+
+#include "core/error.hpp"
+
+namespace airtrack::eval {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+/// An object absent from a frame's truth, or present and unmatched.
+constexpr std::int64_t kNoTrack = std::numeric_limits<std::int64_t>::min();
+
+double ratio(double num, double den) { return den > 0 ? num / den : kNaN; }
+
+Json number_or_null(double v) { return std::isnan(v) ? Json(nullptr) : Json(v); }
+
+/// One planned-object frame with range <= max_range_m, before encounters are cut.
+struct EncounterRow {
+  std::int64_t time_ns;
+  int index;
+  float range_m;
+  std::vector<std::int64_t> track_ids;
+};
+
+}  // namespace
+
+TrackMetricsCounter::TrackMetricsCounter(TrackMetricsParams params) : params_(std::move(params)) {
+  validate(params_.match);
+}
+
+void TrackMetricsCounter::add_flight(const data::Flight& flight,
+                                     const std::vector<std::vector<Detection>>& per_frame) {
+  const std::size_t n = flight.frames.size();
+  if (per_frame.size() != n)
+    usage_error("track metrics: flight " + flight.id + " has " + std::to_string(n) +
+                " frames but " + std::to_string(per_frame.size()) + " detection lists");
+  const std::int64_t flight_no = flights_++;
+  frames_ += std::int64_t(n);
+  const auto& mp = params_.match;
+
+  // Per object id: the track matching it (one-to-one) in each frame, or kNoTrack; and the
+  // first frame with range < edr_range_m.
+  std::map<std::string, std::vector<std::int64_t>> paper_track;
+  std::map<std::string, std::size_t> first_close;
+  std::map<std::string, std::int64_t> last_track;  // IDSPI memory
+  std::map<std::string, std::vector<EncounterRow>> rows;
+
+  for (std::size_t i = 0; i < n; ++i) {
+    const data::Frame& frame = flight.frames[i];
+    // Kept detections and their tracks: track_id, or a fresh id (<= -2) of its own for -1.
+    std::vector<Detection> kept;
+    std::vector<std::int64_t> track;
+    for (const auto& d : per_frame[i]) {
+      if (double(d.score) < params_.score_threshold) continue;
+      kept.push_back(d);
+      if (d.track_id >= 0) any_track_id_ = true;
+      track.push_back(d.track_id >= 0 ? d.track_id : -2 - own_tracks_++);
+    }
+
+    // Paper: one-to-one on objects with a non-empty box, as DetectionCounter.
+    std::vector<Box> boxes;
+    std::vector<const data::Object*> objects;
+    for (const auto& o : frame.objects)
+      if (o.box.area() > 0) boxes.push_back(o.box), objects.push_back(&o);
+    truth_ += std::int64_t(boxes.size());
+    const FrameMatch m = match_frame(kept, boxes, mp);
+    for (std::size_t d = 0; d < kept.size(); ++d) {
+      if (m.detection[d] == MatchStatus::kTruePositive) ++tp_;
+      if (m.detection[d] != MatchStatus::kFalsePositive) continue;
+      ++fp_;
+      fp_tracks_.insert({flight_no, kept[d].track_id});
+    }
+    for (std::size_t t = 0; t < boxes.size(); ++t) {
+      const data::Object& o = *objects[t];
+      const bool matched = m.gt_detection[t] >= 0;
+      if (o.horizon == data::Horizon::kAbove) truth_above_ += 1, tp_above_ += matched;
+      if (o.horizon == data::Horizon::kBelow) truth_below_ += 1, tp_below_ += matched;
+      if (!matched) continue;
+      const std::int64_t id = track[m.gt_detection[t]];
+      auto& seq = paper_track[o.id];
+      seq.resize(n, kNoTrack);
+      seq[i] = id;
+      auto last = last_track.find(o.id);
+      if (last != last_track.end() && last->second != id) ++id_switches_;
+      last_track[o.id] = id;
+    }
+
+    // Planned objects: paper encounters, and the AOT rows (pairwise rule, every object with a
+    // range, as the evaluator's truth rows).
+    for (const auto& o : frame.objects) {
+      if (!o.planned()) continue;
+      if (o.range_m < params_.edr_range_m) first_close.emplace(o.id, i);
+      std::vector<std::int64_t> ids;
+      for (std::size_t d = 0; d < kept.size(); ++d)
+        if (extended_iou(o.box, kept[d].box, mp.min_area) >= mp.match_iou) ids.push_back(track[d]);
+      planned_frames_.push_back({o.range_m, !ids.empty()});
+      if (o.range_m <= params_.aot.max_range_m)
+        rows[o.id].push_back({frame.time_ns, frame.index, o.range_m, std::move(ids)});
+    }
+  }
+
+  // Paper EDR (strict rule, header comment): the run of frames matched by one track that ends
+  // at the frame before the first close one.
+  for (const auto& [id, k] : first_close) {
+    ++encounters_;
+    auto it = paper_track.find(id);
+    if (k == 0 || it == paper_track.end() || it->second[k - 1] == kNoTrack) continue;
+    const auto& seq = it->second;
+    std::size_t j = k - 1;
+    while (j > 0 && seq[j - 1] == seq[k - 1]) --j;
+    const double span_s = double(flight.frames[k - 1].time_ns - flight.frames[j].time_ns) * 1e-9;
+    if (span_s >= params_.edr_seconds - 1e-9) ++tracked_encounters_;
+  }
+
+  // AOT encounters (calculate_encounters.py): rows sorted by object, time, blob.frame; a new
+  // encounter at a blob.frame difference < 0 or > max_gap_frames, or at an object change; valid
+  // with >= min_frames rows and a minimum range <= min_range_m.
+  const auto& ap = params_.aot;
+  for (auto& [id, r] : rows) {
+    std::stable_sort(r.begin(), r.end(), [](const EncounterRow& a, const EncounterRow& b) {
+      return a.time_ns != b.time_ns ? a.time_ns < b.time_ns : a.index < b.index;
+    });
+    std::size_t begin = 0;
+    for (std::size_t i = 1; i <= r.size(); ++i) {
+      const bool cut = i == r.size() || r[i].index - r[i - 1].index < 0 ||
+                       r[i].index - r[i - 1].index > ap.max_gap_frames;
+      if (!cut) continue;
+      float min_range = std::numeric_limits<float>::infinity();
+      for (std::size_t k = begin; k < i; ++k) min_range = std::min(min_range, r[k].range_m);
+      if (int(i - begin) >= ap.min_frames && min_range <= ap.min_range_m) {
+        Encounter e;
+        for (std::size_t k = begin; k < i; ++k)
+          e.push_back({r[k].range_m, r[k].index, std::move(r[k].track_ids)});
+        encounters_aot_.push_back(std::move(e));
+      }
+      begin = i;
+    }
+  }
+}
+
+bool TrackMetricsCounter::aot_detected(const Encounter& e) const {
+  // compute_airborne_metrics.py, augment_with_moving_most_common_track_id_count_per_encounter
+  // and augment_with_detection_info: the share of row i is 0 until a full window has passed,
+  // then (count of the most common matched track in rows i-W+1..i) / W, -1 (no track) not
+  // counted. The first row whose share reaches min_share decides: detected when its range is
+  // >= detect_range_m or it is fewer than W blob.frames after the encounter's first.
+  const auto& ap = params_.aot;
+  const std::size_t w = std::size_t(ap.window_frames);
+  for (std::size_t i = 0; i < e.size(); ++i) {
+    double share = 0;
+    if (i + 1 >= w) {
+      std::unordered_map<std::int64_t, int> count;
+      int best = 0;
+      for (std::size_t k = i + 1 - w; k <= i; ++k)
+        for (const std::int64_t id : e[k].track_ids)
+          // Tracked results: only real ids (the evaluator's -1 is "no track"). Untracked
+          // results: every detection is its own track, so each id is counted.
+          if (id >= 0 || !any_track_id_) best = std::max(best, ++count[id]);
+      share = double(best) / double(w);
+    }
+    if (share >= ap.min_share)
+      return e[i].range_m >= ap.detect_range_m || e[i].index - e.front().index < ap.window_frames;
+  }
+  return false;
+}
+
+TrackMetrics TrackMetricsCounter::metrics() const {
+  TrackMetrics m;
+  m.score_threshold = params_.score_threshold;
+  m.frames = frames_;
+  m.truth = truth_;
+  m.true_positives = tp_;
+  m.false_positives = fp_;
+  m.id_switches = id_switches_;
+  m.encounters = encounters_;
+  m.tracked_encounters = tracked_encounters_;
+  m.precision = ratio(double(tp_), double(tp_ + fp_));
+  m.recall = ratio(double(tp_), double(truth_));
+  m.fppi = ratio(double(fp_), double(frames_));
+  m.idspi = ratio(double(id_switches_), double(frames_));
+  m.edr = ratio(double(tracked_encounters_), double(encounters_));
+  m.above = {truth_above_, tp_above_, ratio(double(tp_above_), double(tp_above_ + fp_)),
+             ratio(double(tp_above_), double(truth_above_))};
+  m.below = {truth_below_, tp_below_, ratio(double(tp_below_), double(tp_below_ + fp_)),
+             ratio(double(tp_below_), double(truth_below_))};
+
+  AotMetrics& a = m.aot;
+  const auto& ap = params_.aot;
+  a.encounters = std::int64_t(encounters_aot_.size());
+  for (const auto& e : encounters_aot_) {
+    a.detected_encounters += aot_detected(e);
+    for (const auto& f : e)
+      if (std::isnan(a.max_encounter_range_m) || f.range_m > a.max_encounter_range_m)
+        a.max_encounter_range_m = f.range_m;
+  }
+  a.edr_300 = ratio(double(a.detected_encounters), double(a.encounters));
+  a.flights = flights_;
+  // Untracked results: each false positive is its own track.
+  a.false_tracks = any_track_id_ ? std::int64_t(fp_tracks_.size()) : fp_;
+  a.hfar = ratio(double(a.false_tracks), double(flights_) * ap.hours_per_flight);
+  a.false_positives = fp_;
+  a.fppi = m.fppi;
+  // compute_probability_of_detection_of_planned_intruders: 0 <= range <= max encounter range.
+  for (const auto& [range, detected] : planned_frames_)
+    if (range >= 0 && range <= a.max_encounter_range_m) ++a.afdr_truth, a.afdr_detected += detected;
+  a.afdr = ratio(double(a.afdr_detected), double(a.afdr_truth));
+  return m;
+}
+
+Json to_json(const TrackMetrics& m) {
+  auto split = [](const HorizonSplit& s) {
+    return Json{{"truth", s.truth},
+                {"true_positives", s.true_positives},
+                {"precision", number_or_null(s.precision)},
+                {"recall", number_or_null(s.recall)}};
+  };
+  const AotMetrics& a = m.aot;
+  Json j;
+  j["score_threshold"] = m.score_threshold;
+  j["frames"] = m.frames;
+  j["truth"] = m.truth;
+  j["true_positives"] = m.true_positives;
+  j["false_positives"] = m.false_positives;
+  j["id_switches"] = m.id_switches;
+  j["encounters"] = m.encounters;
+  j["tracked_encounters"] = m.tracked_encounters;
+  j["precision"] = number_or_null(m.precision);
+  j["recall"] = number_or_null(m.recall);
+  j["fppi"] = number_or_null(m.fppi);
+  j["idspi"] = number_or_null(m.idspi);
+  j["edr"] = number_or_null(m.edr);
+  j["horizon"] = {{"above", split(m.above)}, {"below", split(m.below)}};
+  j["aot"] = {{"edr_300", number_or_null(a.edr_300)},
+              {"hfar", number_or_null(a.hfar)},
+              {"fppi", number_or_null(a.fppi)},
+              {"afdr", number_or_null(a.afdr)},
+              {"encounters", a.encounters},
+              {"detected_encounters", a.detected_encounters},
+              {"flights", a.flights},
+              {"false_tracks", a.false_tracks},
+              {"false_positives", a.false_positives},
+              {"max_encounter_range_m", number_or_null(a.max_encounter_range_m)},
+              {"afdr_truth", a.afdr_truth},
+              {"afdr_detected", a.afdr_detected}};
+  return j;
+}
+
+}  // namespace airtrack::eval

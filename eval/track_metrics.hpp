@@ -1,0 +1,187 @@
+#pragma once
+// Tracking metrics (DESIGN.md section 5): the paper's Table I (P, R, FPPI, IDSPI, EDR; paper V)
+// and the AOT challenge's (encounter EDR at 300 m, HFAR, AFDR, FPPI) as Amazon's evaluator
+// computes them (airborne_metrics: calculate_encounters.py, match_groundtruth_results.py,
+// compute_airborne_metrics.py with --use-track-fl-dr).
+//
+// Two kinds of matching, each where its metric's definition wants it:
+// - Paper metrics (P, R, FPPI, IDSPI, EDR, the horizon split) use match_frame's greedy
+//   one-to-one matching on objects with a non-empty box, exactly as DetectionCounter.
+// - AOT metrics (encounter EDR, AFDR) use the evaluator's pairwise rule: an object is matched in
+//   a frame by EVERY kept detection with eIoU >= match_iou against it (the evaluator does not
+//   assign one-to-one), and every such detection's track id counts in the encounter window.
+//   False positives (eIoU < fp_iou against every object of the frame) are the same set under
+//   both, so FPPI and HFAR need no second rule.
+//
+// Rules chosen where the definitions leave room (tested in tests/eval/track_metrics_test.cpp):
+// - Track identity. A detection's track is its track_id when >= 0. A detection with
+//   track_id -1 is its own one-detection track in the paper metrics. In a results set without
+//   any track id >= 0 (all -1), every detection is its own track everywhere, which is what the
+//   evaluator does by using detection_id as track_id when the results carry no track_id. In a
+//   set that mixes ids and -1, the AOT metrics follow the evaluator literally: HFAR counts
+//   (flight, -1) as one track, and the encounter window ignores -1 (its "not matched" marker).
+// - IDSPI (MOT convention, CLEAR MOT IDSW): per object (flight, id), remember the track that
+//   matched it last; a frame where it is matched by a different track counts one switch, and
+//   frames in which it is unmatched in between neither count nor reset the memory.
+//   IDSPI = switches / frames.
+// - Paper EDR (strict rule). Encounter: a planned object (flight, id) with range < edr_range_m
+//   in some frame; f* is the first such frame of the flight. Tracked: in the flight's frames
+//   just before f*, the object is present and matched (one-to-one) by ONE track in every frame
+//   of a run that ends at frame f* - 1 and spans, by timestamps from its first to its last
+//   frame, at least edr_seconds. Any frame of the flight in that run where the object is
+//   missing from the truth, unmatched, or matched by another track ends the run (no missed
+//   frame is bridged). An object already under edr_range_m in its first frame is an encounter
+//   and not tracked. EDR = tracked / encounters.
+// - Horizon split: objects are split by their own `horizon` (kAbove, kBelow; kUnclear in
+//   neither), a true positive takes its object's horizon, and each false positive counts in
+//   both splits' precision, having no object (and so no horizon) of its own. FPPI is not split.
+// - AOT encounters: the evaluator splits on a blob.frame difference < 0 or > max_gap_frames,
+//   or a flight change; it never tests an object change by itself (the sorting by object id
+//   usually produces a negative difference there). Here, as DESIGN.md says, an object change
+//   always splits. Planned objects with a zero-area box stay in the encounters (the evaluator
+//   builds encounters from the truth rows) and are never matched.
+
+#include <cstdint>
+#include <limits>
+#include <set>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/config.hpp"
+#include "core/types.hpp"
+#include "data/dataset.hpp"
+#include "eval/match.hpp"
+
+namespace airtrack::eval {
+
+/// The AOT evaluator's encounter and metric constants (calculate_encounters.py,
+/// compute_airborne_metrics.py defaults).
+struct AotEncounterParams {
+  double max_range_m = 700;  ///< DEFAULT_MAX_RANGE_M: encounter frames have range <= this
+  int max_gap_frames = 3;    ///< DEFAULT_MAX_GAP_: a blob.frame difference above this splits
+  int min_frames = 30;       ///< DEFAULT_MIN_LENGTH_: valid encounters have >= this many frames
+  double min_range_m = 330;  ///< 1.1 x 300: valid encounters come at least this close
+  int window_frames = 30;    ///< DEFAULT_TEMPORAL_WINDOW_FOR_FL_DR_ (also FAST_DETECTION_WINDOW_)
+  double min_share = 0.5;    ///< DEFAULT_MIN_FL_DR_
+  double detect_range_m = 300;         ///< RANGES_TO_DETECT
+  double hours_per_flight = 2.0 / 60;  ///< MINS_PER_FLIGHT x MINS_TO_HOURS
+
+  template <class V>
+  void fields(V& v) {
+    v("max_range_m", max_range_m, config::at_least(0.0));
+    v("max_gap_frames", max_gap_frames, config::at_least(0));
+    v("min_frames", min_frames, config::at_least(1));
+    v("min_range_m", min_range_m, config::at_least(0.0));
+    v("window_frames", window_frames, config::at_least(1));
+    v("min_share", min_share, config::in_range(0.0, 1.0));
+    v("detect_range_m", detect_range_m, config::at_least(0.0));
+    v("hours_per_flight", hours_per_flight, config::at_least(0.0));
+  }
+};
+
+struct TrackMetricsParams {
+  MatchParams match;
+  /// Detections scoring below this are ignored (the evaluator keeps s >= threshold).
+  double score_threshold = 0.5;
+  /// Paper EDR: tracked for at least this long before the range falls below edr_range_m.
+  double edr_seconds = 3.0;
+  double edr_range_m = 609.6;  ///< 2000 ft
+  AotEncounterParams aot;
+
+  template <class V>
+  void fields(V& v) {
+    v("match", match);
+    v("score_threshold", score_threshold, config::in_range(0.0, 1.0));
+    v("edr_seconds", edr_seconds, config::at_least(0.0));
+    v("edr_range_m", edr_range_m, config::at_least(0.0));
+    v("aot", aot);
+  }
+};
+
+/// P and R of the objects on one side of the horizon (see the file comment for FPs).
+struct HorizonSplit {
+  std::int64_t truth = 0, true_positives = 0;
+  double precision = std::numeric_limits<double>::quiet_NaN();  ///< TP / (TP + all FP)
+  double recall = std::numeric_limits<double>::quiet_NaN();
+};
+
+struct AotMetrics {
+  std::int64_t encounters = 0;           ///< valid encounters
+  std::int64_t detected_encounters = 0;  ///< detected before detect_range_m (or fast)
+  double edr_300 = std::numeric_limits<double>::quiet_NaN();
+  std::int64_t flights = 0;
+  std::int64_t false_tracks = 0;  ///< distinct (flight, track) with >= 1 false positive
+  double hfar = std::numeric_limits<double>::quiet_NaN();  ///< false tracks per hour
+  std::int64_t false_positives = 0;
+  double fppi = std::numeric_limits<double>::quiet_NaN();
+  /// Largest range in a valid encounter (NaN without one); AFDR counts planned objects up to it.
+  double max_encounter_range_m = std::numeric_limits<double>::quiet_NaN();
+  std::int64_t afdr_truth = 0, afdr_detected = 0;
+  double afdr = std::numeric_limits<double>::quiet_NaN();
+};
+
+struct TrackMetrics {
+  double score_threshold = 0;
+  std::int64_t frames = 0;
+  std::int64_t truth = 0;  ///< objects with a non-empty box
+  std::int64_t true_positives = 0, false_positives = 0;
+  std::int64_t id_switches = 0;
+  std::int64_t encounters = 0, tracked_encounters = 0;  ///< paper EDR
+  double precision = std::numeric_limits<double>::quiet_NaN();
+  double recall = std::numeric_limits<double>::quiet_NaN();
+  double fppi = std::numeric_limits<double>::quiet_NaN();
+  double idspi = std::numeric_limits<double>::quiet_NaN();
+  double edr = std::numeric_limits<double>::quiet_NaN();
+  HorizonSplit above, below;
+  AotMetrics aot;
+};
+
+/// Accumulates flights of tracked detections and reports TrackMetrics. Keeps per flight only
+/// counts, the valid AOT encounters (a few ids per frame) and one (range, detected) pair per
+/// planned object frame. Not thread-safe.
+class TrackMetricsCounter {
+ public:
+  /// A config error for fp_iou > match_iou.
+  explicit TrackMetricsCounter(TrackMetricsParams params);
+
+  /// One flight: per_frame[i] are the tracked detections of flight.frames[i] (box: x_left,
+  /// y_top, w, h, frame pixels; track_id -1 when untracked). A usage error when the sizes
+  /// differ.
+  void add_flight(const data::Flight& flight, const std::vector<std::vector<Detection>>& per_frame);
+
+  TrackMetrics metrics() const;
+
+  const TrackMetricsParams& params() const { return params_; }
+
+ private:
+  /// One frame of a valid AOT encounter: the raw track ids of every kept detection matching
+  /// the object (pairwise rule), and the frame's range and blob.frame.
+  struct EncounterFrame {
+    float range_m;
+    int index;
+    std::vector<std::int64_t> track_ids;
+  };
+  using Encounter = std::vector<EncounterFrame>;
+
+  bool aot_detected(const Encounter& e) const;
+
+  TrackMetricsParams params_;
+  std::int64_t flights_ = 0, frames_ = 0, truth_ = 0, tp_ = 0, fp_ = 0, id_switches_ = 0;
+  std::int64_t encounters_ = 0, tracked_encounters_ = 0;
+  std::int64_t truth_above_ = 0, tp_above_ = 0, truth_below_ = 0, tp_below_ = 0;
+  bool any_track_id_ = false;    ///< some kept detection has track_id >= 0
+  std::int64_t own_tracks_ = 0;  ///< detections with track_id -1 so far (each its own track)
+  std::set<std::pair<std::int64_t, std::int64_t>> fp_tracks_;  ///< (flight, raw track_id)
+  std::vector<Encounter> encounters_aot_;
+  std::vector<std::pair<float, bool>> planned_frames_;  ///< (range, matched by any detection)
+};
+
+/// Keys precision, recall, edr, fppi, idspi, frames, truth, true_positives, false_positives,
+/// id_switches, encounters, tracked_encounters, score_threshold, horizon: {above, below:
+/// {truth, true_positives, precision, recall}}, aot: {edr_300, hfar, fppi, afdr, encounters,
+/// detected_encounters, flights, false_tracks, false_positives, max_encounter_range_m,
+/// afdr_truth, afdr_detected}; an undefined ratio is null, never NaN.
+Json to_json(const TrackMetrics& m);
+
+}  // namespace airtrack::eval

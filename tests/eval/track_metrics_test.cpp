@@ -1,0 +1,357 @@
+// Tracking metrics (DESIGN.md section 5): the paper's P, R, FPPI, IDSPI, EDR and the AOT
+// evaluator's encounters, EDR at 300 m, HFAR, AFDR, on hand-made flights whose numbers are
+// worked out in the comments. Frames are at 10 Hz (time = blob.frame x 100 ms), boxes 10x10
+// (area 100: not grown by the extended IoU) unless said otherwise.
+#include "eval/track_metrics.hpp"
+
+#include <cmath>
+#include <functional>
+
+#include <gtest/gtest.h>
+
+#include "core/error.hpp"
+
+namespace airtrack::eval {
+namespace {
+
+constexpr std::int64_t kFrameNs = 100'000'000;  // 10 Hz
+constexpr std::int64_t kMiss = -99;             // "no detection" for track_of below
+
+data::Object object(const std::string& id, double x, double y, float range_m = NAN,
+                    data::Horizon horizon = data::Horizon::kUnclear) {
+  data::Object o;
+  o.id = id;
+  o.cls = data::class_from_id(id);
+  o.box = {x, y, 10, 10};
+  o.range_m = range_m;
+  o.horizon = horizon;
+  return o;
+}
+
+Detection det(double x, double y, std::int64_t track_id, float score = 0.9f) {
+  Detection d;
+  d.box = {x, y, 10, 10};
+  d.score = score;
+  d.track_id = track_id;
+  return d;
+}
+
+/// A flight whose frames have these blob.frame indices, no objects yet.
+data::Flight flight(const std::string& id, const std::vector<int>& indices) {
+  data::Flight f;
+  f.id = id;
+  for (const int i : indices) {
+    data::Frame fr;
+    fr.time_ns = i * kFrameNs;
+    fr.index = i;
+    fr.img_name = std::to_string(fr.time_ns) + id + ".png";
+    f.frames.push_back(fr);
+  }
+  return f;
+}
+
+std::vector<int> range_of(int begin, int end) {  // [begin, end)
+  std::vector<int> v;
+  for (int i = begin; i < end; ++i) v.push_back(i);
+  return v;
+}
+
+using PerFrame = std::vector<std::vector<Detection>>;
+
+/// One flight of `range.size()` frames (blob.frame 0, 1, ...) with Airplane1 at (100, 100) at
+/// range[i]; frame i has a detection on it with track track_of(i) unless that is kMiss.
+TrackMetrics one_encounter(const std::vector<float>& range,
+                           const std::function<std::int64_t(int)>& track_of) {
+  data::Flight f = flight("f", range_of(0, int(range.size())));
+  PerFrame dets(f.frames.size());
+  for (std::size_t i = 0; i < range.size(); ++i) {
+    f.frames[i].objects.push_back(object("Airplane1", 100, 100, range[i]));
+    if (track_of(int(i)) != kMiss) dets[i].push_back(det(100, 100, track_of(int(i))));
+  }
+  TrackMetricsCounter c({});
+  c.add_flight(f, dets);
+  return c.metrics();
+}
+
+std::vector<float> linear_range(int n, float start, float step) {
+  std::vector<float> r;
+  for (int i = 0; i < n; ++i) r.push_back(start + step * float(i));
+  return r;
+}
+
+// ---- Paper metrics --------------------------------------------------------------------------
+
+/// Frame 0: A (above the horizon) and B (below); a TP on A (track 1), an FP (track 2), and a
+/// hit on B scoring 0.4 (ignored at 0.5). Frame 1: A; a TP (track 1) and a duplicate at
+/// (102, 100) scoring 0.6 (IoU 80 / 120: neither). Frame 2: no object; an FP (track 3).
+TEST(TrackMetrics, PrecisionRecallFppiByHand) {
+  data::Flight f = flight("f", {0, 1, 2});
+  f.frames[0].objects = {object("Airplane1", 100, 100, NAN, data::Horizon::kAbove),
+                         object("Bird1", 300, 300, NAN, data::Horizon::kBelow)};
+  f.frames[1].objects = {object("Airplane1", 100, 100, NAN, data::Horizon::kAbove)};
+  const PerFrame dets = {{det(100, 100, 1), det(600, 600, 2), det(300, 300, 9, 0.4f)},
+                         {det(100, 100, 1), det(102, 100, 4, 0.6f)},
+                         {det(50, 50, 3)}};
+  TrackMetricsCounter c({});
+  c.add_flight(f, dets);
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.frames, 3);
+  EXPECT_EQ(m.truth, 3);  // A, B, A
+  EXPECT_EQ(m.true_positives, 2);
+  EXPECT_EQ(m.false_positives, 2);
+  EXPECT_EQ(m.precision, 0.5);            // 2 / (2 + 2)
+  EXPECT_NEAR(m.recall, 2.0 / 3, 1e-12);  // A twice of A, B, A
+  EXPECT_NEAR(m.fppi, 2.0 / 3, 1e-12);    // 2 FP / 3 frames
+  EXPECT_EQ(m.id_switches, 0);            // A: track 1, then track 1
+  EXPECT_EQ(m.idspi, 0.0);
+  // Above: A twice, both matched; below: B, missed. Each split's precision counts both FPs.
+  EXPECT_EQ(m.above.truth, 2);
+  EXPECT_EQ(m.above.recall, 1.0);
+  EXPECT_EQ(m.above.precision, 0.5);  // 2 / (2 + 2)
+  EXPECT_EQ(m.below.truth, 1);
+  EXPECT_EQ(m.below.recall, 0.0);
+  EXPECT_EQ(m.below.precision, 0.0);  // 0 / (0 + 2)
+  EXPECT_TRUE(std::isnan(m.edr));     // no planned object
+  // AOT: FPs of tracks 2 and 3 in one flight: 2 / (1 x 2/60 h) = 60 per hour; FPPI as above.
+  EXPECT_EQ(m.aot.false_tracks, 2);
+  EXPECT_NEAR(m.aot.hfar, 60.0, 1e-9);
+  EXPECT_NEAR(m.aot.fppi, 2.0 / 3, 1e-12);
+  EXPECT_EQ(m.aot.encounters, 0);
+  EXPECT_TRUE(std::isnan(m.aot.edr_300));
+  EXPECT_TRUE(std::isnan(m.aot.afdr));
+
+  const Json j = to_json(m);
+  EXPECT_EQ(j["frames"], 3);
+  EXPECT_EQ(j["precision"], 0.5);
+  EXPECT_EQ(j["idspi"], 0.0);
+  EXPECT_TRUE(j["edr"].is_null());
+  EXPECT_NEAR(j["aot"]["hfar"].get<double>(), 60.0, 1e-9);
+  EXPECT_TRUE(j["aot"]["edr_300"].is_null());
+  EXPECT_TRUE(j["aot"]["afdr"].is_null());
+  EXPECT_EQ(j["aot"]["encounters"], 0);
+  EXPECT_EQ(j["horizon"]["below"]["recall"], 0.0);
+}
+
+/// A in 5 frames matched by tracks 7, 7, (none), 8, 8: one switch (7 -> 8, across the unmatched
+/// frame, which does not reset the memory): IDSPI = 1 / 5. Control: 7 throughout: 0.
+TEST(TrackMetrics, IdSwitchesCountedAgainstTheLastMatchedTrack) {
+  data::Flight f = flight("f", range_of(0, 5));
+  for (auto& fr : f.frames) fr.objects = {object("Airplane1", 100, 100)};
+  TrackMetricsCounter c({});
+  c.add_flight(
+      f, {{det(100, 100, 7)}, {det(100, 100, 7)}, {}, {det(100, 100, 8)}, {det(100, 100, 8)}});
+  EXPECT_EQ(c.metrics().id_switches, 1);
+  EXPECT_NEAR(c.metrics().idspi, 0.2, 1e-12);
+
+  TrackMetricsCounter control({});
+  control.add_flight(
+      f, {{det(100, 100, 7)}, {det(100, 100, 7)}, {}, {det(100, 100, 7)}, {det(100, 100, 7)}});
+  EXPECT_EQ(control.metrics().id_switches, 0);
+  EXPECT_EQ(control.metrics().idspi, 0.0);
+}
+
+/// Three planned objects at 700 m in frames 0..39 and 600 m (< 609.6) from frame 40: the first
+/// close frame is 40 (t = 4.0 s). Airplane1 is tracked by track 1 in frames 8..39: t 0.8 s to
+/// 3.9 s, 3.1 s: tracked. Airplane2 by track 2 in frames 10..39: 1.0 s to 3.9 s, 2.9 s: not.
+/// Airplane3 by track 3 in frames 0..39 except 35: the strict rule bridges no missed frame,
+/// so the run is 36..39, 0.3 s: not. EDR = 1 / 3.
+TEST(TrackMetrics, PaperEdrNeedsThreeSecondsOfOneTrackBeforeTheRange) {
+  data::Flight f = flight("f", range_of(0, 50));
+  PerFrame dets(50);
+  for (int i = 0; i < 50; ++i) {
+    const float r = i < 40 ? 700.f : 600.f;
+    f.frames[i].objects = {object("Airplane1", 100, 100, r), object("Airplane2", 300, 100, r),
+                           object("Airplane3", 500, 100, r)};
+    if (i >= 8) dets[i].push_back(det(100, 100, 1));
+    if (i >= 10) dets[i].push_back(det(300, 100, 2));
+    if (i != 35) dets[i].push_back(det(500, 100, 3));
+  }
+  TrackMetricsCounter c({});
+  c.add_flight(f, dets);
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.encounters, 3);
+  EXPECT_EQ(m.tracked_encounters, 1);
+  EXPECT_NEAR(m.edr, 1.0 / 3, 1e-12);
+  EXPECT_NEAR(to_json(m)["edr"].get<double>(), 1.0 / 3, 1e-12);
+  // Not AOT encounters: the minimum range, 600 m, is over 330 m.
+  EXPECT_EQ(m.aot.encounters, 0);
+}
+
+// ---- AOT encounters -------------------------------------------------------------------------
+
+/// The number of valid AOT encounters of Airplane1 at (100, 100) in frames with these blob.frame
+/// indices, at range_of_frame(index).
+std::int64_t aot_encounters(const std::vector<int>& indices,
+                            const std::function<float(int)>& range_of_frame) {
+  data::Flight f = flight("f", indices);
+  for (auto& fr : f.frames) fr.objects = {object("Airplane1", 100, 100, range_of_frame(fr.index))};
+  TrackMetricsCounter c({});
+  c.add_flight(f, PerFrame(f.frames.size()));
+  return c.metrics().aot.encounters;
+}
+
+TEST(TrackMetrics, AotEncountersSplitDropAndKeep) {
+  auto at_320 = [](int) { return 320.f; };
+  auto concat = [](std::vector<int> a, const std::vector<int>& b) {
+    a.insert(a.end(), b.begin(), b.end());
+    return a;
+  };
+  // Blob.frame 0..29, then 33..62: a difference of 4 > 3 splits into two of 30 frames each.
+  EXPECT_EQ(aot_encounters(concat(range_of(0, 30), range_of(33, 63)), at_320), 2);
+  // 0..29, then 32..61: a difference of 3 does not: one encounter of 60 frames.
+  EXPECT_EQ(aot_encounters(concat(range_of(0, 30), range_of(32, 62)), at_320), 1);
+  // 29 frames: fewer than 30, dropped; two pieces of 29 split by a gap of 4: both dropped.
+  EXPECT_EQ(aot_encounters(range_of(0, 29), at_320), 0);
+  EXPECT_EQ(aot_encounters(concat(range_of(0, 29), range_of(32, 61)), at_320), 0);
+  // Minimum range 331 m > 330 m: dropped; exactly 330 m: kept.
+  EXPECT_EQ(aot_encounters(range_of(0, 40), [](int) { return 331.f; }), 0);
+  EXPECT_EQ(aot_encounters(range_of(0, 40), [](int) { return 330.f; }), 1);
+  // Frames over 700 m are not encounter frames: 15 at 701 m, 25 at 320 m leave 25 < 30.
+  EXPECT_EQ(aot_encounters(range_of(0, 40), [](int i) { return i < 15 ? 701.f : 320.f; }), 0);
+
+  // Two objects, 30 frames each in the same frames: the object change splits.
+  data::Flight f = flight("f", range_of(0, 30));
+  for (auto& fr : f.frames)
+    fr.objects = {object("Airplane1", 100, 100, 320), object("Airplane2", 300, 100, 320)};
+  TrackMetricsCounter c({});
+  c.add_flight(f, PerFrame(30));
+  EXPECT_EQ(c.metrics().aot.encounters, 2);
+}
+
+/// One encounter of 60 frames, range 500 - 5 i (300 m at frame 40, 295 m at 41, minimum 205 m).
+/// The window share of row i is (frames of the most common track in rows i-29..i) / 30.
+TEST(TrackMetrics, AotEdrAtTheFirstWindowReachingHalf) {
+  const auto range = linear_range(60, 500, -5);
+  // Track 1 in frames 25..39: 15 of rows 10..39, share 0.5 first at row 39 (14 at row 38);
+  // range 305 m >= 300 m: detected.
+  TrackMetrics m = one_encounter(range, [](int i) { return i >= 25 && i < 40 ? 1 : kMiss; });
+  EXPECT_EQ(m.aot.encounters, 1);
+  EXPECT_EQ(m.aot.detected_encounters, 1);
+  EXPECT_EQ(m.aot.edr_300, 1.0);
+  // Track 1 in 25..38 only: at most 14 / 30 in any window: not detected.
+  m = one_encounter(range, [](int i) { return i >= 25 && i < 39 ? 1 : kMiss; });
+  EXPECT_EQ(m.aot.detected_encounters, 0);
+  EXPECT_EQ(m.aot.edr_300, 0.0);
+  // Every frame matched, but by tracks 1, 2, 3 in turn: 10 / 30 each, under 0.5: not detected
+  // (the frame-level rate is 1).
+  m = one_encounter(range, [](int i) { return 1 + i % 3; });
+  EXPECT_EQ(m.aot.detected_encounters, 0);
+  EXPECT_EQ(m.aot.afdr, 1.0);
+  // Track 1 in 27..41: share 0.5 first at row 41, where the range is 295 m < 300 m and the
+  // latency 41 >= 30 frames: not detected.
+  m = one_encounter(range, [](int i) { return i >= 27 && i < 42 ? 1 : kMiss; });
+  EXPECT_EQ(m.aot.detected_encounters, 0);
+  // Range 250 m throughout, track 1 in every frame: share 1 at row 29, the first full window;
+  // under 300 m, but latency 29 < 30 frames: detected.
+  m = one_encounter(std::vector<float>(60, 250.f), [](int) { return 1; });
+  EXPECT_EQ(m.aot.detected_encounters, 1);
+  // The same from frame 16: 14 / 30 at row 29, 15 / 30 first at row 30, latency 30: not fast.
+  m = one_encounter(std::vector<float>(60, 250.f), [](int i) { return i >= 16 ? 1 : kMiss; });
+  EXPECT_EQ(m.aot.detected_encounters, 0);
+}
+
+/// Two flights, three frames each, no objects. Flight a: FPs of track 5 in frames 0 and 1 and of
+/// track 6 in frame 2; flight b: an FP of track 5. Distinct (flight, track): (a, 5), (a, 6),
+/// (b, 5): 3 / (2 flights x 2/60 h) = 45 per hour. FPPI = 4 FP / 6 frames.
+TEST(TrackMetrics, HfarCountsDistinctFlightTrackPairs) {
+  const data::Flight a = flight("a", {0, 1, 2}), b = flight("b", {0, 1, 2});
+  TrackMetricsCounter c({});
+  c.add_flight(a, {{det(10, 10, 5)}, {det(20, 10, 5)}, {det(30, 10, 6)}});
+  c.add_flight(b, {{det(10, 10, 5)}, {}, {}});
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.aot.flights, 2);
+  EXPECT_EQ(m.aot.false_tracks, 3);
+  EXPECT_NEAR(m.aot.hfar, 45.0, 1e-9);
+  EXPECT_NEAR(m.aot.fppi, 4.0 / 6, 1e-12);
+}
+
+/// Airplane1: a valid encounter in frames 0..39 at 400 - 2 i m (400 m to 322 m), so AFDR counts
+/// planned objects up to 400 m. Airplane3 at 350 m in frames 0..4 counts (in no encounter);
+/// Airplane2 at 500 m and Bird1 (no range) do not. Matched: Airplane1 in 0..19, Airplane3 in
+/// 0..1, Airplane2 and Bird1 always. AFDR = (20 + 2) / (40 + 5).
+TEST(TrackMetrics, AfdrUpToTheLargestEncounterRange) {
+  data::Flight f = flight("f", range_of(0, 40));
+  PerFrame dets(40);
+  for (int i = 0; i < 40; ++i) {
+    auto& o = f.frames[i].objects;
+    o = {object("Airplane1", 100, 100, 400.f - 2 * i), object("Bird1", 700, 100)};
+    dets[i] = {det(700, 100, 4)};
+    if (i < 20) dets[i].push_back(det(100, 100, 1));
+    if (i < 10)
+      o.push_back(object("Airplane2", 300, 100, 500)), dets[i].push_back(det(300, 100, 2));
+    if (i < 5) o.push_back(object("Airplane3", 500, 100, 350));
+    if (i < 2) dets[i].push_back(det(500, 100, 3));
+  }
+  TrackMetricsCounter c({});
+  c.add_flight(f, dets);
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.aot.encounters, 1);
+  EXPECT_EQ(m.aot.max_encounter_range_m, 400.0);
+  EXPECT_EQ(m.aot.afdr_truth, 45);
+  EXPECT_EQ(m.aot.afdr_detected, 22);
+  EXPECT_NEAR(m.aot.afdr, 22.0 / 45, 1e-12);
+  EXPECT_NEAR(to_json(m)["aot"]["afdr"].get<double>(), 22.0 / 45, 1e-12);
+}
+
+// ---- Untracked results ----------------------------------------------------------------------
+
+TEST(TrackMetrics, UntrackedDetectionsAreEachTheirOwnTrack) {
+  // Two FPs in one flight: with ids all -1, two tracks: 2 / (1 x 2/60 h) = 60 per hour; with
+  // both on track 4, one: 30 per hour.
+  const data::Flight empty = flight("f", {0, 1});
+  TrackMetricsCounter untracked({}), tracked({});
+  untracked.add_flight(empty, {{det(10, 10, -1)}, {det(20, 10, -1)}});
+  tracked.add_flight(empty, {{det(10, 10, 4)}, {det(20, 10, 4)}});
+  EXPECT_NEAR(untracked.metrics().aot.hfar, 60.0, 1e-9);
+  EXPECT_NEAR(tracked.metrics().aot.hfar, 30.0, 1e-9);
+
+  // An encounter of 40 frames at 320 m matched in every frame: by untracked detections the
+  // most common track has 1 of 30 frames: not detected; by track 1: 30 / 30: detected.
+  const std::vector<float> close(40, 320.f);
+  EXPECT_EQ(one_encounter(close, [](int) { return -1; }).aot.detected_encounters, 0);
+  EXPECT_EQ(one_encounter(close, [](int) { return 1; }).aot.detected_encounters, 1);
+  // IDSPI: every frame after the first re-matches the object with a new track: 39 / 40.
+  EXPECT_EQ(one_encounter(close, [](int) { return -1; }).id_switches, 39);
+
+  // Mixed ids: the evaluator keeps -1 as one track id for HFAR: FPs of -1 twice and of
+  // track 3 once are 2 false tracks.
+  TrackMetricsCounter mixed({});
+  mixed.add_flight(flight("f", {0, 1, 2}),
+                   {{det(10, 10, -1)}, {det(20, 10, -1)}, {det(30, 10, 3)}});
+  EXPECT_EQ(mixed.metrics().aot.false_tracks, 2);
+}
+
+// ---- Matching and edge cases ----------------------------------------------------------------
+
+/// A 3x3 truth at (100, 100) and a 3x3 detection 2 px off in x and y: IoU 1 / 17 < 0.2, but
+/// both grow to 10x10 about their centres, 2 px apart: eIoU 64 / 136 = 0.47 >= 0.2: a match.
+TEST(TrackMetrics, ExtendedIouMatchesSmallBoxes) {
+  data::Flight f = flight("f", {0});
+  data::Object o = object("Airplane1", 100, 100, 500);
+  o.box = {100, 100, 3, 3};
+  f.frames[0].objects = {o};
+  Detection d = det(102, 102, 1);
+  d.box.w = d.box.h = 3;
+  EXPECT_LT(iou(o.box, d.box), 0.2);
+  TrackMetricsCounter c({});
+  c.add_flight(f, {{d}});
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.true_positives, 1);
+  EXPECT_EQ(m.false_positives, 0);
+  EXPECT_EQ(m.recall, 1.0);
+}
+
+TEST(TrackMetrics, EmptyIsAllNullAndMisalignedInputIsAnError) {
+  TrackMetricsCounter c({});
+  const Json j = to_json(c.metrics());
+  EXPECT_EQ(j["frames"], 0);
+  for (const char* k : {"precision", "recall", "edr", "fppi", "idspi"}) EXPECT_TRUE(j[k].is_null());
+  for (const char* k : {"edr_300", "hfar", "fppi", "afdr"}) EXPECT_TRUE(j["aot"][k].is_null());
+  EXPECT_THROW(c.add_flight(flight("f", {0, 1}), PerFrame(1)), Error);
+  TrackMetricsParams bad;
+  bad.match.fp_iou = 0.5;
+  EXPECT_THROW(TrackMetricsCounter{bad}, Error);
+}
+
+}  // namespace
+}  // namespace airtrack::eval

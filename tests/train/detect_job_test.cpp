@@ -12,6 +12,7 @@
 #include "core/error.hpp"
 #include "data/generator.hpp"
 #include "data/hard_negative_bank.hpp"
+#include "data/split.hpp"
 #include "models/classifier.hpp"
 #include "train/classify_job.hpp"
 
@@ -196,6 +197,49 @@ TEST_F(DetectJob, SmokeTrainingLowersTheLoss) {
   const double last = (lines[6]["loss"].get<double>() + lines[7]["loss"].get<double>()) / 2;
   EXPECT_LT(last, 0.7 * first) << "first " << first << " last " << last;
   EXPECT_EQ(data::HardNegativeBank(root_ / "smoke" / "hard_negatives.bank").size(), s.bank_size);
+}
+
+TEST_F(DetectJob, AMinedBanksFalsePositivesJoinTheHardNegatives) {
+  DetectConfig c = tiny();
+  c.trainer.steps = 3;
+  const data::Dataset ds = data::read_aot(root_ / "data");
+  data::SplitParams sp;
+  sp.val_fraction = c.data.val_fraction;
+  sp.seed = std::uint64_t(c.seed);
+  const data::Split split = data::split_flights(ds, sp);
+  const std::string train_id = ds.flights[std::size_t(split.train.at(0))].id;
+  const std::string val_id = ds.flights[std::size_t(split.val.at(0))].id;
+  auto entry = [](const std::string& flight, int frame, data::MinedLabel label) {
+    data::MinedDetection e;
+    e.flight_id = flight;
+    e.frame = frame;
+    e.box = {40, 30, 6, 6};
+    e.label = label;
+    return e;
+  };
+  const fs::path mined = root_ / "mined.bank";
+  {
+    data::HardNegativeBank bank(mined);
+    // Kept: the train flight's false positives. Left out: a true positive, a false positive of
+    // the held-out flight.
+    bank.add({entry(train_id, 1, data::MinedLabel::kFalsePositive),
+              entry(train_id, 2, data::MinedLabel::kTruePositive),
+              entry(val_id, 1, data::MinedLabel::kFalsePositive),
+              entry(train_id, 3, data::MinedLabel::kFalsePositive)});
+  }
+  const DetectTrainSummary s =
+      train_detect(c, root_ / "data", root_ / "mined_run", false, std::nullopt, torch::kCPU, mined);
+  EXPECT_EQ(s.mined_size, 2u);
+  // A resume reads the bank named in the checkpoint, only the entries the run saw.
+  {
+    data::HardNegativeBank bank(mined);
+    bank.add({entry(train_id, 4, data::MinedLabel::kFalsePositive)});
+  }
+  c.trainer.steps = 4;
+  EXPECT_EQ(train_detect(c, root_ / "data", root_ / "mined_run", true).mined_size, 2u);
+  EXPECT_THROW(train_detect(c, root_ / "data", root_ / "x", false, std::nullopt, torch::kCPU,
+                            root_ / "missing.bank"),
+               Error);
 }
 
 TEST_F(DetectJob, ValidateRejectsInconsistentConfigs) {

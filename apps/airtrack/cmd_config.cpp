@@ -8,6 +8,7 @@
 #include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
 #include "train/mine_job.hpp"
+#include "train/track_job.hpp"
 #include "workflow/demo.hpp"
 
 namespace airtrack::cli {
@@ -37,6 +38,7 @@ std::vector<Kind> kinds() {
       kind<train::AlignConfig>("align", "airtrack train align"),
       kind<train::DetectConfig>("detect", "airtrack train detect"),
       kind<train::ClassifyConfig>("classify", "airtrack train classify"),
+      kind<train::TrackConfig>("track", "airtrack track, eval results"),
   };
 }
 

@@ -10,6 +10,7 @@
 #include "train/align_job.hpp"
 #include "train/detect_job.hpp"
 #include "train/mine_job.hpp"
+#include "train/track_job.hpp"
 
 namespace airtrack::cli {
 namespace {
@@ -147,18 +148,92 @@ void add_mine(CLI::App& app) {
   });
 }
 
+struct TrackArgs {
+  ConfigArgs config;
+  std::string detector, secondary, classifier, aligner, data, flight, out, json;
+  bool overwrite = false;
+};
+
+/// `airtrack track`: the chain over a dataset; results, tracks and metrics into a folder.
+void add_track(CLI::App& app) {
+  auto args = std::make_shared<TrackArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "track",
+      "run the onboard chain offline (detector or cascade, tracker, SC, intruder state) and "
+      "write results.json, tracks.json and metrics.json");
+  cmd->footer(
+      "Models are given as individual checkpoints for now; a model bundle (--models) comes "
+      "with `airtrack export` (issue 8).");
+  args->config.add_to(*cmd, "configs/track/default.json");
+  cmd->add_option("--detector", args->detector, "`train detect` checkpoint (primary)")->required();
+  cmd->add_option("--secondary", args->secondary,
+                  "secondary detector checkpoint: run the cascade (paper III-B)");
+  cmd->add_option("--classifier", args->classifier,
+                  "`train classify` checkpoint: the SC-on branch (paper III-D)");
+  cmd->add_option("--aligner", args->aligner,
+                  "`train align` checkpoint (default: the detector run's alignment)");
+  cmd->add_option("--data", args->data, "AOT-layout dataset root")->required();
+  cmd->add_option("--flight", args->flight, "only this flight id (default: every flight)");
+  cmd->add_option("--out", args->out, "output folder (empty or new)")->required();
+  cmd->add_option("--json", args->json, "also write the run summary as JSON to this file");
+  cmd->add_flag("--overwrite", args->overwrite, "write into a non-empty output folder");
+  on_run(*cmd, [args]() {
+    const auto config = args->config.load<train::TrackConfig>();
+    train::TrackInputs in;
+    in.detector = args->detector;
+    if (!args->secondary.empty()) in.secondary = args->secondary;
+    if (!args->classifier.empty()) in.classifier = args->classifier;
+    if (!args->aligner.empty()) in.aligner = args->aligner;
+    in.data = args->data;
+    if (!args->flight.empty()) in.flight = args->flight;
+    const train::TrackRun r = train::track(config, in, args->out, args->overwrite,
+                                           parse_device(runtime_options().device));
+    std::cout << r.flights << " flights, " << r.frames << " frames in " << r.seconds << " s ("
+              << r.frames_per_s << " frames/s)\n"
+              << train::format_track_table(r.sc_off, r.has_sc ? &r.sc_on : nullptr);
+    if (!args->json.empty()) write_json_atomic(args->json, train::to_json(r));
+    return 0;
+  });
+}
+
+struct EvalResultsArgs {
+  ConfigArgs config;
+  std::string results, data, json;
+};
+
+/// `airtrack eval results`: an AOT results file scored against a dataset.
+void add_eval_results(CLI::App& eval) {
+  auto args = std::make_shared<EvalResultsArgs>();
+  CLI::App* cmd = eval.add_subcommand(
+      "results", "score an AOT results file: the paper's (P, R, EDR, FPPI, IDSPI) and AOT metrics");
+  args->config.add_to(*cmd, "configs/track/default.json (its `metrics` section)");
+  cmd->add_option("--results", args->results, "results file (`airtrack track`'s results.json)")
+      ->required();
+  cmd->add_option("--data", args->data, "AOT-layout dataset root with the ground truth")
+      ->required();
+  cmd->add_option("--json", args->json, "also write the metrics as JSON to this file");
+  on_run(*cmd, [args]() {
+    const auto config = args->config.load<train::TrackConfig>();
+    train::validate(config);
+    const eval::TrackMetrics m = train::score_results(args->results, args->data, config.metrics);
+    std::cout << train::format_track_table(m);
+    if (!args->json.empty()) write_json_atomic(args->json, eval::to_json(m));
+    return 0;
+  });
+}
+
 }  // namespace
 
 void add_pipeline_commands(CLI::App& app) {
   add_mine(app);
   add_stage(app, "export", "export checkpoints to TorchScript and ONNX with a bundle manifest",
             "issue 8");
-  add_stage(app, "track", "run the onboard chain offline and write tracks and results.json",
-            "issue 7");
+  add_track(app);
   CLI::App* eval = add_stage(
       app, "eval", "score the chain or a results file: the paper's and the AOT metrics", "issue 7");
   add_eval_align(*eval);
   add_eval_detect(*eval);
+  add_eval_results(*eval);
 }
 
 }  // namespace airtrack::cli

@@ -1,0 +1,119 @@
+#pragma once
+// `airtrack track`: the onboard chain run offline over a dataset (paper III, Fig. 2), and
+// `airtrack eval results`: a results file scored against a dataset's ground truth.
+//
+// Per flight, for every (t-1, t) pair in time order (train/aligned_pairs.hpp; the detector run's
+// alignment unless overridden): detections (the single detector decoded, or the cascade with a
+// secondary, paper III-B) -> "SC off": OffsetTracker A (paper III-C); "SC on", with a classifier:
+// SecondaryFilter (paper III-D) then OffsetTracker B, a second tracker so that both columns are
+// real tracking runs -> IntruderState (paper III-E) on the SC-on branch (SC off without a
+// classifier), times from the frames' timestamps. A frame without a pair (the first frame of a
+// flight, a frame after a gap over max_frame_gap) has no detections; the trackers and the
+// intruder state still see it as an empty frame, so tracks age across it.
+//
+// Outputs, each written atomically into `out` (empty or new unless overwrite):
+// - `results.json` (SC on; SC off without a classifier) and `results_sc_off.json`: the AOT
+//   challenge results format, a JSON list with one entry per frame of the flights run,
+//   `{"img_name": "<flight_id>/<img_name>", "detections": [{"x", "y", "w", "h", "s", "n",
+//   "track_id"}]}`, x and y the box CENTRE in frame pixels (core/types.hpp). img_name is the
+//   frame image's path relative to the dataset's Images folder, so it names a frame uniquely
+//   across flights (the AOT file names are unique too, and score_results accepts those bare).
+// - `tracks.json`: per frame {img_name, time_s (s since the flight's first frame), time_ns,
+//   tracks: [{id, box: [x_left, y_top, w, h], score, position: [x, y], velocity: [vx, vy],
+//   angular_rate_deg_s, tcpa_s, range_m}]} from the intruder state (px, px/s; tcpa_s and
+//   range_m null when unknown).
+// - `metrics.json`: {"sc_off": TrackMetrics, "sc_on": TrackMetrics or null} (eval/track_metrics),
+//   the same as score_results gives for the results files.
+// - `config.resolved.json`.
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+
+#include <c10/core/Device.h>
+
+#include "core/config.hpp"
+#include "eval/track_metrics.hpp"
+#include "models/decode.hpp"
+#include "pipeline/cascade.hpp"
+#include "pipeline/intruder_state.hpp"
+#include "pipeline/offset_tracker.hpp"
+
+namespace airtrack::train {
+
+struct TrackConfig {
+  static constexpr int kVersion = 1;
+  int version = kVersion;
+  /// Decoding of the single detector's maps, and of each crop's with a secondary (it replaces
+  /// cascade.secondary_decode).
+  models::DecodeOptions decode{50, 0.3};
+  pipeline::CascadeOptions cascade;  ///< with --secondary
+  /// Classifier probability to keep a detection (SC on); -1: the classifier run's operating
+  /// threshold.
+  double classifier_threshold = -1;
+  pipeline::OffsetTrackerParams tracker;
+  pipeline::IntruderStateParams intruder;
+  eval::TrackMetricsParams metrics;
+  /// How frame t-1 is aligned: "detector" (as the detector was trained), or a mode of
+  /// DetectAlignConfig; `--aligner` selects "flownet" with that checkpoint.
+  std::string alignment = "detector";
+
+  template <class V>
+  void fields(V& v) {
+    v("version", version);
+    v("decode", decode);
+    v("cascade", cascade);
+    v("classifier_threshold", classifier_threshold, config::in_range(-1.0, 1.0));
+    v("tracker", tracker);
+    v("intruder", intruder);
+    v("metrics", metrics);
+    v("alignment", alignment, config::one_of({"detector", "truth", "lk", "flownet", "none"}));
+  }
+};
+
+/// Cross-field checks (the match parameters, a classifier threshold of -1 or in [0, 1]); a
+/// config Error naming the field.
+void validate(const TrackConfig& config);
+
+struct TrackInputs {
+  std::filesystem::path detector;                   ///< `train detect` checkpoint (primary)
+  std::optional<std::filesystem::path> secondary;   ///< secondary detector: run the cascade
+  std::optional<std::filesystem::path> classifier;  ///< `train classify` checkpoint: SC on
+  std::optional<std::filesystem::path> aligner;     ///< `train align` checkpoint
+  std::filesystem::path data;                       ///< AOT-layout dataset root
+  std::optional<std::string> flight;                ///< only this flight id (default: all)
+};
+
+struct TrackRun {
+  std::int64_t flights = 0, frames = 0;
+  double seconds = 0, frames_per_s = 0;  ///< the whole chain, reading and writing included
+  bool has_sc = false;                   ///< a classifier was given: sc_on is real
+  double classifier_threshold = 0;
+  eval::TrackMetrics sc_off, sc_on;  ///< sc_on equals sc_off without a classifier
+};
+
+/// Runs the chain (see the file comment) and writes its outputs into `out`. A config error for
+/// a bad config, input errors naming a checkpoint, the dataset or an unknown flight.
+TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
+               const std::filesystem::path& out, bool overwrite = false,
+               c10::Device device = c10::Device(c10::kCPU));
+
+/// Scores an AOT results file (the format above; a bare AOT img_name is looked up across the
+/// flights) against the ground truth of `data`. Only flights with at least one entry are
+/// scored; their frames without an entry count as frames without detections. An input error
+/// naming the file, and the entry for a malformed one (`results.json: [3]/detections/0/w: ...`),
+/// an unknown image or an image listed twice.
+eval::TrackMetrics score_results(const std::filesystem::path& results_json,
+                                 const std::filesystem::path& data,
+                                 const eval::TrackMetricsParams& params);
+
+/// {flights, frames, seconds, frames_per_s, classifier_threshold (with SC), sc_off, sc_on
+/// (null without a classifier)}.
+Json to_json(const TrackRun& r);
+/// A small table, one row per branch (SC off; SC on when given): P, R, EDR, FPPI, IDSPI and the
+/// AOT edr_300, hfar, afdr; undefined ratios as "-".
+std::string format_track_table(const eval::TrackMetrics& sc_off,
+                               const eval::TrackMetrics* sc_on = nullptr);
+
+}  // namespace airtrack::train

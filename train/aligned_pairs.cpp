@@ -10,6 +10,19 @@
 
 namespace airtrack::train {
 
+DetectAlignConfig resolve_alignment(const DetectAlignConfig& trained, const std::string& mode,
+                                    const std::optional<std::filesystem::path>& aligner) {
+  DetectAlignConfig a = trained;
+  if (mode != "detector") a.mode = mode;
+  if (aligner) {
+    a.mode = "flownet";
+    a.checkpoint = aligner->string();
+  }
+  if (a.mode == "flownet" && a.checkpoint.empty())
+    config_error("alignment: \"flownet\" needs --aligner <`train align` checkpoint>");
+  return a;
+}
+
 std::unique_ptr<pipeline::Aligner> make_aligner(const DetectAlignConfig& c, c10::Device device) {
   if (c.mode == "lk") return std::make_unique<pipeline::Aligner>(c.aligner);
   if (c.mode == "flownet")

@@ -4,9 +4,11 @@
 // `airtrack mine` (train/mine_job.hpp). The alignment is one of the ablation modes of
 // DetectAlignConfig; estimated warps are computed once per pair and cached.
 
+#include <filesystem>
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -38,6 +40,11 @@ struct DetectAlignConfig {
     v("aligner", aligner);
   }
 };
+
+/// The alignment a chain stage runs with: the detector's own (`mode` "detector") or `mode`;
+/// an `aligner` checkpoint selects "flownet" with it. A config error for "flownet" without one.
+DetectAlignConfig resolve_alignment(const DetectAlignConfig& trained, const std::string& mode,
+                                    const std::optional<std::filesystem::path>& aligner);
 
 /// The estimator of modes lk and flownet (null for truth and none).
 std::unique_ptr<pipeline::Aligner> make_aligner(const DetectAlignConfig& config,

@@ -17,6 +17,7 @@
 #include "models/decode.hpp"
 #include "train/aligned_pairs.hpp"
 #include "train/detect_job.hpp"
+#include "train/frame_detector.hpp"
 #include "train/loader.hpp"
 
 namespace airtrack::train {
@@ -74,38 +75,6 @@ data::Dataset select_flights(const data::Dataset& all, const MineConfig& config,
   return data::subset(all, chosen);
 }
 
-/// One frame's detections: the cascade's with a secondary detector, else the primary's decoded
-/// on the full frame.
-class FrameDetector {
- public:
-  FrameDetector(const MineConfig& config, const MineInputs& inputs, c10::Device device,
-                DetectConfig* primary_config)
-      : device_(device) {
-    models::Detector primary = load_detector(inputs.detector, device, primary_config);
-    decode_.top_k = config.top_k;
-    decode_.threshold = config.threshold;
-    if (inputs.secondary) {
-      pipeline::CascadeOptions options = config.cascade;
-      options.secondary_decode = decode_;
-      cascade_ = std::make_unique<pipeline::CascadeDetector>(
-          primary, load_detector(*inputs.secondary, device), options, device);
-    } else {
-      primary_ = primary;
-    }
-  }
-
-  std::vector<Detection> detect(const torch::Tensor& input) {
-    if (cascade_) return cascade_->detect(input);
-    return models::decode(primary_->forward(input.to(device_)), decode_)[0];
-  }
-
- private:
-  c10::Device device_;
-  models::DecodeOptions decode_;
-  models::Detector primary_{nullptr};
-  std::unique_ptr<pipeline::CascadeDetector> cascade_;
-};
-
 std::string threshold_text(double t) {
   char b[32];
   std::snprintf(b, sizeof b, "%g", t);
@@ -139,15 +108,13 @@ MineSummary mine(const MineConfig& config, const MineInputs& inputs, c10::Device
   const std::string mark_source = s.source + "@" + threshold_text(config.threshold);
 
   DetectConfig detector_config;
-  FrameDetector detector(config, inputs, device, &detector_config);
-  DetectAlignConfig alignment = detector_config.alignment;
-  if (config.alignment != "detector") alignment.mode = config.alignment;
-  if (inputs.aligner) {
-    alignment.mode = "flownet";
-    alignment.checkpoint = inputs.aligner->string();
-  }
-  if (alignment.mode == "flownet" && alignment.checkpoint.empty())
-    config_error("alignment: \"flownet\" needs --aligner <`train align` checkpoint>");
+  models::DecodeOptions decode;
+  decode.top_k = config.top_k;
+  decode.threshold = config.threshold;
+  FrameDetector detector(inputs.detector, inputs.secondary, decode, config.cascade, device,
+                         &detector_config);
+  const DetectAlignConfig alignment =
+      resolve_alignment(detector_config.alignment, config.alignment, inputs.aligner);
 
   const data::Dataset all = data::read_aot(inputs.data, detector_config.reader);
   const data::Dataset dataset = select_flights(all, config, detector_config);

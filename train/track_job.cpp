@@ -21,6 +21,7 @@
 #include "train/aligned_pairs.hpp"
 #include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
+#include "train/frame_detector.hpp"
 #include "train/loader.hpp"
 
 namespace airtrack::train {
@@ -31,36 +32,6 @@ using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
-
-/// The single detector decoded, or the cascade with a secondary (as `airtrack mine` runs it).
-class ChainDetector {
- public:
-  ChainDetector(const TrackConfig& config, const TrackInputs& inputs, c10::Device device,
-                DetectConfig* primary_config)
-      : device_(device), decode_(config.decode) {
-    models::Detector primary = load_detector(inputs.detector, device, primary_config);
-    if (inputs.secondary) {
-      pipeline::CascadeOptions options = config.cascade;
-      options.secondary_decode = decode_;
-      cascade_ = std::make_unique<pipeline::CascadeDetector>(
-          primary, load_detector(*inputs.secondary, device), options, device);
-    } else {
-      primary_ = primary;
-    }
-  }
-
-  /// `input`: [1, 2, H, W] (pair_tensor). Detections in frame px.
-  std::vector<Detection> detect(const torch::Tensor& input) {
-    if (cascade_) return cascade_->detect(input);
-    return models::decode(primary_->forward(input.to(device_)), decode_)[0];
-  }
-
- private:
-  c10::Device device_;
-  models::DecodeOptions decode_;
-  models::Detector primary_{nullptr};
-  std::unique_ptr<pipeline::CascadeDetector> cascade_;
-};
 
 /// NaN -> null, so that no output file holds a NaN.
 Json number_or_null(double v) { return std::isfinite(v) ? Json(v) : Json(); }
@@ -108,20 +79,15 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   validate(config);
   const auto t0 = Clock::now();
   DetectConfig detector_config;
-  ChainDetector detector(config, inputs, device, &detector_config);
+  FrameDetector detector(inputs.detector, inputs.secondary, config.decode, config.cascade, device,
+                         &detector_config);
   std::optional<pipeline::SecondaryFilter> classifier;
   if (inputs.classifier)
     classifier.emplace(
         load_secondary_filter(*inputs.classifier, device, config.classifier_threshold));
 
-  DetectAlignConfig alignment = detector_config.alignment;
-  if (config.alignment != "detector") alignment.mode = config.alignment;
-  if (inputs.aligner) {
-    alignment.mode = "flownet";
-    alignment.checkpoint = inputs.aligner->string();
-  }
-  if (alignment.mode == "flownet" && alignment.checkpoint.empty())
-    config_error("alignment: \"flownet\" needs --aligner <`train align` checkpoint>");
+  const DetectAlignConfig alignment =
+      resolve_alignment(detector_config.alignment, config.alignment, inputs.aligner);
 
   data::Dataset dataset = data::read_aot(inputs.data, detector_config.reader);
   if (inputs.flight) {

@@ -1,0 +1,43 @@
+#pragma once
+// The detector stage of the chain on one aligned frame pair, as `airtrack mine` and `airtrack
+// track` run it: the primary detector decoded on the full frame, or, with a secondary detector,
+// the cascade of paper III-B (pipeline/cascade.hpp) whose crops are decoded with the same
+// options.
+
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include <c10/core/Device.h>
+#include <torch/types.h>
+
+#include "core/types.hpp"
+#include "models/decode.hpp"
+#include "models/detector.hpp"
+#include "pipeline/cascade.hpp"
+#include "train/detect_job.hpp"
+
+namespace airtrack::train {
+
+class FrameDetector {
+ public:
+  /// Loads the `train detect` checkpoints onto `device`; the primary's config is returned
+  /// through `primary_config` when not null. `cascade.secondary_decode` is replaced by `decode`.
+  FrameDetector(const std::filesystem::path& primary,
+                const std::optional<std::filesystem::path>& secondary,
+                const models::DecodeOptions& decode, pipeline::CascadeOptions cascade,
+                c10::Device device, DetectConfig* primary_config = nullptr);
+
+  /// `input`: [1, 2, H, W] float in [0, 1] (train/loader.hpp pair_tensor), any device.
+  /// Detections in frame px, by descending score.
+  std::vector<Detection> detect(const torch::Tensor& input);
+
+ private:
+  c10::Device device_;
+  models::DecodeOptions decode_;
+  models::Detector primary_{nullptr};
+  std::unique_ptr<pipeline::CascadeDetector> cascade_;
+};
+
+}  // namespace airtrack::train

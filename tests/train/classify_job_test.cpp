@@ -19,6 +19,7 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "tests/train/fixtures.hpp"
 
 namespace airtrack::train {
 namespace {
@@ -27,15 +28,7 @@ namespace fs = std::filesystem;
 
 constexpr int kFlights = 4, kFrames = 6, kSide = 64;
 
-std::vector<Json> read_lines(const fs::path& file, const std::string& split) {
-  std::ifstream in(file);
-  std::vector<Json> out;
-  for (std::string line; std::getline(in, line);) {
-    Json j = Json::parse(line);
-    if (j.value("split", "") == split) out.push_back(j);
-  }
-  return out;
-}
+using testing::read_lines;
 
 std::string flight_id(int f) { return "flight" + std::to_string(f); }
 

@@ -13,7 +13,7 @@
 #include "data/generator.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "data/split.hpp"
-#include "models/classifier.hpp"
+#include "tests/train/fixtures.hpp"
 #include "train/classify_job.hpp"
 
 namespace airtrack::train {
@@ -21,15 +21,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::vector<Json> read_lines(const fs::path& file, const std::string& split) {
-  std::ifstream in(file);
-  std::vector<Json> out;
-  for (std::string line; std::getline(in, line);) {
-    Json j = Json::parse(line);
-    if (j.value("split", "") == split) out.push_back(j);
-  }
-  return out;
-}
+using testing::read_lines;
 
 class DetectJob : public ::testing::Test {
  protected:
@@ -136,19 +128,8 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
   // SC on with classifiers of known output (fc 0, bias +-5; no stored operating threshold, so
   // validation.threshold 0.5): +5 keeps every detection, -5 rejects every one.
   auto classifier = [&](double bias, const std::string& name) {
-    ClassifyConfig cc;
-    cc.model.trunk.blocks = {1, 1, 1, 1};
-    cc.model.trunk.widths = {4, 4, 4, 4};
-    cc.model.trunk.stem_channels = 4;
-    models::SecondaryClassifier cls(cc.model);
-    torch::NoGradGuard no_grad;
-    cls->fc->weight.zero_();
-    cls->fc->bias.fill_(bias);
-    const fs::path file = root_ / name;
-    save_checkpoint_file(file, *cls, nullptr,
-                         CheckpointInfo{"classify", ClassifyConfig::kVersion, config::to_json(cc),
-                                        0, 1e300, Json::object()});
-    return file.string();
+    testing::write_constant_classifier(root_ / name, bias);
+    return (root_ / name).string();
   };
   eo.classifier = classifier(5.0, "keep.pt");
   const DetectEvalResult keep =

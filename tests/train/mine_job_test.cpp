@@ -9,9 +9,9 @@
 #include <gtest/gtest.h>
 
 #include "core/error.hpp"
-#include "data/generator.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "data/sidecar.hpp"
+#include "tests/train/fixtures.hpp"
 #include "train/detect_job.hpp"
 
 namespace airtrack::train {
@@ -24,29 +24,8 @@ class MineJob : public ::testing::Test {
   static void SetUpTestSuite() {
     root_ = fs::temp_directory_path() / ("airtrack_mine_job_test_" + std::to_string(::getpid()));
     fs::remove_all(root_);
-    data::GenerateConfig g;
-    g.seed = 11;
-    g.flights = 2;
-    g.frames_per_flight = 4;
-    g.camera.width = 256, g.camera.height = 192;
-    g.intruders.min_per_flight = 2, g.intruders.max_per_flight = 2;
-    g.output.threads = 1;
-    data::generate_dataset(g, root_ / "data", false);
-    // A detector trained for two steps: its outputs are arbitrary but deterministic, and with
-    // threshold 0 every frame yields exactly top_k peaks.
-    DetectConfig c;
-    c.batch_size = 2;
-    c.data.val_fraction = 0.5;
-    c.data.val_crops = 0;
-    c.data.val_frames = 0;
-    c.crops.width = 64, c.crops.height = 64;
-    c.model.backbone.preset = "tiny";
-    c.model.head.head_channels = 8;
-    c.trainer.steps = 2;
-    c.trainer.steps_per_epoch = 2;
-    c.trainer.progress = false;
-    c.reader.progress = false;
-    train_detect(c, root_ / "data", root_ / "det", false);
+    testing::generate_tiny_flights(root_ / "data");
+    testing::train_two_step_detector(root_ / "data", root_ / "det");
   }
   static void TearDownTestSuite() { fs::remove_all(root_); }
 

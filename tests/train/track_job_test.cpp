@@ -13,11 +13,9 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
-#include "data/generator.hpp"
-#include "models/classifier.hpp"
+#include "tests/train/fixtures.hpp"
 #include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
-#include "train/trainer.hpp"
 
 namespace airtrack::train {
 namespace {
@@ -29,42 +27,10 @@ class TrackJob : public ::testing::Test {
   static void SetUpTestSuite() {
     root_ = fs::temp_directory_path() / ("airtrack_track_job_test_" + std::to_string(::getpid()));
     fs::remove_all(root_);
-    data::GenerateConfig g;
-    g.seed = 11;
-    g.flights = 2;
-    g.frames_per_flight = 4;
-    g.camera.width = 256, g.camera.height = 192;
-    g.intruders.min_per_flight = 2, g.intruders.max_per_flight = 2;
-    g.output.threads = 1;
-    data::generate_dataset(g, root_ / "data", false);
-    // Two training steps: arbitrary but deterministic outputs; with threshold 0 every frame
-    // with a pair yields exactly top_k peaks.
-    DetectConfig c;
-    c.batch_size = 2;
-    c.data.val_fraction = 0.5;
-    c.data.val_crops = 0;
-    c.data.val_frames = 0;
-    c.crops.width = 64, c.crops.height = 64;
-    c.model.backbone.preset = "tiny";
-    c.model.head.head_channels = 8;
-    c.trainer.steps = 2;
-    c.trainer.steps_per_epoch = 2;
-    c.trainer.progress = false;
-    c.reader.progress = false;
-    train_detect(c, root_ / "data", root_ / "det", false);
-
-    // A classifier of known output (fc 0, bias -5: P = 0.007 < 0.5 rejects everything).
-    ClassifyConfig cc;
-    cc.model.trunk.blocks = {1, 1, 1, 1};
-    cc.model.trunk.widths = {4, 4, 4, 4};
-    cc.model.trunk.stem_channels = 4;
-    models::SecondaryClassifier cls(cc.model);
-    torch::NoGradGuard no_grad;
-    cls->fc->weight.zero_();
-    cls->fc->bias.fill_(-5.0);
-    save_checkpoint_file(root_ / "reject.pt", *cls, nullptr,
-                         CheckpointInfo{"classify", ClassifyConfig::kVersion, config::to_json(cc),
-                                        0, 1e300, Json::object()});
+    testing::generate_tiny_flights(root_ / "data");
+    testing::train_two_step_detector(root_ / "data", root_ / "det");
+    // A classifier of known output (P = sigmoid(-5) = 0.007 < 0.5: rejects everything).
+    testing::write_constant_classifier(root_ / "reject.pt", -5.0);
   }
   static void TearDownTestSuite() { fs::remove_all(root_); }
 

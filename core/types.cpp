@@ -1,6 +1,7 @@
 #include "core/types.hpp"
 
 #include <algorithm>
+#include <cmath>
 
 #include "core/error.hpp"
 
@@ -35,6 +36,8 @@ Json to_json(const Detection& d) {
   j["s"] = d.score;
   j["n"] = d.label;
   j["track_id"] = d.track_id;
+  if (std::isfinite(d.range_m)) j["range_m"] = d.range_m;
+  if (std::isfinite(d.angular_rate_deg_s)) j["angular_rate_deg_s"] = d.angular_rate_deg_s;
   return j;
 }
 
@@ -55,6 +58,8 @@ Detection detection_from_json(const Json& j, const std::string& where) {
   if (auto it = j.find("n"); it != j.end() && it->is_string()) d.label = it->get<std::string>();
   if (auto it = j.find("track_id"); it != j.end() && it->is_number_integer())
     d.track_id = it->get<std::int64_t>();
+  if (j.contains("range_m")) d.range_m = float(number("range_m"));
+  if (j.contains("angular_rate_deg_s")) d.angular_rate_deg_s = float(number("angular_rate_deg_s"));
   return d;
 }
 

@@ -36,8 +36,12 @@ struct Detection {
   /// The detector's track offset (paper III-B, CenterTrack): previous centre minus current
   /// centre, pixels, in the current frame's (aligned) coordinates; 0 when not predicted.
   double track_dx = 0, track_dy = 0;
-  /// The detector's range estimate (exp of the log-distance head), metres; NaN when none.
+  /// The detector's range estimate (exp of the log-distance head), metres; NaN when none. In
+  /// the chain's tracked output: the intruder state's smoothed range (pipeline/intruder_state).
   float range_m = std::numeric_limits<float>::quiet_NaN();
+  /// The intruder state's angular rate of the track, deg/s; NaN when none (untracked, or the
+  /// track's first frame, whose velocity is not yet observed).
+  float angular_rate_deg_s = std::numeric_limits<float>::quiet_NaN();
 };
 
 /// Box as `[x_left, y_top, w, h]`.
@@ -47,7 +51,8 @@ Json to_json(const Box& b);
 Box box_from_json(const Json& j, const std::string& where);
 
 /// The AOT results-file form: `{"x": cx, "y": cy, "w", "h", "s", "n", "track_id"}` with x, y the
-/// box CENTRE (DESIGN.md section 3).
+/// box CENTRE (DESIGN.md section 3), plus `range_m` and `angular_rate_deg_s` when known (keys
+/// the AOT evaluator ignores; `airtrack eval` scores range error and ARE from them).
 Json to_json(const Detection& d);
 Detection detection_from_json(const Json& j, const std::string& where);
 

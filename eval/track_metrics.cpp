@@ -30,10 +30,26 @@ struct EncounterRow {
 
 TrackMetricsCounter::TrackMetricsCounter(TrackMetricsParams params) : params_(std::move(params)) {
   validate(params_.match);
+  const auto& bins = params_.range_bins_m;
+  if (bins.size() < 2) config_error("metrics.range_bins_m: needs at least 2 edges");
+  for (std::size_t i = 1; i < bins.size(); ++i)
+    if (!(bins[i] > bins[i - 1]))
+      config_error("metrics.range_bins_m: not strictly ascending at [" + std::to_string(i) +
+                   "]: " + std::to_string(bins[i]));
+  bin_truth_.assign(bins.size() - 1, 0);
+  bin_tracked_.assign(bins.size() - 1, 0);
+  bin_range_errors_.assign(bins.size() - 1, {});
+}
+
+int TrackMetricsCounter::range_bin(double range_m) const {
+  const auto& b = params_.range_bins_m;
+  if (!(range_m >= b.front()) || !(range_m < b.back())) return -1;
+  return int(std::upper_bound(b.begin(), b.end(), range_m) - b.begin()) - 1;
 }
 
 void TrackMetricsCounter::add_flight(const data::Flight& flight,
-                                     const std::vector<std::vector<Detection>>& per_frame) {
+                                     const std::vector<std::vector<Detection>>& per_frame,
+                                     const data::FlightTruth* truth) {
   const std::size_t n = flight.frames.size();
   if (per_frame.size() != n)
     usage_error("track metrics: flight " + flight.id + " has " + std::to_string(n) +
@@ -48,6 +64,33 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
   std::map<std::string, std::size_t> first_close;
   std::map<std::string, std::int64_t> last_track;  // IDSPI memory
   std::map<std::string, std::vector<EncounterRow>> rows;
+  // ARE truth: the sidecar's image rate by (blob.frame, object id).
+  std::map<int, const data::FrameTruth*> truth_frames;
+  if (truth)
+    for (const auto& ft : truth->frames) truth_frames[ft.frame] = &ft;
+  auto true_rate = [&](std::size_t i, const data::Object& o) -> double {
+    if (truth) {
+      auto it = truth_frames.find(flight.frames[i].index);
+      if (it == truth_frames.end()) return kNaN;
+      for (const auto& ot : it->second->objects)
+        if (ot.id == o.id) {
+          are_sidecar_ = true;
+          return ot.image_rate_deg_s;
+        }
+      return kNaN;
+    }
+    if (i == 0) return kNaN;
+    const data::Frame& prev = flight.frames[i - 1];
+    const double dt = double(flight.frames[i].time_ns - prev.time_ns) * 1e-9;
+    if (!(dt > 0)) return kNaN;
+    for (const auto& p : prev.objects)
+      if (p.id == o.id && p.box.area() > 0) {
+        are_boxes_ = true;
+        return params_.deg_per_px * std::hypot(o.box.cx() - p.box.cx(), o.box.cy() - p.box.cy()) /
+               dt;
+      }
+    return kNaN;
+  };
 
   for (std::size_t i = 0; i < n; ++i) {
     const data::Frame& frame = flight.frames[i];
@@ -79,7 +122,19 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
       const bool matched = m.gt_detection[t] >= 0;
       if (o.horizon == data::Horizon::kAbove) truth_above_ += 1, tp_above_ += matched;
       if (o.horizon == data::Horizon::kBelow) truth_below_ += 1, tp_below_ += matched;
+      const Detection* d = matched ? &kept[std::size_t(m.gt_detection[t])] : nullptr;
+      if (const int b = o.planned() ? range_bin(o.range_m) : -1; b >= 0) {
+        ++bin_truth_[std::size_t(b)];
+        if (d && d->track_id >= 0) ++bin_tracked_[std::size_t(b)];
+        if (d && std::isfinite(d->range_m) && o.range_m > 0)
+          bin_range_errors_[std::size_t(b)].push_back(std::abs(d->range_m - o.range_m) /
+                                                      o.range_m);
+      }
       if (!matched) continue;
+      if (std::isfinite(d->angular_rate_deg_s)) {
+        const double r = true_rate(i, o);
+        if (std::isfinite(r)) are_sum_ += std::abs(double(d->angular_rate_deg_s) - r), ++are_samples_;
+      }
       const std::int64_t id = track[m.gt_detection[t]];
       auto& seq = paper_track[o.id];
       seq.resize(n, kNoTrack);
@@ -187,6 +242,31 @@ TrackMetrics TrackMetricsCounter::metrics() const {
              ratio(double(tp_above_), double(truth_above_))};
   m.below = {truth_below_, tp_below_, ratio(double(tp_below_), double(tp_below_ + fp_)),
              ratio(double(tp_below_), double(truth_below_))};
+  m.are_samples = are_samples_;
+  m.are_deg_s = ratio(are_sum_, double(are_samples_));
+  if (are_samples_) m.are_truth = are_sidecar_ && are_boxes_ ? "sidecar+boxes"
+                                  : are_sidecar_             ? "sidecar"
+                                                             : "boxes";
+  const auto& edges = params_.range_bins_m;
+  for (std::size_t b = 0; b + 1 < edges.size(); ++b) {
+    RangeTrackBin bin;
+    bin.lo = edges[b];
+    bin.hi = edges[b + 1];
+    bin.truth = bin_truth_[b];
+    bin.tracked = bin_tracked_[b];
+    bin.p_track = ratio(double(bin.tracked), double(bin.truth));
+    std::vector<float> e = bin_range_errors_[b];
+    bin.range_samples = std::int64_t(e.size());
+    if (!e.empty()) {
+      std::sort(e.begin(), e.end());
+      const std::size_t h = e.size() / 2;
+      bin.median_range_error = e.size() % 2 ? e[h] : 0.5 * (double(e[h - 1]) + double(e[h]));
+      double sum = 0;
+      for (const float x : e) sum += x;
+      bin.mean_range_error = sum / double(e.size());
+    }
+    m.by_range.push_back(bin);
+  }
 
   AotMetrics& a = m.aot;
   const auto& ap = params_.aot;
@@ -234,6 +314,20 @@ Json to_json(const TrackMetrics& m) {
   j["idspi"] = number_or_null(m.idspi);
   j["edr"] = number_or_null(m.edr);
   j["horizon"] = {{"above", split(m.above)}, {"below", split(m.below)}};
+  j["are_deg_s"] = number_or_null(m.are_deg_s);
+  j["are_samples"] = m.are_samples;
+  j["are_truth"] = m.are_truth;
+  Json bins = Json::array();
+  for (const RangeTrackBin& b : m.by_range)
+    bins.push_back({{"lo", b.lo},
+                    {"hi", b.hi},
+                    {"truth", b.truth},
+                    {"tracked", b.tracked},
+                    {"p_track", number_or_null(b.p_track)},
+                    {"range_samples", b.range_samples},
+                    {"median_range_error", number_or_null(b.median_range_error)},
+                    {"mean_range_error", number_or_null(b.mean_range_error)}});
+  j["by_range"] = std::move(bins);
   j["aot"] = {{"edr_300", number_or_null(a.edr_300)},
               {"hfar", number_or_null(a.hfar)},
               {"fppi", number_or_null(a.fppi)},

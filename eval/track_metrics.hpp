@@ -40,6 +40,18 @@
 //   usually produces a negative difference there). Here, as DESIGN.md says, an object change
 //   always splits. Planned objects with a zero-area box stay in the encounters (the evaluator
 //   builds encounters from the truth rows) and are never matched.
+// - P(track) vs range (paper Fig. 4): planned objects with a non-empty box, binned by their
+//   range; tracked when matched (one-to-one) by a detection with track_id >= 0.
+// - Range error vs range (paper Fig. 5, ASTM F3442's 15 %): |r_est - r| / r over the true
+//   positives of planned objects whose detection carries a range (Detection::range_m); the
+//   median and mean per bin.
+// - ARE (paper Table I): mean |rate_est - rate_true| (deg/s) over the true positives whose
+//   detection carries an angular rate (Detection::angular_rate_deg_s). The true rate is the
+//   generator's image rate (data/sidecar.hpp ObjectTruth::image_rate_deg_s: deg/px times the
+//   object's pixel speed, ego-rotation included, which is what an image tracker measures) when
+//   the flight has a sidecar; otherwise the ground-truth box motion, deg_per_px times the
+//   centre's displacement from the flight's previous frame over the time between them (an
+//   object absent from the previous frame gives no sample).
 
 #include <cstdint>
 #include <limits>
@@ -51,6 +63,7 @@
 #include "core/config.hpp"
 #include "core/types.hpp"
 #include "data/dataset.hpp"
+#include "data/sidecar.hpp"
 #include "eval/match.hpp"
 
 namespace airtrack::eval {
@@ -87,6 +100,11 @@ struct TrackMetricsParams {
   /// Paper EDR: tracked for at least this long before the range falls below edr_range_m.
   double edr_seconds = 3.0;
   double edr_range_m = 609.6;  ///< 2000 ft
+  /// Bin edges (m, strictly ascending) of P(track) and range error vs range: [b_i, b_i+1).
+  std::vector<double> range_bins_m = {0, 200, 400, 700, 1000, 1500, 2000, 3000};
+  /// deg/px of the ARE's fallback truth (box motion) for flights without a sidecar; the AOT
+  /// camera's at the image centre (pipeline::IntruderStateParams::deg_per_px).
+  double deg_per_px = 0.0156625;
   AotEncounterParams aot;
 
   template <class V>
@@ -95,8 +113,20 @@ struct TrackMetricsParams {
     v("score_threshold", score_threshold, config::in_range(0.0, 1.0));
     v("edr_seconds", edr_seconds, config::at_least(0.0));
     v("edr_range_m", edr_range_m, config::at_least(0.0));
+    v("range_bins_m", range_bins_m, config::at_least(0.0));
+    v("deg_per_px", deg_per_px, config::in_range(1e-9, 180.0));
     v("aot", aot);
   }
+};
+
+/// One range bin of P(track) and range error (see the file comment).
+struct RangeTrackBin {
+  double lo = 0, hi = 0;  ///< m: [lo, hi)
+  std::int64_t truth = 0, tracked = 0;
+  double p_track = std::numeric_limits<double>::quiet_NaN();  ///< tracked / truth
+  std::int64_t range_samples = 0;  ///< true positives with a range estimate
+  double median_range_error = std::numeric_limits<double>::quiet_NaN();  ///< relative
+  double mean_range_error = std::numeric_limits<double>::quiet_NaN();
 };
 
 /// P and R of the objects on one side of the horizon (see the file comment for FPs).
@@ -134,6 +164,12 @@ struct TrackMetrics {
   double idspi = std::numeric_limits<double>::quiet_NaN();
   double edr = std::numeric_limits<double>::quiet_NaN();
   HorizonSplit above, below;
+  /// deg/s: mean angular rate error (see the file comment), over are_samples true positives.
+  double are_deg_s = std::numeric_limits<double>::quiet_NaN();
+  std::int64_t are_samples = 0;
+  /// Where the true rates came from: "sidecar", "boxes", "sidecar+boxes", "" without samples.
+  std::string are_truth;
+  std::vector<RangeTrackBin> by_range;  ///< one per bin of range_bins_m
   AotMetrics aot;
 };
 
@@ -142,13 +178,15 @@ struct TrackMetrics {
 /// planned object frame. Not thread-safe.
 class TrackMetricsCounter {
  public:
-  /// A config error for fp_iou > match_iou.
+  /// A config error for fp_iou > match_iou or range bins that are not strictly ascending.
   explicit TrackMetricsCounter(TrackMetricsParams params);
 
   /// One flight: per_frame[i] are the tracked detections of flight.frames[i] (box: x_left,
-  /// y_top, w, h, frame pixels; track_id -1 when untracked). A usage error when the sizes
-  /// differ.
-  void add_flight(const data::Flight& flight, const std::vector<std::vector<Detection>>& per_frame);
+  /// y_top, w, h, frame pixels; track_id -1 when untracked). `truth`, the flight's sidecar when
+  /// it has one, gives the ARE its true rates (frames matched by blob.frame). A usage error
+  /// when the sizes differ.
+  void add_flight(const data::Flight& flight, const std::vector<std::vector<Detection>>& per_frame,
+                  const data::FlightTruth* truth = nullptr);
 
   TrackMetrics metrics() const;
 
@@ -165,6 +203,8 @@ class TrackMetricsCounter {
   using Encounter = std::vector<EncounterFrame>;
 
   bool aot_detected(const Encounter& e) const;
+  /// The range bin of `range_m`, or -1 outside the edges.
+  int range_bin(double range_m) const;
 
   TrackMetricsParams params_;
   std::int64_t flights_ = 0, frames_ = 0, truth_ = 0, tp_ = 0, fp_ = 0, id_switches_ = 0;
@@ -175,13 +215,20 @@ class TrackMetricsCounter {
   std::set<std::pair<std::int64_t, std::int64_t>> fp_tracks_;  ///< (flight, raw track_id)
   std::vector<Encounter> encounters_aot_;
   std::vector<std::pair<float, bool>> planned_frames_;  ///< (range, matched by any detection)
+  std::vector<std::int64_t> bin_truth_, bin_tracked_;
+  std::vector<std::vector<float>> bin_range_errors_;
+  double are_sum_ = 0;
+  std::int64_t are_samples_ = 0;
+  bool are_sidecar_ = false, are_boxes_ = false;
 };
 
 /// Keys precision, recall, edr, fppi, idspi, frames, truth, true_positives, false_positives,
 /// id_switches, encounters, tracked_encounters, score_threshold, horizon: {above, below:
 /// {truth, true_positives, precision, recall}}, aot: {edr_300, hfar, fppi, afdr, encounters,
 /// detected_encounters, flights, false_tracks, false_positives, max_encounter_range_m,
-/// afdr_truth, afdr_detected}; an undefined ratio is null, never NaN.
+/// afdr_truth, afdr_detected}, are_deg_s, are_samples, are_truth, by_range: [{lo, hi, truth,
+/// tracked, p_track, range_samples, median_range_error, mean_range_error}]; an undefined ratio
+/// is null, never NaN.
 Json to_json(const TrackMetrics& m);
 
 }  // namespace airtrack::eval

@@ -1,5 +1,6 @@
 #include "core/types.hpp"
 
+#include <cmath>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -47,6 +48,19 @@ TEST(Detection, ResultsFileUsesBoxCentre) {
   EXPECT_EQ(back.box, d.box);
   EXPECT_EQ(back.track_id, 7);
   EXPECT_THROW(detection_from_json(Json{{"x", 1}}, "r"), Error);
+  // Range and angular rate only when known, and read back.
+  EXPECT_FALSE(j.contains("range_m"));
+  EXPECT_FALSE(j.contains("angular_rate_deg_s"));
+  EXPECT_TRUE(std::isnan(back.range_m));
+  d.range_m = 850.f;
+  d.angular_rate_deg_s = 0.25f;
+  const Detection known = detection_from_json(to_json(d), "r");
+  EXPECT_FLOAT_EQ(known.range_m, 850.f);
+  EXPECT_FLOAT_EQ(known.angular_rate_deg_s, 0.25f);
+  EXPECT_THROW(detection_from_json(Json{{"x", 1}, {"y", 1}, {"w", 1}, {"h", 1}, {"s", 1},
+                                        {"range_m", "far"}},
+                                   "r"),
+               Error);
 }
 
 TEST(Progress, FormatsDurations) {

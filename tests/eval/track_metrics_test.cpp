@@ -351,6 +351,95 @@ TEST(TrackMetrics, EmptyIsAllNullAndMisalignedInputIsAnError) {
   TrackMetricsParams bad;
   bad.match.fp_iou = 0.5;
   EXPECT_THROW(TrackMetricsCounter{bad}, Error);
+  TrackMetricsParams bins;
+  bins.range_bins_m = {0, 500, 500};
+  EXPECT_THROW(TrackMetricsCounter{bins}, Error);
+  EXPECT_TRUE(j["are_deg_s"].is_null());
+  EXPECT_EQ(j["are_truth"], "");
+  EXPECT_TRUE(j["by_range"][0]["p_track"].is_null());
+}
+
+TEST(TrackMetrics, PTrackAndRangeErrorByRange) {
+  // Bins [0, 200) [200, 1000). Airplane1 at 150 m in frames 0-3: tracked (id 1) with range
+  // 165 m (10 %) and 120 m (20 %) in frames 0-1, detected but untracked (id -1, no range) in
+  // frame 2, missed in frame 3: P(track) 2/4, range error median and mean 0.15. At 500 m in
+  // frame 4: tracked with 550 m: P(track) 1, error 0.1. Airplane2 (no range) never counts.
+  TrackMetricsParams p;
+  p.range_bins_m = {0, 200, 1000};
+  data::Flight f = flight("f", range_of(0, 5));
+  for (int i = 0; i < 4; ++i) f.frames[i].objects = {object("Airplane1", 100, 100, 150)};
+  f.frames[4].objects = {object("Airplane1", 100, 100, 500), object("Airplane2", 300, 300)};
+  auto ranged = [](Detection d, float r) {
+    d.range_m = r;
+    return d;
+  };
+  TrackMetricsCounter c(p);
+  c.add_flight(f, {{ranged(det(100, 100, 1), 165)},
+                   {ranged(det(100, 100, 1), 120)},
+                   {det(100, 100, -1)},
+                   {},
+                   {ranged(det(100, 100, 1), 550), det(300, 300, 2)}});
+  const TrackMetrics m = c.metrics();
+  ASSERT_EQ(m.by_range.size(), 2u);
+  EXPECT_EQ(m.by_range[0].truth, 4);
+  EXPECT_EQ(m.by_range[0].tracked, 2);
+  EXPECT_DOUBLE_EQ(m.by_range[0].p_track, 0.5);
+  EXPECT_EQ(m.by_range[0].range_samples, 2);
+  EXPECT_NEAR(m.by_range[0].median_range_error, 0.15, 1e-6);
+  EXPECT_NEAR(m.by_range[0].mean_range_error, 0.15, 1e-6);
+  EXPECT_EQ(m.by_range[1].truth, 1);
+  EXPECT_DOUBLE_EQ(m.by_range[1].p_track, 1.0);
+  EXPECT_NEAR(m.by_range[1].median_range_error, 0.1, 1e-6);
+  const Json j = to_json(m);
+  EXPECT_EQ(j["by_range"][1]["lo"], 200.0);
+  EXPECT_EQ(j["by_range"][1]["hi"], 1000.0);
+  EXPECT_EQ(j["by_range"][0]["tracked"], 2);
+}
+
+TEST(TrackMetrics, AngularRateErrorFromBoxMotion) {
+  // Airplane1 moves 2 px per 100 ms in x: 20 px/s x 0.0156625 deg/px = 0.31325 deg/s. The
+  // tracker says 0.41325 in frames 1-2 (error 0.1 each); frame 0 has no previous box, so no
+  // sample; frame 3's detection has no rate (a track's first frame).
+  data::Flight f = flight("f", range_of(0, 4));
+  for (int i = 0; i < 4; ++i) f.frames[i].objects = {object("Airplane1", 100 + 2 * i, 100, 900)};
+  std::vector<std::vector<Detection>> per(4);
+  for (int i = 0; i < 4; ++i) {
+    Detection d = det(100 + 2 * i, 100, 1);
+    if (i < 3) d.angular_rate_deg_s = 0.41325f;
+    per[std::size_t(i)] = {d};
+  }
+  TrackMetricsCounter c({});
+  c.add_flight(f, per);
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.are_samples, 2);
+  EXPECT_NEAR(m.are_deg_s, 0.1, 1e-6);
+  EXPECT_EQ(m.are_truth, "boxes");
+}
+
+TEST(TrackMetrics, AngularRateErrorFromTheSidecar) {
+  // The sidecar's image rate (1.0 deg/s in frame 0, 2.0 in frame 1) against 1.5 and 1.5:
+  // ARE (0.5 + 0.5) / 2. Frames are matched by blob.frame (7, 8), not by position.
+  data::Flight f = flight("f", {7, 8});
+  data::FlightTruth truth;
+  for (int i = 0; i < 2; ++i) {
+    f.frames[i].objects = {object("Airplane1", 100, 100, 900)};
+    data::FrameTruth ft;
+    ft.frame = 7 + i;
+    data::ObjectTruth ot;
+    ot.id = "Airplane1";
+    ot.image_rate_deg_s = 1.0 + i;
+    ft.objects = {ot};
+    truth.frames.push_back(ft);
+  }
+  Detection d = det(100, 100, 1);
+  d.angular_rate_deg_s = 1.5f;
+  TrackMetricsCounter c({});
+  c.add_flight(f, {{d}, {d}}, &truth);
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.are_samples, 2);
+  EXPECT_NEAR(m.are_deg_s, 0.5, 1e-6);
+  EXPECT_EQ(m.are_truth, "sidecar");
+  EXPECT_NEAR(to_json(m)["are_deg_s"].get<double>(), 0.5, 1e-6);
 }
 
 }  // namespace

@@ -99,6 +99,7 @@ std::vector<IntruderEstimate> IntruderState::update(double t,
     TrackState& s = it->second;
     s.t = t;
     s.last_frame = frame_;
+    ++s.updates;
 
     s.samples.push_back({frame_, t, d.box.area()});
     while (frame_ - s.samples.front().frame > params_.tcpa_window) s.samples.pop_front();
@@ -120,6 +121,7 @@ std::vector<IntruderEstimate> IntruderState::update(double t,
       e.tcpa_s = tcpa(i.t, i.area, j.t, j.area);
     }
     e.range_m = s.range_m;
+    e.updates = s.updates;
     out.push_back(e);
   }
 

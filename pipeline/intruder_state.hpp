@@ -70,6 +70,9 @@ struct IntruderEstimate {
   /// m: exponentially smoothed detector range, r <- alpha r_new + (1 - alpha) r (the first
   /// range taken as it is; detections without a range leave it); NaN before any range.
   float range_m = std::numeric_limits<float>::quiet_NaN();
+  /// Detections the track's filter has taken, this one included: 1 on its first frame, whose
+  /// velocity (and so angular rate) is the prior's 0, not a measurement.
+  std::int64_t updates = 0;
 };
 
 class IntruderState {
@@ -109,6 +112,7 @@ class IntruderState {
     Matrix6 P;
     double t = 0;                 // s: time of the last update
     std::int64_t last_frame = 0;  // update call that last saw the track
+    std::int64_t updates = 0;     // detections taken
     std::deque<Sample> samples;   // within tcpa_window frames of the newest
     float range_m = std::numeric_limits<float>::quiet_NaN();
   };

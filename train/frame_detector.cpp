@@ -1,6 +1,25 @@
 #include "train/frame_detector.hpp"
 
+#include "core/error.hpp"
+#include "data/split.hpp"
+
 namespace airtrack::train {
+
+data::Dataset select_split(const data::Dataset& all, const std::string& split,
+                           const DetectConfig& detector) {
+  if (split == "all") return all;
+  if (split != "train" && split != "val")
+    config_error("split: expected all, train or val, got '" + split + "'");
+  data::SplitParams sp;
+  sp.val_fraction = detector.data.val_fraction;
+  sp.seed = std::uint64_t(detector.seed);
+  const data::Split s = data::split_flights(all, sp);
+  // Not data::subset: an empty list there means every flight.
+  data::Dataset out;
+  out.roots = all.roots;
+  for (const int f : split == "val" ? s.val : s.train) out.flights.push_back(all.flights[std::size_t(f)]);
+  return out;
+}
 
 FrameDetector::FrameDetector(const std::filesystem::path& primary,
                              const std::optional<std::filesystem::path>& secondary,

@@ -7,18 +7,26 @@
 #include <filesystem>
 #include <memory>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include <c10/core/Device.h>
 #include <torch/types.h>
 
 #include "core/types.hpp"
+#include "data/dataset.hpp"
 #include "models/decode.hpp"
 #include "models/detector.hpp"
 #include "pipeline/cascade.hpp"
 #include "train/detect_job.hpp"
 
 namespace airtrack::train {
+
+/// The flights of `all` in `split` of a detector run: "all" (every flight), or the run's
+/// "train" or "val" flights (its data.val_fraction and seed, as the run split them). A config
+/// error for another name.
+data::Dataset select_split(const data::Dataset& all, const std::string& split,
+                           const DetectConfig& detector);
 
 class FrameDetector {
  public:

@@ -47,32 +47,21 @@ std::string file_crc(const std::filesystem::path& file) {
 /// The flights of `all` that this run mines: the detector run's split, then the id filter.
 data::Dataset select_flights(const data::Dataset& all, const MineConfig& config,
                              const DetectConfig& detector) {
-  std::vector<int> chosen;
-  if (config.split == "all") {
-    for (std::size_t f = 0; f < all.flights.size(); ++f) chosen.push_back(int(f));
-  } else {
-    data::SplitParams sp;
-    sp.val_fraction = detector.data.val_fraction;
-    sp.seed = std::uint64_t(detector.seed);
-    const data::Split split = data::split_flights(all, sp);
-    chosen = config.split == "val" ? split.val : split.train;
-  }
-  if (!config.flights.empty()) {
-    const std::set<std::string> wanted(config.flights.begin(), config.flights.end());
-    std::set<std::string> found;
-    std::vector<int> kept;
-    for (const int f : chosen)
-      if (wanted.count(all.flights[std::size_t(f)].id)) {
-        kept.push_back(f);
-        found.insert(all.flights[std::size_t(f)].id);
-      }
-    for (const std::string& id : wanted)
-      if (!found.count(id))
-        input_error("flights: " + id + " is not a flight of the " + config.split +
-                    " split of the dataset");
-    chosen = kept;
-  }
-  return data::subset(all, chosen);
+  const data::Dataset in_split = select_split(all, config.split, detector);
+  if (config.flights.empty()) return in_split;
+  const std::set<std::string> wanted(config.flights.begin(), config.flights.end());
+  std::set<std::string> found;
+  std::vector<int> kept;
+  for (std::size_t f = 0; f < in_split.flights.size(); ++f)
+    if (wanted.count(in_split.flights[f].id)) {
+      kept.push_back(int(f));
+      found.insert(in_split.flights[f].id);
+    }
+  for (const std::string& id : wanted)
+    if (!found.count(id))
+      input_error("flights: " + id + " is not a flight of the " + config.split +
+                  " split of the dataset");
+  return data::subset(in_split, kept);
 }
 
 std::string threshold_text(double t) {

@@ -2,14 +2,15 @@
 // `airtrack track`: the onboard chain run offline over a dataset (paper III, Fig. 2), and
 // `airtrack eval results`: a results file scored against a dataset's ground truth.
 //
-// Per flight, for every (t-1, t) pair in time order (train/aligned_pairs.hpp; the detector run's
-// alignment unless overridden): detections (the single detector decoded, or the cascade with a
-// secondary, paper III-B) -> "SC off": OffsetTracker A (paper III-C); "SC on", with a classifier:
-// SecondaryFilter (paper III-D) then OffsetTracker B, a second tracker so that both columns are
-// real tracking runs -> IntruderState (paper III-E) on the SC-on branch (SC off without a
-// classifier), times from the frames' timestamps. A frame without a pair (the first frame of a
-// flight, a frame after a gap over max_frame_gap) has no detections; the trackers and the
-// intruder state still see it as an empty frame, so tracks age across it.
+// Per flight, every frame in time order through pipeline::Pipeline (pipeline/pipeline.hpp):
+// alignment (the detector run's unless overridden: the generator's truth, LK, FlowNet or none)
+// -> detections (the single detector decoded, or the cascade with a secondary, paper III-B) ->
+// "SC off": OffsetTracker -> IntruderState; "SC on", with a classifier: SecondaryFilter (paper
+// III-D) -> a second OffsetTracker -> IntruderState, so that both columns are real tracking
+// runs; times from the frames' timestamps. A frame without a pair (the first frame of a flight,
+// a frame after a gap over max_frame_gap) has no detections; the trackers and the intruder
+// states still see it as an empty frame, so tracks age across it. Frames are read one at a
+// time (no cache), so memory does not grow with the sequence.
 //
 // Outputs, each written atomically into `out` (empty or new unless overwrite):
 // - `results.json` (SC on; SC off without a classifier) and `results_sc_off.json`: the AOT
@@ -21,7 +22,10 @@
 // - `tracks.json`: per frame {img_name, time_s (s since the flight's first frame), time_ns,
 //   tracks: [{id, box: [x_left, y_top, w, h], score, position: [x, y], velocity: [vx, vy],
 //   angular_rate_deg_s, tcpa_s, range_m}]} from the intruder state (px, px/s; tcpa_s and
-//   range_m null when unknown).
+//   range_m null when unknown) of the SC-on branch (SC off without a classifier).
+// - `annotated/<flight_id>/<frame>.jpg` and `annotated/<flight_id>.avi` when annotate.every > 0
+//   (pipeline/annotate.hpp: boxes, ids, zoomed crops, range / angular rate / tCPA; the SC-on
+//   branch).
 // - `metrics.json`: {"sc_off": TrackMetrics, "sc_on": TrackMetrics or null} (eval/track_metrics),
 //   the same as score_results gives for the results files.
 // - `config.resolved.json`.
@@ -30,15 +34,20 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include <c10/core/Device.h>
 
 #include "core/config.hpp"
 #include "eval/track_metrics.hpp"
+#include "eval/track_report.hpp"
 #include "models/decode.hpp"
+#include "pipeline/annotate.hpp"
 #include "pipeline/cascade.hpp"
 #include "pipeline/intruder_state.hpp"
 #include "pipeline/offset_tracker.hpp"
+#include "pipeline/pipeline.hpp"
 
 namespace airtrack::train {
 
@@ -58,6 +67,7 @@ struct TrackConfig {
   /// How frame t-1 is aligned: "detector" (as the detector was trained), or a mode of
   /// DetectAlignConfig; `--aligner` selects "flownet" with that checkpoint.
   std::string alignment = "detector";
+  pipeline::AnnotateParams annotate;  ///< annotated frames and video (off by default)
 
   template <class V>
   void fields(V& v) {
@@ -69,6 +79,7 @@ struct TrackConfig {
     v("intruder", intruder);
     v("metrics", metrics);
     v("alignment", alignment, config::one_of({"detector", "truth", "lk", "flownet", "none"}));
+    v("annotate", annotate);
   }
 };
 
@@ -83,11 +94,17 @@ struct TrackInputs {
   std::optional<std::filesystem::path> aligner;     ///< `train align` checkpoint
   std::filesystem::path data;                       ///< AOT-layout dataset root
   std::optional<std::string> flight;                ///< only this flight id (default: all)
+  /// "all", or the detector run's "train" or "val" flights (its val_fraction and seed).
+  std::string split = "all";
 };
 
 struct TrackRun {
   std::int64_t flights = 0, frames = 0;
   double seconds = 0, frames_per_s = 0;  ///< the whole chain, reading and writing included
+  pipeline::StageTimes times;            ///< summed over frames (decode: reading the PNGs)
+  double peak_rss_mb = 0;                ///< of the process, at the end
+  /// (frames done, resident MiB) every 100 frames and at the end: flat when nothing grows.
+  std::vector<std::pair<std::int64_t, double>> rss_mb;
   bool has_sc = false;                   ///< a classifier was given: sc_on is real
   double classifier_threshold = 0;
   eval::TrackMetrics sc_off, sc_on;  ///< sc_on equals sc_off without a classifier
@@ -108,12 +125,30 @@ eval::TrackMetrics score_results(const std::filesystem::path& results_json,
                                  const std::filesystem::path& data,
                                  const eval::TrackMetricsParams& params);
 
-/// {flights, frames, seconds, frames_per_s, classifier_threshold (with SC), sc_off, sc_on
-/// (null without a classifier)}.
-Json to_json(const TrackRun& r);
-/// A small table, one row per branch (SC off; SC on when given): P, R, EDR, FPPI, IDSPI and the
-/// AOT edr_300, hfar, afdr; undefined ratios as "-".
-std::string format_track_table(const eval::TrackMetrics& sc_off,
-                               const eval::TrackMetrics* sc_on = nullptr);
+/// The models of a run folder in the demo's layout (workflow/demo.hpp): `detect/` (required),
+/// `secondary/`, `classify/` (each `checkpoints/best.pt` when present). The alignment stays the
+/// detector run's. An input error naming the folder when it holds no detector.
+TrackInputs inputs_from_run(const std::filesystem::path& run);
 
+/// `airtrack eval`: track() into `out`, then `report.md` with the Table II layout (SC off /
+/// SC on), the horizon split and the per-range tables, and the plots `p_track_vs_range.png`,
+/// `range_error_vs_range.png` (eval/track_report.hpp).
+TrackRun evaluate_chain(const TrackConfig& config, const TrackInputs& inputs,
+                        const std::filesystem::path& out, bool overwrite = false,
+                        c10::Device device = c10::Device(c10::kCPU));
+
+/// `airtrack eval --results F`: score_results into `out` (`metrics.json`: the TrackMetrics keys
+/// of the one file, and the report with one column).
+eval::TrackMetrics evaluate_results(const std::filesystem::path& results_json,
+                                    const std::filesystem::path& data,
+                                    const eval::TrackMetricsParams& params,
+                                    const std::filesystem::path& out, bool overwrite = false);
+
+/// The report's columns of a run: SC off, and SC on with a classifier.
+std::vector<eval::ReportColumn> report_columns(const TrackRun& r);
+
+/// {flights, frames, seconds, frames_per_s, ms_per_frame: {decode, align, detect, classifier,
+/// tracking, total}, peak_rss_mb, rss_mb: [[frames, MiB]...], classifier_threshold (with SC),
+/// sc_off, sc_on (null without a classifier)}.
+Json to_json(const TrackRun& r);
 }  // namespace airtrack::train

@@ -8,6 +8,7 @@
 #include "core/log.hpp"
 #include "data/image.hpp"
 #include "data/stats.hpp"
+#include "eval/track_report.hpp"
 
 namespace airtrack::workflow {
 
@@ -79,6 +80,18 @@ void validate(const DemoConfig& config) {
   train::validate(config.detect);
   train::validate(config.mine);
   train::validate(config.classify);
+  train::validate(config.track);
+}
+
+train::TrackConfig DemoConfig::demo_track() {
+  train::TrackConfig c;
+  // The smoke-sized detector scores its finds around 0.1 to 0.3: scored at the default 0.5 the
+  // tables would be empty, so the demo decodes and scores from 0.1.
+  c.decode.threshold = 0.1;
+  c.metrics.score_threshold = 0.1;
+  c.annotate.every = 5;
+  c.annotate.max_frames = 20;
+  return c;
 }
 
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
@@ -157,9 +170,20 @@ void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrit
             << eval::format_metrics(e.metrics) << "SC on (classifier threshold "
             << e.classifier_threshold << "):\n"
             << eval::format_metrics(e.sc_on) << train::format_sweep(e.sweep, e.sc_on_sweep);
+  // Stage 8: the whole chain on the held-out flights, SC off and SC on: `airtrack eval`.
+  const fs::path eval_dir = out / "eval";
+  if (overwrite && fs::exists(eval_dir)) fs::remove_all(eval_dir);
+  train::TrackInputs ti = train::inputs_from_run(out);
+  ti.data = data_dir;
+  ti.split = "val";
+  const train::TrackRun t = train::evaluate_chain(config.track, ti, eval_dir, overwrite, device);
+  std::cout << "eval (the chain on the held-out flight, " << t.frames << " frames, "
+            << t.frames_per_s << " frames/s, smoke-sized models scored from 0.1):\n"
+            << eval::format_track_table(train::report_columns(t))
+            << "report: " << (eval_dir / eval::kReportFile).string() << "\n";
   std::cout << "demo outputs: " << out.string()
             << " (data/, stats.json, preview.png, align/, detect/ with eval.json, mined.bank, "
-               "mine.json, classify/, log.txt)\n";
+               "mine.json, classify/, eval/ with report.md and annotated/, log.txt)\n";
 }
 
 }  // namespace airtrack::workflow

@@ -12,6 +12,7 @@
 #include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
 #include "train/mine_job.hpp"
+#include "train/track_job.hpp"
 
 namespace airtrack::workflow {
 
@@ -24,6 +25,7 @@ struct DemoConfig {
   train::DetectConfig detect = demo_detect();        ///< `train detect`, CPU smoke size
   train::MineConfig mine = demo_mine();              ///< `mine` over the detector's train flights
   train::ClassifyConfig classify = demo_classify();  ///< `train classify`, CPU smoke size
+  train::TrackConfig track = demo_track();           ///< `eval` of the chain on held-out flights
 
   template <class V>
   void fields(V& v) {
@@ -34,6 +36,7 @@ struct DemoConfig {
     v("detect", detect);
     v("mine", mine);
     v("classify", classify);
+    v("track", track);
   }
 
   /// The alignment job at the size of configs/align/smoke.json: seconds on a CPU.
@@ -45,6 +48,8 @@ struct DemoConfig {
   static train::MineConfig demo_mine();
   /// The classifier job at the size of configs/classify/smoke.json.
   static train::ClassifyConfig demo_classify();
+  /// The chain as configs/track/default.json, annotating every 5th frame.
+  static train::TrackConfig demo_track();
 };
 
 /// Cross-field checks of every stage's config, before anything is written.

@@ -1,10 +1,13 @@
 // `airtrack mine|export|track|eval`: the stages after training.
+#include <cstdio>
+#include <filesystem>
 #include <iostream>
 
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "data/aot.hpp"
+#include "eval/track_report.hpp"
 #include "pipeline/align_eval.hpp"
 #include "pipeline/aligner.hpp"
 #include "train/align_job.hpp"
@@ -148,50 +151,132 @@ void add_mine(CLI::App& app) {
   });
 }
 
-struct TrackArgs {
+struct ChainArgs {
   ConfigArgs config;
-  std::string detector, secondary, classifier, aligner, data, flight, out, json;
+  std::string models, detector, secondary, classifier, aligner, data, flight, out, json;
+  std::string split = "all";
   bool overwrite = false;
+
+  /// The options that name the models and the data of a chain run.
+  void add_to(CLI::App& cmd) {
+    config.add_to(cmd, "configs/track/default.json");
+    cmd.add_option("--models", models,
+                   "run folder with detect/ [secondary/] [classify/] (the demo's layout); "
+                   "replaces --detector/--secondary/--classifier");
+    cmd.add_option("--detector", detector, "`train detect` checkpoint (primary)");
+    cmd.add_option("--secondary", secondary,
+                   "secondary detector checkpoint: run the cascade (paper III-B)");
+    cmd.add_option("--classifier", classifier,
+                   "`train classify` checkpoint: the SC-on branch (paper III-D)");
+    cmd.add_option("--aligner", aligner,
+                   "`train align` checkpoint (default: the detector run's alignment)");
+    // Not ->required(): on `eval` that would also bind its subcommands (checked in require()).
+    cmd.add_option("--data", data, "AOT-layout dataset root (required)");
+    cmd.add_option("--flight", flight, "only this flight id (default: every flight)");
+    cmd.add_option("--split", split, "all, or the detector run's train or val flights")
+        ->check(CLI::IsMember({"all", "train", "val"}))
+        ->capture_default_str();
+    cmd.add_option("--out", out, "output folder, empty or new (required)");
+    cmd.add_option("--json", json, "also write the run summary as JSON to this file");
+    cmd.add_flag("--overwrite", overwrite, "write into a non-empty output folder");
+  }
+
+  /// Usage errors for a missing --data or --out.
+  void require() const {
+    if (data.empty()) usage_error("--data is required");
+    if (out.empty()) usage_error("--out is required");
+  }
+
+  train::TrackInputs inputs() const {
+    require();
+    train::TrackInputs in;
+    if (!models.empty()) {
+      if (!detector.empty() || !secondary.empty() || !classifier.empty())
+        usage_error("--models replaces --detector, --secondary and --classifier; give one or the other");
+      in = train::inputs_from_run(models);
+    } else {
+      if (detector.empty()) usage_error("--detector or --models is required");
+      in.detector = detector;
+      if (!secondary.empty()) in.secondary = secondary;
+      if (!classifier.empty()) in.classifier = classifier;
+    }
+    if (!aligner.empty()) in.aligner = aligner;
+    in.data = data;
+    in.split = split;
+    if (!flight.empty()) in.flight = flight;
+    return in;
+  }
 };
+
+/// The run summary: speed with the per-stage breakdown, memory, and the Table II layout.
+void print_run(const train::TrackRun& r) {
+  const double k = r.frames > 0 ? 1e3 / double(r.frames) : 0;
+  const pipeline::StageTimes& t = r.times;
+  std::printf(
+      "%lld flights, %lld frames in %.1f s (%.2f frames/s); ms/frame: decode %.1f, align %.1f, "
+      "detect %.1f, classifier %.1f, tracking %.2f; peak RSS %.0f MiB\n",
+      (long long)r.flights, (long long)r.frames, r.seconds, r.frames_per_s, t.decode * k,
+      t.align * k, t.detect * k, t.classifier * k, t.tracking * k, r.peak_rss_mb);
+  std::cout << eval::format_track_table(train::report_columns(r));
+}
 
 /// `airtrack track`: the chain over a dataset; results, tracks and metrics into a folder.
 void add_track(CLI::App& app) {
-  auto args = std::make_shared<TrackArgs>();
+  auto args = std::make_shared<ChainArgs>();
   CLI::App* cmd = app.add_subcommand(
       "track",
-      "run the onboard chain offline (detector or cascade, tracker, SC, intruder state) and "
-      "write results.json, tracks.json and metrics.json");
+      "run the onboard chain offline (alignment, detector or cascade, tracker, SC, intruder "
+      "state) and write results.json, tracks.json, metrics.json and annotated frames");
   cmd->footer(
-      "Models are given as individual checkpoints for now; a model bundle (--models) comes "
-      "with `airtrack export` (issue 8).");
-  args->config.add_to(*cmd, "configs/track/default.json");
-  cmd->add_option("--detector", args->detector, "`train detect` checkpoint (primary)")->required();
-  cmd->add_option("--secondary", args->secondary,
-                  "secondary detector checkpoint: run the cascade (paper III-B)");
-  cmd->add_option("--classifier", args->classifier,
-                  "`train classify` checkpoint: the SC-on branch (paper III-D)");
-  cmd->add_option("--aligner", args->aligner,
-                  "`train align` checkpoint (default: the detector run's alignment)");
-  cmd->add_option("--data", args->data, "AOT-layout dataset root")->required();
-  cmd->add_option("--flight", args->flight, "only this flight id (default: every flight)");
-  cmd->add_option("--out", args->out, "output folder (empty or new)")->required();
-  cmd->add_option("--json", args->json, "also write the run summary as JSON to this file");
-  cmd->add_flag("--overwrite", args->overwrite, "write into a non-empty output folder");
+      "Annotated frames and video: --set annotate.every=N (configs/track/default.json). A model "
+      "bundle from `airtrack export` comes with issue 8.");
+  args->add_to(*cmd);
   on_run(*cmd, [args]() {
     const auto config = args->config.load<train::TrackConfig>();
-    train::TrackInputs in;
-    in.detector = args->detector;
-    if (!args->secondary.empty()) in.secondary = args->secondary;
-    if (!args->classifier.empty()) in.classifier = args->classifier;
-    if (!args->aligner.empty()) in.aligner = args->aligner;
-    in.data = args->data;
-    if (!args->flight.empty()) in.flight = args->flight;
-    const train::TrackRun r = train::track(config, in, args->out, args->overwrite,
+    const train::TrackRun r = train::track(config, args->inputs(), args->out, args->overwrite,
                                            parse_device(runtime_options().device));
-    std::cout << r.flights << " flights, " << r.frames << " frames in " << r.seconds << " s ("
-              << r.frames_per_s << " frames/s)\n"
-              << train::format_track_table(r.sc_off, r.has_sc ? &r.sc_on : nullptr);
+    print_run(r);
     if (!args->json.empty()) write_json_atomic(args->json, train::to_json(r));
+    return 0;
+  });
+}
+
+struct EvalArgs {
+  ChainArgs chain;
+  std::string results;
+};
+
+/// Bare `airtrack eval`: the chain scored with SC off and SC on, or a results file scored.
+void setup_eval(CLI::App& cmd) {
+  auto args = std::make_shared<EvalArgs>();
+  cmd.footer(
+      "Writes into --out: metrics.json ({sc_off, sc_on}, each P, R, EDR, FPPI, IDSPI, ARE and "
+      "the AOT edr_300, hfar, afdr, fppi), report.md (Table II layout, horizon split, per-range "
+      "P(track) and range error), p_track_vs_range.png, range_error_vs_range.png, and the "
+      "chain's results.json, results_sc_off.json, tracks.json. With --results: that file "
+      "scored (metrics.json holds its metrics).");
+  args->chain.add_to(cmd);
+  cmd.add_option("--results", args->results,
+                 "score this AOT results file instead of running the chain");
+  on_run(cmd, [args]() {
+    const auto config = args->chain.config.load<train::TrackConfig>();
+    if (!args->results.empty()) {
+      args->chain.require();
+      train::validate(config);
+      const eval::TrackMetrics m = train::evaluate_results(args->results, args->chain.data,
+                                                           config.metrics, args->chain.out,
+                                                           args->chain.overwrite);
+      std::cout << eval::format_track_table({{"results", m}});
+      if (!args->chain.json.empty()) write_json_atomic(args->chain.json, eval::to_json(m));
+    } else {
+      const train::TrackRun r =
+          train::evaluate_chain(config, args->chain.inputs(), args->chain.out,
+                                args->chain.overwrite, parse_device(runtime_options().device));
+      print_run(r);
+      if (!args->chain.json.empty()) write_json_atomic(args->chain.json, train::to_json(r));
+    }
+    std::cout << "report: " << (std::filesystem::path(args->chain.out) / eval::kReportFile).string()
+              << "\n";
     return 0;
   });
 }
@@ -216,7 +301,7 @@ void add_eval_results(CLI::App& eval) {
     const auto config = args->config.load<train::TrackConfig>();
     train::validate(config);
     const eval::TrackMetrics m = train::score_results(args->results, args->data, config.metrics);
-    std::cout << train::format_track_table(m);
+    std::cout << eval::format_track_table({{"results", m}});
     if (!args->json.empty()) write_json_atomic(args->json, eval::to_json(m));
     return 0;
   });
@@ -229,8 +314,11 @@ void add_pipeline_commands(CLI::App& app) {
   add_stage(app, "export", "export checkpoints to TorchScript and ONNX with a bundle manifest",
             "issue 8");
   add_track(app);
-  CLI::App* eval = add_stage(
-      app, "eval", "score the chain or a results file: the paper's and the AOT metrics", "issue 7");
+  CLI::App* eval = app.add_subcommand(
+      "eval",
+      "score the chain (SC off / SC on) or a results file: the paper's and the AOT metrics, a "
+      "report and plots; subcommands evaluate one stage");
+  setup_eval(*eval);
   add_eval_align(*eval);
   add_eval_detect(*eval);
   add_eval_results(*eval);

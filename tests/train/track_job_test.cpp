@@ -4,11 +4,13 @@
 #include "train/track_job.hpp"
 
 #include <fstream>
+#include <cmath>
 #include <map>
 
 #include <unistd.h>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
 #include <torch/torch.h>
 
 #include "core/error.hpp"
@@ -16,6 +18,7 @@
 #include "tests/train/fixtures.hpp"
 #include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
+#include "train/frame_detector.hpp"
 
 namespace airtrack::train {
 namespace {
@@ -157,6 +160,64 @@ TEST_F(TrackJob, ARejectingClassifierEmptiesScOnOnly) {
   EXPECT_EQ(
       eval::to_json(score_results(out / "results_sc_off.json", root_ / "data", config().metrics)),
       metrics["sc_off"]);
+}
+
+TEST_F(TrackJob, EvalWritesTheReportPlotsAndAnnotatedFrames) {
+  TrackConfig c = config();
+  c.annotate.every = 2;  // frames 0 and 2 of each 4-frame flight
+  c.annotate.scale = 0.25;
+  const fs::path out = root_ / "eval";
+  const TrackRun r = evaluate_chain(c, inputs(), out);
+  EXPECT_EQ(r.frames, 8);
+  const std::string report = read_file(out / eval::kReportFile);
+  EXPECT_NE(report.find("| metric | SC off |"), std::string::npos) << report;
+  EXPECT_NE(report.find("| ARE (deg/s) |"), std::string::npos);
+  for (const char* png : {eval::kPTrackPlot, eval::kRangeErrorPlot})
+    EXPECT_EQ(cv::imread((out / png).string()).cols, 800) << png;
+  const Json m = read(out / "metrics.json")["sc_off"];
+  EXPECT_TRUE(m.contains("are_deg_s"));
+  EXPECT_EQ(m["by_range"].size(), c.metrics.range_bins_m.size() - 1);
+  // The per-stage times add up to no more than the whole run; the memory samples end at 8.
+  EXPECT_GT(r.times.detect, 0);
+  EXPECT_LE(r.times.total(), r.seconds);
+  ASSERT_FALSE(r.rss_mb.empty());
+  EXPECT_EQ(r.rss_mb.back().first, 8);
+  EXPECT_GT(r.peak_rss_mb, 0);
+
+  const data::Dataset ds = data::read_aot(root_ / "data");
+  for (const data::Flight& f : ds.flights) {
+    const fs::path dir = out / "annotated" / f.id;
+    std::size_t jpgs = 0;
+    for (const auto& e : fs::directory_iterator(dir)) jpgs += e.path().extension() == ".jpg";
+    EXPECT_EQ(jpgs, 2u) << f.id;
+    const cv::Mat first = cv::imread(
+        (dir / (fs::path(f.frames[0].img_name).stem().string() + ".jpg")).string());
+    EXPECT_EQ(first.cols, int(std::lround(f.width * 0.25)));
+    EXPECT_TRUE(fs::exists(out / "annotated" / (f.id + ".avi")));
+    EXPECT_FALSE(fs::exists(out / "annotated" / (f.id + ".avi.tmp.avi")));
+  }
+}
+
+TEST_F(TrackJob, ModelsOfARunFolderAndSplits) {
+  const fs::path run = root_ / "runfolder";
+  fs::create_directories(run / "detect" / "checkpoints");
+  EXPECT_THROW(inputs_from_run(run), Error);  // no detector yet
+  fs::copy_file(inputs().detector, run / "detect" / "checkpoints" / "best.pt");
+  const TrackInputs in = inputs_from_run(run);
+  EXPECT_EQ(in.detector, run / "detect" / "checkpoints" / "best.pt");
+  EXPECT_FALSE(in.classifier.has_value());
+  EXPECT_FALSE(in.secondary.has_value());
+
+  // train + val = every flight, disjoint; an unknown split is a config error.
+  const data::Dataset ds = data::read_aot(root_ / "data");
+  DetectConfig dc;
+  dc.data.val_fraction = 0.5;
+  const data::Dataset train = select_split(ds, "train", dc), val = select_split(ds, "val", dc);
+  ASSERT_EQ(train.flights.size() + val.flights.size(), 2u);
+  ASSERT_EQ(val.flights.size(), 1u);
+  EXPECT_NE(train.flights[0].id, val.flights[0].id);
+  EXPECT_EQ(select_split(ds, "all", dc).flights.size(), 2u);
+  EXPECT_THROW(select_split(ds, "test", dc), Error);
 }
 
 TEST_F(TrackJob, AMalformedResultsFileIsAnInputErrorNamingIt) {

@@ -1,0 +1,113 @@
+#!/usr/bin/env bash
+# The quality benchmark (issue 7; paper Tables II-III, Figs. 4-5): generate the `default`
+# synthetic set, train the alignment network, the primary detector (and, with SECONDARY=1, a
+# secondary detector for the cascade) and the classifier with their default presets, mine the
+# detector's train flights, then run the whole chain on the held-out flights with the classifier
+# off and on (`airtrack eval`). Writes docs/bench/quality.md (Table II layout, horizon split,
+# per-range table, wall time of each stage) and its plots under docs/bench/quality/.
+#   bench/quality.sh                 everything (about 1 h on 2 cores; with SECONDARY=1 add the
+#                                    secondary's training: SECONDARY_STEPS x ~3 s)
+# Every stage is skipped when its output already exists under $QUALITY_DIR (default
+# /tmp/airtrack_quality), so a killed run picks up where it stopped and a rerun only re-scores.
+# DATA, DETECTOR, CLASSIFIER (paths) reuse a dataset and models made elsewhere instead (a given
+# CLASSIFIER skips mining and its training); ALIGN=0 skips the alignment network (the default
+# detector preset aligns with the generator's truth, so the chain does not use it).
+# EVAL_FRAMES_EVERY=N annotates every Nth frame (default 50).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+make -s build
+bin=build/airtrack
+work=${QUALITY_DIR:-/tmp/airtrack_quality}
+mkdir -p "$work"
+times="$work/times.tsv"
+touch "$times"
+
+# stage NAME OUTPUT COMMAND...: runs COMMAND unless OUTPUT exists; records its wall time.
+stage() {
+  local name=$1 output=$2
+  shift 2
+  if [ -e "$output" ]; then
+    grep -q "^$name	" "$times" || printf '%s\treused\n' "$name" >>"$times"
+    echo "== $name: reusing $output"
+    return
+  fi
+  echo "== $name"
+  local t0
+  t0=$(date +%s)
+  "$@"
+  sed -i "/^$name	/d" "$times"
+  printf '%s\t%s\n' "$name" $(($(date +%s) - t0)) >>"$times"
+}
+
+data=${DATA:-$work/data}
+detector=${DETECTOR:-$work/detect/checkpoints/best.pt}
+classifier=${CLASSIFIER:-$work/classify/checkpoints/best.pt}
+stage generate "$data/ImageSets/groundtruth.json" \
+  $bin generate --config configs/generate/default.json --out "$data"
+[ "${ALIGN:-1}" = 0 ] || stage align "$work/align/checkpoints/best.pt" \
+  $bin train align --config configs/align/default.json --data "$data" --out "$work/align"
+stage detect "$detector" \
+  $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect"
+cascade=()
+if [ "${SECONDARY:-0}" = 1 ]; then
+  stage secondary "$work/secondary/checkpoints/best.pt" \
+    $bin train detect --config configs/detect/paper_secondary.json --data "$data" \
+    --out "$work/secondary" --set alignment.mode=truth \
+    --set trainer.steps="${SECONDARY_STEPS:-650}" --set trainer.steps_per_epoch=100
+  cascade=(--secondary "$work/secondary/checkpoints/best.pt")
+fi
+if [ -z "${CLASSIFIER:-}" ]; then
+  stage mine "$work/train.bank" \
+    $bin mine --detector "$detector" --data "$data" --out "$work/train.bank" --set split=train \
+    --set max_frames="${MINE_FRAMES:-300}" --json "$work/mine.json"
+  stage classify "$classifier" \
+    $bin train classify --config configs/classify/default.json --bank "$work/train.bank" \
+    --out "$work/classify"
+fi
+stage eval "$work/eval/report.md" \
+  $bin eval --detector "$detector" "${cascade[@]}" --classifier "$classifier" --data "$data" \
+  --split val --out "$work/eval" --set annotate.every="${EVAL_FRAMES_EVERY:-50}" \
+  --json "$work/eval.json"
+
+mkdir -p docs/bench/quality
+cp "$work/eval/p_track_vs_range.png" "$work/eval/range_error_vs_range.png" docs/bench/quality/
+/usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" <<'PY'
+import json, sys
+work, times, detector, classifier, secondary = sys.argv[1:]
+run = json.load(open(f"{work}/eval.json"))
+report = open(f"{work}/eval/report.md").read()
+# The report's tables (everything after its list of facts), plots relinked into docs/bench/.
+body = report[report.index("## Table II"):]
+body = body.replace("## ", "### ").replace("](p_track", "](bench/quality/p_track")
+body = body.replace("](range_error", "](bench/quality/range_error")
+ms = run["ms_per_frame"]
+lines = [
+    "## Quality: the whole chain, SC off / SC on (`bench/quality.sh`)",
+    "",
+    "The `default` synthetic set (generator preset `configs/generate/default.json`), models with "
+    "their default presets (`configs/{align,detect,classify}/default.json`"
+    + (", secondary `paper_secondary` sized down" if secondary == "1" else "; no secondary: the "
+       "primary detector alone, as `--secondary` was not trained")
+    + "), mining of the train flights, `airtrack eval --split val` on the held-out flights "
+    f"({run['flights']} flights, {run['frames']} frames). Score threshold "
+    f"{run['sc_off']['score_threshold']}; classifier threshold "
+    f"{run.get('classifier_threshold', '-')} (its run's operating point).",
+    "",
+    f"Detector `{detector}`, classifier `{classifier}`.",
+    "",
+    f"Chain speed on this run: {run['frames_per_s']:.2f} frames/s; ms/frame: "
+    + ", ".join(f"{k} {ms[k]:.1f}" for k in ("decode", "align", "detect", "classifier", "tracking"))
+    + f"; peak RSS {run['peak_rss_mb']:.0f} MiB.",
+    "",
+    "| stage | wall time |",
+    "|---|---:|",
+]
+for row in open(times):
+    name, t = row.rstrip("\n").split("\t")
+    if name in ("mine", "classify") and classifier != f"{work}/classify/checkpoints/best.pt":
+        continue
+    lines.append(f"| {name} | {t if t == 'reused' else str(int(t) // 60) + ' min ' + str(int(t) % 60) + ' s'} |")
+lines += ["", body]
+open("docs/bench/quality.md", "w").write("\n".join(lines) + "\n")
+print("wrote docs/bench/quality.md")
+PY

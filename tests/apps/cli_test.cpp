@@ -56,7 +56,8 @@ TEST_F(Cli, HelpListsEverySubcommand) {
 TEST_F(Cli, EverySubcommandHasHelp) {
   for (const char* sub :
        {"generate", "data", "data stats", "train", "train align", "train detect", "train classify",
-        "mine", "export", "track", "eval", "config", "config show", "demo"}) {
+        "mine", "export", "track", "eval", "eval align", "eval detect", "eval results", "config",
+        "config show", "demo"}) {
     const Result r = run(std::string(sub) + " --help");
     EXPECT_EQ(r.code, 0) << sub;
     EXPECT_NE(r.out.find("Usage: airtrack " + std::string(sub)), std::string::npos) << sub;
@@ -66,7 +67,9 @@ TEST_F(Cli, EverySubcommandHasHelp) {
 TEST_F(Cli, UsageErrorsExitTwoWithOneLine) {
   for (const char* args :
        {"--threads nope generate", "frobnicate", "--device tpu config show generate",
-        "--device cuda:x config show generate"}) {
+        "--device cuda:x config show generate", "eval --data /tmp/d",
+        "eval --data /tmp/d --out /tmp/o", "track --models /tmp/r --detector d --data x --out o",
+        "eval --split test --data /tmp/d --out /tmp/o --detector d"}) {
     const Result r = run(args);
     EXPECT_EQ(r.code, 2) << args;
     EXPECT_EQ(lines(r.err), 1) << args << ": " << r.err;
@@ -133,6 +136,12 @@ TEST_F(Cli, RuntimeFailuresExitOne) {
   EXPECT_EQ(lines(r.err), 1) << r.err;
   EXPECT_NE(r.err.find("/nonexistent/aot"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));  // nothing half-made
+
+  const Result e = run("eval --models /nonexistent/run --data /tmp --out " + out.string());
+  EXPECT_EQ(e.code, 1);
+  EXPECT_EQ(lines(e.err), 1) << e.err;
+  EXPECT_NE(e.err.find("/nonexistent/run"), std::string::npos) << e.err;
+  EXPECT_FALSE(fs::exists(out));
 }
 
 }  // namespace

@@ -12,7 +12,8 @@
 # DATA, DETECTOR, CLASSIFIER (paths) reuse a dataset and models made elsewhere instead (a given
 # CLASSIFIER skips mining and its training); ALIGN=0 skips the alignment network (the default
 # detector preset aligns with the generator's truth, so the chain does not use it).
-# EVAL_FRAMES_EVERY=N annotates every Nth frame (default 50).
+# EVAL_FRAMES_EVERY=N annotates every Nth frame (default 50). QUALITY_NOTE=text is added to the
+# section (e.g. what the machine was doing meanwhile).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 make -s build
@@ -71,18 +72,18 @@ stage eval "$work/eval/report.md" \
 
 mkdir -p docs/bench/quality
 cp "$work/eval/p_track_vs_range.png" "$work/eval/range_error_vs_range.png" docs/bench/quality/
-/usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" <<'PY'
+/usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" "${QUALITY_NOTE:-}" <<'PY'
 import json, sys
-work, times, detector, classifier, secondary = sys.argv[1:]
+work, times, detector, classifier, secondary, note = sys.argv[1:]
 run = json.load(open(f"{work}/eval.json"))
 report = open(f"{work}/eval/report.md").read()
 # The report's tables (everything after its list of facts), plots relinked into docs/bench/.
 body = report[report.index("## Table II"):]
-body = body.replace("## ", "### ").replace("](p_track", "](bench/quality/p_track")
+body = body.replace("](p_track", "](bench/quality/p_track")
 body = body.replace("](range_error", "](bench/quality/range_error")
 ms = run["ms_per_frame"]
 lines = [
-    "## Quality: the whole chain, SC off / SC on (`bench/quality.sh`)",
+    "# Quality: the whole chain, SC off / SC on (`bench/quality.sh`)",
     "",
     "The `default` synthetic set (generator preset `configs/generate/default.json`), models with "
     "their default presets (`configs/{align,detect,classify}/default.json`"
@@ -99,6 +100,10 @@ lines = [
     + ", ".join(f"{k} {ms[k]:.1f}" for k in ("decode", "align", "detect", "classifier", "tracking"))
     + f"; peak RSS {run['peak_rss_mb']:.0f} MiB.",
     "",
+]
+if note:
+    lines += [note, ""]
+lines += [
     "| stage | wall time |",
     "|---|---:|",
 ]

@@ -4,19 +4,22 @@
 # own section to docs/bench/<name>.md; this script runs them in order and joins the sections.
 #   bench/run.sh            all benchmarks
 #   bench/run.sh reader     only the named ones (the other sections are kept as they are)
+#   bench/run.sh --join     no benchmark: only join the sections into docs/BENCHMARKS.md
 set -euo pipefail
 cd "$(dirname "$0")/.."
-make -s build
+[ "${1:-}" = --join ] || make -s build
 
 all=(reader generator detector)
 # Sections joined into docs/BENCHMARKS.md: the scripts' and the long ones run by name
 # (detector_quality: a 12-minute training run, its commands in the section;
-# secondary_classifier: `bench/run.sh secondary_classifier`, 25-40 minutes).
-sections=(reader generator detector detector_quality secondary_classifier)
+# secondary_classifier: `bench/run.sh secondary_classifier`, 25-40 minutes; quality: the whole
+# chain's, `bench/run.sh quality`, about an hour).
+sections=(reader generator detector detector_quality secondary_classifier quality)
 selected=("$@")
 [ ${#selected[@]} -eq 0 ] && selected=("${all[@]}")
+[ "${selected[0]}" = --join ] && selected=()
 mkdir -p docs/bench
-for name in "${selected[@]}"; do
+for name in "${selected[@]+"${selected[@]}"}"; do
   [ -x "bench/$name.sh" ] || { echo "bench/run.sh: no benchmark bench/$name.sh" >&2; exit 2; }
   echo "== bench/$name.sh"
   "bench/$name.sh"

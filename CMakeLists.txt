@@ -23,12 +23,14 @@ if(CCACHE_PROGRAM)
 endif()
 
 find_package(Torch REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs video calib3d)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs video calib3d dnn)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(nlohmann_json REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(Threads REQUIRED)
+# ONNX files are written as ModelProto with the onnx library (targets onnx, onnx_proto).
+find_package(ONNX REQUIRED)
 
 include(cmake/airtrack.cmake)
 
@@ -40,6 +42,7 @@ add_subdirectory(models)
 add_subdirectory(losses)
 add_subdirectory(train)
 add_subdirectory(pipeline)
+add_subdirectory(export)
 add_subdirectory(workflow)
 add_subdirectory(apps/airtrack)
 add_subdirectory(bench)

@@ -15,7 +15,7 @@ foreach(t ${eval_tests})
 endforeach()
 
 # Tensor layers: tests/<layer>/*_test.cpp link that layer's library.
-foreach(layer models losses train pipeline)
+foreach(layer models losses train pipeline export)
   file(GLOB layer_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cpp)
   foreach(t ${layer_tests})
     airtrack_test(${t} TORCH DEPS airtrack_${layer})

@@ -71,6 +71,7 @@ int run(int argc, char** argv) {
   add_data_commands(app);
   add_train_commands(app);
   add_pipeline_commands(app);
+  add_export_command(app);
   add_config_commands(app);
   add_demo_command(app);
   // The runtime options may follow any subcommand: `airtrack generate ... --threads 2`.

@@ -42,6 +42,7 @@ void add_data_commands(CLI::App& app);
 void add_config_commands(CLI::App& app);
 void add_train_commands(CLI::App& app);
 void add_pipeline_commands(CLI::App& app);
+void add_export_command(CLI::App& app);
 void add_demo_command(CLI::App& app);
 
 /// Parses and runs; every error becomes one line `airtrack: error: ...` on stderr and exit 2

@@ -226,8 +226,6 @@ void add_eval_results(CLI::App& eval) {
 
 void add_pipeline_commands(CLI::App& app) {
   add_mine(app);
-  add_stage(app, "export", "export checkpoints to TorchScript and ONNX with a bundle manifest",
-            "issue 8");
   add_track(app);
   CLI::App* eval = add_stage(
       app, "eval", "score the chain or a results file: the paper's and the AOT metrics", "issue 7");

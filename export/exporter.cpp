@@ -425,32 +425,54 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
     m.entry["checkpoint"] = fs::absolute(ckpt).string();
     summary.models.push_back(std::move(m));
   };
-  if (models.flownet) {
-    const cv::Rect crop = data::alignment_crop(width, height);
-    one(*models.flownet, "flownet", crop.height, crop.width, 1, crop);
-  }
-  one(*models.primary, "primary", height, width, 1, cv::Rect(0, 0, width, height));
-  if (models.secondary) {
-    const cv::Point2d c = frames && frames->object
-                              ? cv::Point2d(frames->object->cx(), frames->object->cy())
-                              : cv::Point2d(width / 2.0, height / 2.0);
-    one(*models.secondary, "secondary", bo.crop_size, bo.crop_size, bo.top_k,
-        centred(c, bo.crop_size, bo.crop_size));
-  }
-  if (models.classifier) {
-    const Json cfg = train::read_checkpoint_info(*models.classifier).config;
-    const data::ClsCropParams crops =
-        find_path(cfg, {"crops"})
-            ? read_part<data::ClsCropParams>(cfg["crops"], models.classifier->string() + ": crops")
-            : data::ClsCropParams{};
-    cv::Rect window = centred({width / 2.0, height / 2.0}, crops.size, crops.size);
-    if (frames && frames->object) {
-      const cv::Rect2d r = data::cls_window(*frames->object, crops);
-      window = cv::Rect(int(std::lround(r.x)), int(std::lround(r.y)),
-                        std::max(1, int(std::lround(r.width))),
-                        std::max(1, int(std::lround(r.height))));
+  auto export_bundle_models = [&]() {
+    if (models.flownet) {
+      const cv::Rect crop = data::alignment_crop(width, height);
+      one(*models.flownet, "flownet", crop.height, crop.width, 1, crop);
     }
-    one(*models.classifier, "classifier", crops.size, crops.size, bo.classifier_batch, window);
+    one(*models.primary, "primary", height, width, 1, cv::Rect(0, 0, width, height));
+    if (models.secondary) {
+      const cv::Point2d c = frames && frames->object
+                                ? cv::Point2d(frames->object->cx(), frames->object->cy())
+                                : cv::Point2d(width / 2.0, height / 2.0);
+      one(*models.secondary, "secondary", bo.crop_size, bo.crop_size, bo.top_k,
+          centred(c, bo.crop_size, bo.crop_size));
+    }
+    if (models.classifier) {
+      const Json cfg = train::read_checkpoint_info(*models.classifier).config;
+      const data::ClsCropParams crops =
+          find_path(cfg, {"crops"})
+              ? read_part<data::ClsCropParams>(cfg["crops"], models.classifier->string() + ": crops")
+              : data::ClsCropParams{};
+      cv::Rect window = centred({width / 2.0, height / 2.0}, crops.size, crops.size);
+      if (frames && frames->object) {
+        const cv::Rect2d r = data::cls_window(*frames->object, crops);
+        window = cv::Rect(int(std::lround(r.x)), int(std::lround(r.y)),
+                          std::max(1, int(std::lround(r.width))),
+                          std::max(1, int(std::lround(r.height))));
+      }
+      one(*models.classifier, "classifier", crops.size, crops.size, bo.classifier_batch, window);
+    }
+  };
+  // A bundle is kept whole or not at all: a model that fails its check removes the files of
+  // the models exported before it.
+  auto remove_exported = [&]() {
+    std::error_code ec;
+    for (const ExportedModel& m : summary.models) {
+      for (const std::string& f : {m.torchscript, m.onnx})
+        if (!f.empty()) fs::remove(bundle_dir / f, ec);
+      if (m.entry.contains("reference")) {
+        fs::remove(bundle_dir / m.entry["reference"]["input"]["file"].get<std::string>(), ec);
+        for (const Json& r : m.entry["reference"]["outputs"])
+          fs::remove(bundle_dir / r["file"].get<std::string>(), ec);
+      }
+    }
+  };
+  try {
+    export_bundle_models();
+  } catch (...) {
+    remove_exported();
+    throw;
   }
 
   Json manifest;

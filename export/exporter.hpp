@@ -98,7 +98,8 @@ RunModels find_run_models(const std::filesystem::path& run_dir);
 /// `airtrack export --run`: every model of `run_dir` at its inference size into `bundle_dir`
 /// (FlowNet on the frame's alignment crop, the primary on the full frame, the secondary on
 /// crop_size crops, batch top_k, the classifier on its crop size, batch classifier_batch), the
-/// real input from `run_dir/data` when it is there, and `manifest.json`:
+/// real input from `run_dir/data` when it is there, and `manifest.json` (written last; when one
+/// model fails its check, the files of the models before it are removed too):
 ///   {version, producer, run, frame: {width, height}, camera: {deg_per_px, hfov_deg},
 ///    cascade: {top_k, crop_size} or null, models: [entry...]}
 /// entry: {name, kind, checkpoint, step, torchscript, onnx, opset, inputs: [{name, shape, dtype,

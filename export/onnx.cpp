@@ -622,15 +622,27 @@ class Converter {
   }
 
   void clip(const Node* n, bool both) {
-    const float lo = is_none(n, 1) ? std::numeric_limits<float>::lowest()
-                                   : float(number(n, 1, "min"));
-    const float hi = !both || is_none(n, 2) ? std::numeric_limits<float>::max()
-                                            : float(number(n, 2, "max"));
-    // Clip's min and max are scalars (rank 0).
-    emit_for(n->output(), "Clip",
-             {runtime(n->inputs()[0], "x"), initializer(torch::tensor(lo), "clip_min"),
-              initializer(torch::tensor(hi), "clip_max")},
-             n);
+    // max(x, lo) = Relu(x - lo) + lo and min(y, hi) = hi - Relu(hi - y): OpenCV DNN 4.6 reads
+    // Clip only with attributes (opset < 11), and Relu, Add, Sub everywhere.
+    const std::string doc = scope(n);
+    std::string y = runtime(n->inputs()[0], "x");
+    if (!is_none(n, 1)) {
+      const std::string lo = floats({float(number(n, 1, "min"))}, "clip_min");
+      const std::string d = fresh("clip_d"), r = fresh("clip_r"), m = fresh("clip_max");
+      emit("Sub", {y, lo}, {d}, doc);
+      emit("Relu", {d}, {r}, doc);
+      emit("Add", {r, lo}, {m}, doc);
+      y = m;
+    }
+    if (both && !is_none(n, 2)) {
+      const std::string hi = floats({float(number(n, 2, "max"))}, "clip_hi");
+      const std::string d = fresh("clip_d"), r = fresh("clip_r"), m = fresh("clip_min");
+      emit("Sub", {hi, y}, {d}, doc);
+      emit("Relu", {d}, {r}, doc);
+      emit("Sub", {hi, r}, {m}, doc);
+      y = m;
+    }
+    alias_name(n->output(), y);
   }
 
   void upsample(const Node* n) {

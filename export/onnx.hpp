@@ -12,7 +12,8 @@
 //   (tensor or scalar, alpha 1) -> Add / Sub / Mul / Div; max_pool2d -> MaxPool; avg_pool2d ->
 //   AveragePool; adaptive_avg_pool2d to 1x1 and mean over (2, 3) -> GlobalAveragePool (+
 //   Flatten without keepdim); other means -> ReduceMean; std -> ReduceMean, Sub, Mul,
-//   ReduceMean, Sqrt; clamp / clamp_min -> Clip; upsample_nearest2d with integer factors ->
+//   ReduceMean, Sqrt; clamp / clamp_min -> Relu, Add, Sub (OpenCV DNN 4.6 reads no opset-11 Clip);
+//   upsample_nearest2d with integer factors ->
 //   Resize (nearest, asymmetric, floor: PyTorch's nearest); slice -> nothing when it keeps the
 //   whole axis, else Slice; cat -> Concat; linear -> Gemm (transB); flatten -> Flatten;
 //   squeeze / unsqueeze / view / reshape -> Reshape (to the static shape; OpenCV DNN 4.6 reads

@@ -10,6 +10,7 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "export/bundle_runtime.hpp"
 #include "export/check.hpp"
 #include "export/exporter.hpp"
 #include "export/network.hpp"
@@ -166,6 +167,69 @@ TEST_F(ExportTest, OnnxOfEveryNetworkRunByOpenCvDnnEqualsLibTorch) {
         EXPECT_LE(max_diff(got[k], ref[k]) / scale, 1e-4) << o.output_names[k];
       }
     }
+  }
+}
+
+/// `net` to ONNX and through OpenCV DNN on `x`: the worst relative difference from LibTorch.
+double onnx_relative_diff(ExportNet& net, const torch::Tensor& x, int opset = 13) {
+  std::map<std::string, std::string> paths;
+  torch::jit::Module jit = trace_module(*net.module, net.forward, x, net.class_name, &paths);
+  OnnxOptions o;
+  o.opset = opset;
+  o.graph_name = net.kind;
+  for (const auto& s : net.outputs) o.output_names.push_back(s.name);
+  o.attribute_paths = paths;
+  const fs::path file = fs::temp_directory_path() /
+                        ("airtrack_export_test_" + std::to_string(::getpid()) + ".onnx");
+  write_file_atomic(file, to_onnx(jit, o));
+  torch::NoGradGuard g;
+  const auto ref = net.forward(x);
+  const auto got = run_opencv_dnn(file.string(), x, "x", o.output_names);
+  fs::remove(file);
+  double worst = 0;
+  for (std::size_t k = 0; k < ref.size(); ++k) {
+    EXPECT_EQ(got.at(k).numel(), ref[k].numel()) << o.output_names[k];
+    worst = std::max(worst, max_diff(got[k], ref[k]) /
+                                std::max(1.0, ref[k].abs().max().item<double>()));
+  }
+  return worst;
+}
+
+TEST_F(ExportTest, OnnxOfThePaperPresetsAndOddSizesEqualsLibTorch) {
+  torch::manual_seed(9);
+  // The paper's primary (w18_small_v2) and secondary (w32) presets, at 64x64 (w18 is
+  // w18_small_v2 with more blocks of the same ops).
+  for (const char* preset : {"w18_small_v2", "w32"}) {
+    SCOPED_TRACE(preset);
+    models::DetectorOptions o;
+    o.backbone.preset = preset;
+    models::Detector d(o);
+    randomise_batch_norms(*d);
+    ExportNet net = describe(d.ptr(), "detector");
+    EXPECT_LE(onnx_relative_diff(net, torch::rand({1, 2, 64, 64})), 1e-4);
+  }
+  // Odd sizes: 68x100 gives a 17x25 stride-4 branch, so the ceil-mode average pool has a
+  // one-row window and the upsampled branches are sliced.
+  {
+    ExportNet net = tiny("detector");
+    EXPECT_LE(onnx_relative_diff(net, torch::rand({1, 2, 68, 100}), 11), 1e-4);
+  }
+  // Full-width ResNet-34 FlowNet (input_norm "fixed", as every align preset; "per_sample" maps
+  // to ONNX but OpenCV DNN 4.6 does not broadcast its [N,1,1,1] statistics, so its export stops
+  // at the check: export/README.md).
+  {
+    models::FlowNetOptions o;
+    models::FlowNet f(o);
+    randomise_batch_norms(*f);
+    ExportNet net = describe(f.ptr(), "flownet");
+    EXPECT_LE(onnx_relative_diff(net, torch::rand({2, 2, 64, 64})), 1e-4);
+  }
+  // Full-width ResNet-18 classifier.
+  {
+    models::SecondaryClassifier c(models::ClassifierOptions{});
+    randomise_batch_norms(*c);
+    ExportNet net = describe(c.ptr(), "classifier");
+    EXPECT_LE(onnx_relative_diff(net, torch::rand({4, 2, 64, 64})), 1e-4);
   }
 }
 
@@ -447,6 +511,24 @@ TEST_F(ExportTest, RunBundleExportsEveryModelWithItsManifest) {
     }
   }
   EXPECT_TRUE(j["real_input"].is_null());  // the run has no data/: random inputs only
+
+  // The TorchScript backend: the bundle's files give the checkpoints' outputs.
+  EXPECT_EQ(bundle_model_names(bundle), std::vector<std::string>({"flownet", "primary", "classifier"}));
+  torch::NoGradGuard g;
+  BundleModel primary(bundle, "primary");
+  models::Detector det = train::load_detector(run / "detect" / "checkpoints" / "best.pt",
+                                              c10::Device(c10::kCPU));
+  const torch::Tensor x = torch::rand({1, 2, 64, 96});
+  EXPECT_LE(max_diff(primary.detect(x).heatmap, det->forward(x).heatmap), 1e-6);
+  EXPECT_LE(max_diff(primary.detect(x).log_distance, det->forward(x).log_distance), 1e-6);
+  BundleModel cls(bundle, "classifier");
+  models::SecondaryClassifier sc = train::load_classifier(
+      run / "classify" / "checkpoints" / "best.pt", c10::Device(c10::kCPU));
+  const torch::Tensor crops = torch::rand({5, 2, 32, 32});  // another batch than the file's 3
+  EXPECT_LE(max_diff(cls.classify(crops), sc->forward(crops)), 1e-6);
+  EXPECT_THROW(primary.detect(torch::rand({1, 2, 64, 64})), Error);  // traced at 64x96
+  EXPECT_THROW(cls.detect(crops), Error);                            // not a detector
+  EXPECT_THROW(BundleModel(bundle, "secondary"), Error);             // not in this bundle
 }
 
 TEST_F(ExportTest, RunWithoutDetectorIsAnInputErrorNamingTheFolder) {

@@ -8,3 +8,8 @@ add_executable(detector_bench detector_bench.cpp)
 airtrack_target_setup(detector_bench TORCH)
 target_link_libraries(detector_bench PRIVATE airtrack_losses airtrack_models airtrack_core)
 set_target_properties(detector_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+
+add_executable(export_bench export_bench.cpp)
+airtrack_target_setup(export_bench TORCH)
+target_link_libraries(export_bench PRIVATE airtrack_export airtrack_models airtrack_core)
+set_target_properties(export_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)

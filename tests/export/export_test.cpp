@@ -127,6 +127,24 @@ TEST_F(ExportTest, TorchScriptOfEveryNetworkEqualsLibTorchAfterSaveAndLoad) {
   }
 }
 
+/// `net` traced on `x` and written as ONNX at `opset`.
+std::string onnx_of(ExportNet& net, const torch::Tensor& x, int opset) {
+  std::map<std::string, std::string> paths;
+  torch::jit::Module jit = trace_module(*net.module, net.forward, x, net.class_name, &paths);
+  OnnxOptions o;
+  o.opset = opset;
+  o.graph_name = net.kind;
+  for (const auto& s : net.outputs) o.output_names.push_back(s.name);
+  o.attribute_paths = paths;
+  return to_onnx(jit, o);
+}
+
+std::vector<std::string> output_names(const ExportNet& net) {
+  std::vector<std::string> names;
+  for (const auto& s : net.outputs) names.push_back(s.name);
+  return names;
+}
+
 TEST_F(ExportTest, OnnxOfEveryNetworkRunByOpenCvDnnEqualsLibTorch) {
   for (int opset : {11, 13}) {
     for (const Case& c : kCases) {
@@ -134,14 +152,8 @@ TEST_F(ExportTest, OnnxOfEveryNetworkRunByOpenCvDnnEqualsLibTorch) {
       ExportNet net = tiny(c.kind);
       torch::manual_seed(6);
       const torch::Tensor x = torch::rand(c.input);
-      std::map<std::string, std::string> paths;
-      torch::jit::Module jit = trace_module(*net.module, net.forward, x, net.class_name, &paths);
-      OnnxOptions o;
-      o.opset = opset;
-      o.graph_name = c.kind;
-      for (const auto& s : net.outputs) o.output_names.push_back(s.name);
-      o.attribute_paths = paths;
-      const std::string bytes = to_onnx(jit, o);
+      const std::string bytes = onnx_of(net, x, opset);
+      const std::vector<std::string> names = output_names(net);
       const std::vector<std::string> ops = onnx_op_types(bytes);
       // BatchNorm is folded into the convs: no BatchNormalization node is left.
       EXPECT_EQ(std::count(ops.begin(), ops.end(), "BatchNormalization"), 0);
@@ -159,12 +171,12 @@ TEST_F(ExportTest, OnnxOfEveryNetworkRunByOpenCvDnnEqualsLibTorch) {
       write_file_atomic(file, bytes);
       torch::NoGradGuard g;
       const auto ref = net.forward(x);
-      const auto got = run_opencv_dnn(file.string(), x, "x", o.output_names);
+      const auto got = run_opencv_dnn(file.string(), x, "x", names);
       ASSERT_EQ(got.size(), ref.size());
       for (std::size_t k = 0; k < got.size(); ++k) {
-        ASSERT_EQ(got[k].numel(), ref[k].numel()) << o.output_names[k];
+        ASSERT_EQ(got[k].numel(), ref[k].numel()) << names[k];
         const double scale = std::max(1.0, ref[k].abs().max().item<double>());
-        EXPECT_LE(max_diff(got[k], ref[k]) / scale, 1e-4) << o.output_names[k];
+        EXPECT_LE(max_diff(got[k], ref[k]) / scale, 1e-4) << names[k];
       }
     }
   }
@@ -172,23 +184,17 @@ TEST_F(ExportTest, OnnxOfEveryNetworkRunByOpenCvDnnEqualsLibTorch) {
 
 /// `net` to ONNX and through OpenCV DNN on `x`: the worst relative difference from LibTorch.
 double onnx_relative_diff(ExportNet& net, const torch::Tensor& x, int opset = 13) {
-  std::map<std::string, std::string> paths;
-  torch::jit::Module jit = trace_module(*net.module, net.forward, x, net.class_name, &paths);
-  OnnxOptions o;
-  o.opset = opset;
-  o.graph_name = net.kind;
-  for (const auto& s : net.outputs) o.output_names.push_back(s.name);
-  o.attribute_paths = paths;
+  const std::vector<std::string> names = output_names(net);
   const fs::path file = fs::temp_directory_path() /
                         ("airtrack_export_test_" + std::to_string(::getpid()) + ".onnx");
-  write_file_atomic(file, to_onnx(jit, o));
+  write_file_atomic(file, onnx_of(net, x, opset));
   torch::NoGradGuard g;
   const auto ref = net.forward(x);
-  const auto got = run_opencv_dnn(file.string(), x, "x", o.output_names);
+  const auto got = run_opencv_dnn(file.string(), x, "x", names);
   fs::remove(file);
   double worst = 0;
   for (std::size_t k = 0; k < ref.size(); ++k) {
-    EXPECT_EQ(got.at(k).numel(), ref[k].numel()) << o.output_names[k];
+    EXPECT_EQ(got.at(k).numel(), ref[k].numel()) << names[k];
     worst = std::max(worst, max_diff(got[k], ref[k]) /
                                 std::max(1.0, ref[k].abs().max().item<double>()));
   }

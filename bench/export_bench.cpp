@@ -11,10 +11,10 @@
 #include <sstream>
 #include <string>
 
-#include <opencv2/core.hpp>
-#include <opencv2/dnn.hpp>
 #include <torch/script.h>
 #include <torch/torch.h>
+#include <opencv2/core.hpp>
+#include <opencv2/dnn.hpp>
 
 #include "core/config.hpp"
 #include "core/fs.hpp"
@@ -46,12 +46,20 @@ int main(int argc, char** argv) {
   int threads = 2, reps = 2, warmup = 1;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string a = argv[i], v = argv[i + 1];
-    if (a == "--out") out = v;
-    else if (a == "--threads") threads = std::stoi(v);
-    else if (a == "--reps") reps = std::stoi(v);
-    else if (a == "--warmup") warmup = std::stoi(v);
-    else if (a == "--only") only = v;
-    else { std::cerr << "export_bench: unknown option " << a << "\n"; return 2; }
+    if (a == "--out")
+      out = v;
+    else if (a == "--threads")
+      threads = std::stoi(v);
+    else if (a == "--reps")
+      reps = std::stoi(v);
+    else if (a == "--warmup")
+      warmup = std::stoi(v);
+    else if (a == "--only")
+      only = v;
+    else {
+      std::cerr << "export_bench: unknown option " << a << "\n";
+      return 2;
+    }
   }
   torch::set_num_threads(threads);
   cv::setNumThreads(threads);
@@ -69,8 +77,8 @@ int main(int argc, char** argv) {
   // the crop at scale 1); the primary (W18-small-v2) on the full frame; the secondary (W32, head
   // 128 as configs/detect/paper_secondary.json) on K = 4 crops of 512x512; the classifier
   // (ResNet-18) on a batch of 8 crops of 64x64 (configs/classify default crop size).
-  cases.push_back({"flownet", models::FlowNet(models::FlowNetOptions{}).ptr(), "flownet",
-                   {1, 2, 1280, 2048}});
+  cases.push_back(
+      {"flownet", models::FlowNet(models::FlowNetOptions{}).ptr(), "flownet", {1, 2, 1280, 2048}});
   {
     models::DetectorOptions o;
     o.backbone.preset = "w18_small_v2";
@@ -82,13 +90,14 @@ int main(int argc, char** argv) {
     o.head.head_channels = 128;
     cases.push_back({"secondary", models::Detector(o).ptr(), "detector", {4, 2, 512, 512}});
   }
-  cases.push_back({"classifier", models::SecondaryClassifier(models::ClassifierOptions{}).ptr(),
-                   "classifier", {8, 2, 64, 64}});
+  cases.push_back({"classifier",
+                   models::SecondaryClassifier(models::ClassifierOptions{}).ptr(),
+                   "classifier",
+                   {8, 2, 64, 64}});
 
   Json result = Json::object();
   for (Case& c : cases) {
-    if (!only.empty() && ("," + only + ",").find("," + c.name + ",") == std::string::npos)
-      continue;
+    if (!only.empty() && ("," + only + ",").find("," + c.name + ",") == std::string::npos) continue;
     exporter::ExportNet net = exporter::describe(c.module, c.kind);
     const torch::Tensor x = torch::rand(c.shape);
     std::vector<std::string> names;
@@ -99,8 +108,8 @@ int main(int argc, char** argv) {
     const double eager = mean_seconds([&] { ref = net.forward(x); }, warmup, reps);
 
     std::map<std::string, std::string> paths;
-    torch::jit::Module jit = exporter::trace_module(*net.module, net.forward, x, net.class_name,
-                                                    &paths);
+    torch::jit::Module jit =
+        exporter::trace_module(*net.module, net.forward, x, net.class_name, &paths);
     std::ostringstream bytes;
     jit.save(bytes);
     write_file_atomic(fs::path(out) / (c.name + ".pt"), bytes.str(), false);
@@ -131,24 +140,21 @@ int main(int argc, char** argv) {
         warmup, reps);
     std::vector<torch::Tensor> cv_out;
     for (const cv::Mat& m : mats)
-      cv_out.push_back(torch::from_blob(const_cast<float*>(m.ptr<float>()), {(long)m.total()},
-                                        torch::kFloat).clone());
+      cv_out.push_back(
+          torch::from_blob(const_cast<float*>(m.ptr<float>()), {(long)m.total()}, torch::kFloat)
+              .clone());
 
     exporter::CheckReport report;
     exporter::compare_outputs(ref, ts_out, names, "torchscript", "random", report);
     exporter::compare_outputs(ref, cv_out, names, "opencv_dnn", "random", report);
     double worst = 0;
     for (const auto& r : report.rows) worst = std::max(worst, r.relative);
-    write_file_atomic(fs::path(out) / (c.name + ".x.f32"),
-                      std::string_view(static_cast<const char*>(xc.data_ptr()),
-                                       xc.numel() * sizeof(float)),
-                      false);
-    result[c.name] = {{"shape", c.shape},
-                      {"eager_s", eager},
-                      {"torchscript_s", script},
-                      {"opencv_dnn_s", dnn},
-                      {"max_rel_diff", worst},
-                      {"reps", reps},
+    write_file_atomic(
+        fs::path(out) / (c.name + ".x.f32"),
+        std::string_view(static_cast<const char*>(xc.data_ptr()), xc.numel() * sizeof(float)),
+        false);
+    result[c.name] = {{"shape", c.shape},    {"eager_s", eager},      {"torchscript_s", script},
+                      {"opencv_dnn_s", dnn}, {"max_rel_diff", worst}, {"reps", reps},
                       {"warmup", warmup}};
     std::cerr << c.name << ": " << result[c.name].dump() << "\n";
   }

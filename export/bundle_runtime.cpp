@@ -47,8 +47,7 @@ BundleModel::BundleModel(const std::filesystem::path& bundle_dir, const std::str
   const std::string expected = entry_["files"][file].value("sha256", "");
   const std::string actual = sha256_file(path);
   if (expected != actual)
-    input_error(path.string() + ": SHA-256 " + actual + " differs from the manifest's " +
-                expected);
+    input_error(path.string() + ": SHA-256 " + actual + " differs from the manifest's " + expected);
   input_shape_ = entry_["inputs"][0]["shape"].get<std::vector<std::int64_t>>();
   module_ = torch::jit::load(path.string());
   module_.eval();

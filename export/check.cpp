@@ -4,8 +4,8 @@
 #include <cstdio>
 #include <map>
 
-#include <opencv2/dnn.hpp>
 #include <torch/torch.h>
+#include <opencv2/dnn.hpp>
 
 #include "core/error.hpp"
 
@@ -25,7 +25,8 @@ std::string CheckReport::table() const {
   for (const OutputCheck& r : rows) {
     std::snprintf(line, sizeof line, "  %-12s %-8s %-13s %12.3e %10.3g %12.3e  %s%s\n",
                   r.runtime.c_str(), r.input.c_str(), r.output.c_str(), r.max_abs_diff, r.scale,
-                  r.relative, r.ok ? "yes" : "NO", r.problem.empty() ? "" : (" " + r.problem).c_str());
+                  r.relative, r.ok ? "yes" : "NO",
+                  r.problem.empty() ? "" : (" " + r.problem).c_str());
     s += line;
   }
   return s;

@@ -5,10 +5,10 @@
 #include <sstream>
 
 #include <openssl/evp.h>
-#include <opencv2/imgproc.hpp>
 #include <spdlog/spdlog.h>
 #include <torch/script.h>
 #include <torch/torch.h>
+#include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
@@ -237,8 +237,7 @@ ExportedModel export_network(const ExportNet& net, const std::string& name, cons
   std::vector<std::pair<fs::path, fs::path>> staged;  // temporary -> final
   auto stage = [&](const std::string& file) {
     const fs::path final_path = out_dir / file;
-    const fs::path tmp =
-        final_path.parent_path() / ("." + final_path.filename().string() + ".tmp");
+    const fs::path tmp = final_path.parent_path() / ("." + final_path.filename().string() + ".tmp");
     staged.emplace_back(tmp, final_path);
     return tmp;
   };
@@ -272,7 +271,8 @@ ExportedModel export_network(const ExportNet& net, const std::string& name, cons
       oo.attribute_paths = paths;
       write_file_atomic(tmp, to_onnx(jit, oo));
       for (std::size_t i = 0; i < inputs.size(); ++i)
-        compare_outputs(refs[i], run_opencv_dnn(tmp.string(), inputs[i].second, net.input_name, names),
+        compare_outputs(refs[i],
+                        run_opencv_dnn(tmp.string(), inputs[i].second, net.input_name, names),
                         names, "opencv_dnn", inputs[i].first, m.check);
     }
     spdlog::info("export {}: equivalence with LibTorch (tolerance {} of max(1, max|ref|)):\n{}",
@@ -376,7 +376,8 @@ RunModels find_run_models(const fs::path& run_dir) {
   };
   RunModels r{pick("align"), pick("detect"), pick("secondary"), pick("classify")};
   if (!r.primary)
-    input_error(run_dir.string() + ": no detect/checkpoints/best.pt or last.pt (a demo run folder "
+    input_error(run_dir.string() +
+                ": no detect/checkpoints/best.pt or last.pt (a demo run folder "
                 "holds align/, detect/ and classify/)");
   return r;
 }
@@ -409,7 +410,8 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
   if (!have_camera && frames) width = frames->cur.cols, height = frames->cur.rows;
   if (!width && bo.frame_width) width = bo.frame_width, height = bo.frame_height;
   if (!width || !height)
-    usage_error(run_dir.string() + ": the run records no frame size (no config.resolved.json "
+    usage_error(run_dir.string() +
+                ": the run records no frame size (no config.resolved.json "
                 "generate.camera, no data/); give --frame-size HxW");
 
   prepare_output_dir(bundle_dir, o.overwrite);
@@ -441,9 +443,9 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
     if (models.classifier) {
       const Json cfg = train::read_checkpoint_info(*models.classifier).config;
       const data::ClsCropParams crops =
-          find_path(cfg, {"crops"})
-              ? read_part<data::ClsCropParams>(cfg["crops"], models.classifier->string() + ": crops")
-              : data::ClsCropParams{};
+          find_path(cfg, {"crops"}) ? read_part<data::ClsCropParams>(
+                                          cfg["crops"], models.classifier->string() + ": crops")
+                                    : data::ClsCropParams{};
       cv::Rect window = centred({width / 2.0, height / 2.0}, crops.size, crops.size);
       if (frames && frames->object) {
         const cv::Rect2d r = data::cls_window(*frames->object, crops);
@@ -483,12 +485,12 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
   const data::PinholeCamera cam =
       have_camera ? data::PinholeCamera(camera)
                   : data::PinholeCamera(data::CameraConfig{width, height, camera.hfov_deg});
-  manifest["camera"] = {{"deg_per_px", cam.deg_per_px()},
-                        {"hfov_deg", camera.hfov_deg},
-                        {"source", have_camera ? "the run's generate.camera"
-                                               : "default hfov at the frame size"}};
-  manifest["cascade"] = models.secondary ? Json{{"top_k", bo.top_k}, {"crop_size", bo.crop_size}}
-                                         : Json();
+  manifest["camera"] = {
+      {"deg_per_px", cam.deg_per_px()},
+      {"hfov_deg", camera.hfov_deg},
+      {"source", have_camera ? "the run's generate.camera" : "default hfov at the frame size"}};
+  manifest["cascade"] =
+      models.secondary ? Json{{"top_k", bo.top_k}, {"crop_size", bo.crop_size}} : Json();
   manifest["real_input"] = frames ? Json((run_dir / "data").string()) : Json();
   manifest["models"] = Json::array();
   for (const ExportedModel& m : summary.models) manifest["models"].push_back(m.entry);

@@ -112,7 +112,8 @@ BundleSummary export_run_bundle(const std::filesystem::path& run_dir,
 
 /// "HxW" (e.g. "512x640": 512 high, 640 wide) -> {H, W}; a usage Error naming `option` and the
 /// value otherwise.
-std::pair<std::int64_t, std::int64_t> parse_size(const std::string& text, const std::string& option);
+std::pair<std::int64_t, std::int64_t> parse_size(const std::string& text,
+                                                 const std::string& option);
 
 /// One line per model: name, kind, files, input shape, worst relative difference per runtime.
 std::string format_summary(const std::vector<ExportedModel>& models);

@@ -41,13 +41,13 @@ ExportNet describe(std::shared_ptr<torch::nn::Module> module, const std::string&
         "[N, 2, H, W] float32: channel 0 = I_t, channel 1 = I_{t-1}, the centre-bottom "
         "alignment crop (data::alignment_crop), grey / 255 in [0, 1]; H, W multiples of 32";
     const auto& o = net->options;
-    e.normalisation = {{"caller", "grey / 255"},
-                       {"inside", o.input_norm == "fixed"
-                                      ? "(x - input_mean) / input_std"
-                                      : "per sample: (x - mean(x)) / max(std(x), 1e-3)"},
-                       {"input_norm", o.input_norm},
-                       {"input_mean", o.input_mean},
-                       {"input_std", o.input_std}};
+    e.normalisation = {
+        {"caller", "grey / 255"},
+        {"inside", o.input_norm == "fixed" ? "(x - input_mean) / input_std"
+                                           : "per sample: (x - mean(x)) / max(std(x), 1e-3)"},
+        {"input_norm", o.input_norm},
+        {"input_mean", o.input_mean},
+        {"input_std", o.input_std}};
     e.outputs = {{"flow", "[N, 2, H/32, W/32] (dx, dy) px, frame t-1 -> t at cell centres", 32},
                  {"confidence", "[N, 1, H/32, W/32] logits of the cell's flow being valid", 32}};
     e.in_channels = 2;

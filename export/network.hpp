@@ -25,8 +25,8 @@ struct OutputSpec {
 
 /// A network ready to trace.
 struct ExportNet {
-  std::string kind;        ///< "flownet", "detector", "classifier"
-  std::string class_name;  ///< TorchScript class: "airtrack.FlowNet", ...
+  std::string kind;                           ///< "flownet", "detector", "classifier"
+  std::string class_name;                     ///< TorchScript class: "airtrack.FlowNet", ...
   std::shared_ptr<torch::nn::Module> module;  ///< in eval mode, on the CPU
   ForwardFn forward;                          ///< the outputs below, in order
   std::string input_name = "x";

@@ -24,11 +24,11 @@ using torch::jit::Value;
 /// What a jit value is during conversion.
 struct Val {
   enum Kind { kRuntime, kConstTensor, kConst, kNone, kList } kind = kNone;
-  std::string name;                  ///< kRuntime: the ONNX value name
-  torch::Tensor tensor;              ///< kConstTensor: a parameter, buffer or constant
-  std::string path;                  ///< kConstTensor: its frontend path (parameters)
-  c10::IValue ivalue;                ///< kConst: int, double, bool, int list, ...
-  std::vector<const Value*> items;   ///< kList: list elements
+  std::string name;                 ///< kRuntime: the ONNX value name
+  torch::Tensor tensor;             ///< kConstTensor: a parameter, buffer or constant
+  std::string path;                 ///< kConstTensor: its frontend path (parameters)
+  c10::IValue ivalue;               ///< kConst: int, double, bool, int list, ...
+  std::vector<const Value*> items;  ///< kList: list elements
 };
 
 std::string join(const std::vector<std::int64_t>& v) {
@@ -77,8 +77,8 @@ class Converter {
     else
       outs.push_back(ret);
     if (!options_.output_names.empty() && outs.size() != options_.output_names.size())
-      runtime_error(where() + ": the network has " + std::to_string(outs.size()) +
-                    " outputs, " + std::to_string(options_.output_names.size()) + " names given");
+      runtime_error(where() + ": the network has " + std::to_string(outs.size()) + " outputs, " +
+                    std::to_string(options_.output_names.size()) + " names given");
     std::unordered_set<std::string> used;
     for (std::size_t i = 0; i < outs.size(); ++i) {
       const std::string name =
@@ -128,8 +128,8 @@ class Converter {
           std::string mod = dot == std::string::npos ? "(top)" : p.substr(0, dot);
           const auto dot2 = mod.rfind('.');
           if (m == n) return "module " + mod;
-          return "module " + (dot2 == std::string::npos ? mod : mod.substr(0, dot2)) +
-                 ", after " + p;
+          return "module " + (dot2 == std::string::npos ? mod : mod.substr(0, dot2)) + ", after " +
+                 p;
         }
         const Node* up = in->node();
         if (up->kind() != c10::prim::Param && seen.insert(up).second) queue.push_back(up);
@@ -149,8 +149,7 @@ class Converter {
     const Val& v = get(n->inputs().at(i));
     if (v.kind == Val::kConst) return v.ivalue;
     if (v.kind == Val::kNone) return c10::IValue();
-    fail(n, std::string(n->kind().toQualString()) + ": argument " + what +
-                " must be a constant");
+    fail(n, std::string(n->kind().toQualString()) + ": argument " + what + " must be a constant");
   }
   bool is_none(const Node* n, std::size_t i) const {
     return n->inputs().size() <= i || get(n->inputs()[i]).kind == Val::kNone;
@@ -418,10 +417,9 @@ class Converter {
       const Val& w = get(in[2]);
       onnx::NodeProto* p;
       if (w.kind == Val::kConstTensor) {
-        p = emit_for(out, "Gemm",
-                     {runtime(in[1], "x"), initializer(w.tensor.t(), "fc_w"),
-                      runtime(in[0], "fc_b")},
-                     n);
+        p = emit_for(
+            out, "Gemm",
+            {runtime(in[1], "x"), initializer(w.tensor.t(), "fc_w"), runtime(in[0], "fc_b")}, n);
         attr(p, "transB", 1);
       } else {
         p = emit_for(out, "Gemm", {runtime(in[1], "x"), runtime(in[2], "w"), runtime(in[0], "b")},
@@ -488,9 +486,8 @@ class Converter {
           !boolean(bn, 5, "training")) {
         const torch::Tensor g = is_none(bn, 1) ? torch::ones({out_ch}, torch::kDouble)
                                                : const_tensor(bn, 1, "weight").to(torch::kDouble);
-        const torch::Tensor beta = is_none(bn, 2)
-                                       ? torch::zeros({out_ch}, torch::kDouble)
-                                       : const_tensor(bn, 2, "bias").to(torch::kDouble);
+        const torch::Tensor beta = is_none(bn, 2) ? torch::zeros({out_ch}, torch::kDouble)
+                                                  : const_tensor(bn, 2, "bias").to(torch::kDouble);
         const double eps = number(bn, 7, "eps");
         const torch::Tensor k = g / (var.tensor.to(torch::kDouble) + eps).sqrt();
         w = w * k.view({-1, 1, 1, 1});
@@ -653,11 +650,10 @@ class Converter {
         fail(n, "nearest upsampling " + join(a) + " -> " + join(b) + " by a non-integer factor");
       scales.push_back(float(b[i] / a[i]));
     }
-    onnx::NodeProto* p =
-        emit_for(n->output(), "Resize",
-                 {runtime(n->inputs()[0], "x"), initializer(torch::zeros({0}), "roi"),
-                  floats(scales, "scales")},
-                 n);
+    onnx::NodeProto* p = emit_for(n->output(), "Resize",
+                                  {runtime(n->inputs()[0], "x"),
+                                   initializer(torch::zeros({0}), "roi"), floats(scales, "scales")},
+                                  n);
     // PyTorch's nearest: source index floor(dst / factor).
     attr_s(p, "mode", "nearest");
     attr_s(p, "coordinate_transformation_mode", "asymmetric");
@@ -689,9 +685,9 @@ class Converter {
     if (s.size() != 2) fail(n, "aten::linear on a rank-" + std::to_string(s.size()) + " input");
     const torch::Tensor w = const_tensor(n, 1, "weight");
     const torch::Tensor b = is_none(n, 2) ? torch::zeros({w.size(0)}) : const_tensor(n, 2, "bias");
-    onnx::NodeProto* p = emit_for(
-        n->output(), "Gemm",
-        {runtime(n->inputs()[0], "x"), initializer(w, "fc_w"), initializer(b, "fc_b")}, n);
+    onnx::NodeProto* p =
+        emit_for(n->output(), "Gemm",
+                 {runtime(n->inputs()[0], "x"), initializer(w, "fc_w"), initializer(b, "fc_b")}, n);
     attr(p, "transB", 1);
   }
 
@@ -719,8 +715,8 @@ class Converter {
     }
     // A Reshape to the static result shape: OpenCV DNN 4.6 reads no opset-13 Squeeze (axes
     // as an input), and with static shapes the two are the same.
-    emit_for(n->output(), "Reshape", {runtime(n->inputs()[0], "x"), int64s(sizes(n->output(), n), "shape")},
-             n);
+    emit_for(n->output(), "Reshape",
+             {runtime(n->inputs()[0], "x"), int64s(sizes(n->output(), n), "shape")}, n);
   }
 
   const torch::jit::Module& module_;

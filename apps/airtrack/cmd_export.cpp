@@ -66,8 +66,7 @@ void add_export_command(CLI::App& app) {
             exporter::parse_size(args->frame_size, "--frame-size");
       const exporter::BundleSummary s =
           exporter::export_run_bundle(args->run, args->out, args->bundle);
-      std::cout << exporter::format_summary(s.models) << "bundle: " << s.manifest.string()
-                << "\n";
+      std::cout << exporter::format_summary(s.models) << "bundle: " << s.manifest.string() << "\n";
       return 0;
     }
     if (args->checkpoint.empty()) usage_error("export: give --checkpoint or --run");

@@ -185,8 +185,8 @@ TEST_F(ExportTest, OnnxOfEveryNetworkRunByOpenCvDnnEqualsLibTorch) {
 /// `net` to ONNX and through OpenCV DNN on `x`: the worst relative difference from LibTorch.
 double onnx_relative_diff(ExportNet& net, const torch::Tensor& x, int opset = 13) {
   const std::vector<std::string> names = output_names(net);
-  const fs::path file = fs::temp_directory_path() /
-                        ("airtrack_export_test_" + std::to_string(::getpid()) + ".onnx");
+  const fs::path file =
+      fs::temp_directory_path() / ("airtrack_export_test_" + std::to_string(::getpid()) + ".onnx");
   write_file_atomic(file, onnx_of(net, x, opset));
   torch::NoGradGuard g;
   const auto ref = net.forward(x);
@@ -195,8 +195,8 @@ double onnx_relative_diff(ExportNet& net, const torch::Tensor& x, int opset = 13
   double worst = 0;
   for (std::size_t k = 0; k < ref.size(); ++k) {
     EXPECT_EQ(got.at(k).numel(), ref[k].numel()) << names[k];
-    worst = std::max(worst, max_diff(got[k], ref[k]) /
-                                std::max(1.0, ref[k].abs().max().item<double>()));
+    worst = std::max(worst,
+                     max_diff(got[k], ref[k]) / std::max(1.0, ref[k].abs().max().item<double>()));
   }
   return worst;
 }
@@ -281,7 +281,9 @@ TEST_F(ExportTest, BatchNormFoldedIntoConvGivesTheHandComputedValues) {
 
 /// A conv named `stem`, then an op the writer does not map (ELU).
 struct EluNetImpl : torch::nn::Module {
-  EluNetImpl() { stem = register_module("stem", torch::nn::Conv2d(torch::nn::Conv2dOptions(2, 4, 3))); }
+  EluNetImpl() {
+    stem = register_module("stem", torch::nn::Conv2d(torch::nn::Conv2dOptions(2, 4, 3)));
+  }
   torch::Tensor forward(const torch::Tensor& x) { return torch::elu(stem(x)); }
   torch::nn::Conv2d stem{nullptr};
 };
@@ -317,7 +319,8 @@ TEST_F(ExportTest, Sha256OfKnownBytes) {
 }
 
 TEST_F(ExportTest, ParseSize) {
-  EXPECT_EQ(parse_size("512x640", "--input-size"), std::make_pair(std::int64_t(512), std::int64_t(640)));
+  EXPECT_EQ(parse_size("512x640", "--input-size"),
+            std::make_pair(std::int64_t(512), std::int64_t(640)));
   for (const char* bad : {"512", "x640", "512x", "0x3", "5x-3", "axb", "5x6x7"}) {
     try {
       parse_size(bad, "--input-size");
@@ -391,8 +394,7 @@ TEST_F(ExportTest, CheckpointExportWritesCheckedFilesAndManifest) {
   EXPECT_EQ(e["outputs"][0]["shape"], Json({2}));
   EXPECT_DOUBLE_EQ(e["thresholds"]["operating"].get<double>(), 0.37);
   EXPECT_EQ(e["config"]["crops"]["size"], 32);
-  EXPECT_EQ(e["files"]["classifier.onnx"]["sha256"],
-            sha256_file(dir_ / "out" / "classifier.onnx"));
+  EXPECT_EQ(e["files"]["classifier.onnx"]["sha256"], sha256_file(dir_ / "out" / "classifier.onnx"));
   EXPECT_EQ(e["files"]["classifier.pt"]["bytes"], fs::file_size(dir_ / "out" / "classifier.pt"));
   EXPECT_TRUE(e["equivalence"]["ok"].get<bool>());
 
@@ -453,8 +455,9 @@ TEST_F(ExportTest, BadOptionsAreUsageErrorsNamingTheOption) {
 /// align/ (FlowNet, last.pt only), detect/ (tiny detector), classify/ (tiny classifier).
 fs::path write_run(const fs::path& run) {
   fs::create_directories(run);
-  write_json_atomic(run / "config.resolved.json",
-                    Json{{"generate", {{"camera", {{"width", 96}, {"height", 64}, {"hfov_deg", 37.0}}}}}});
+  write_json_atomic(
+      run / "config.resolved.json",
+      Json{{"generate", {{"camera", {{"width", 96}, {"height", 64}, {"hfov_deg", 37.0}}}}}});
   write_flownet_checkpoint(run / "align" / "checkpoints" / "last.pt");
   {
     train::DetectConfig dc;
@@ -463,9 +466,10 @@ fs::path write_run(const fs::path& run) {
     models::Detector net(dc.model);
     randomise_batch_norms(*net);
     fs::create_directories(run / "detect" / "checkpoints");
-    train::save_checkpoint_file(run / "detect" / "checkpoints" / "best.pt", *net, nullptr,
-                                train::CheckpointInfo{"detect", train::DetectConfig::kVersion,
-                                                      config::to_json(dc), 300, 1.0, Json::object()});
+    train::save_checkpoint_file(
+        run / "detect" / "checkpoints" / "best.pt", *net, nullptr,
+        train::CheckpointInfo{"detect", train::DetectConfig::kVersion, config::to_json(dc), 300,
+                              1.0, Json::object()});
   }
   write_classifier_checkpoint(run / "classify" / "checkpoints" / "best.pt", 32);
   return run;
@@ -500,8 +504,7 @@ TEST_F(ExportTest, RunBundleExportsEveryModelWithItsManifest) {
   const Json& p = j["models"][1];
   EXPECT_EQ(p["name"], "primary");
   EXPECT_EQ(p["inputs"][0]["shape"], Json({1, 2, 64, 96}));
-  EXPECT_EQ(p["output_order"],
-            Json({"heatmap", "size", "offset", "track", "log_distance"}));
+  EXPECT_EQ(p["output_order"], Json({"heatmap", "size", "offset", "track", "log_distance"}));
   EXPECT_EQ(p["outputs"][0]["shape"], Json({1, 1, 8, 12}));
   EXPECT_EQ(p["outputs"][4]["stride"], 8);
   EXPECT_EQ(p["inputs"][0]["normalisation"]["input_std"], 0.25);
@@ -519,17 +522,18 @@ TEST_F(ExportTest, RunBundleExportsEveryModelWithItsManifest) {
   EXPECT_TRUE(j["real_input"].is_null());  // the run has no data/: random inputs only
 
   // The TorchScript backend: the bundle's files give the checkpoints' outputs.
-  EXPECT_EQ(bundle_model_names(bundle), std::vector<std::string>({"flownet", "primary", "classifier"}));
+  EXPECT_EQ(bundle_model_names(bundle),
+            std::vector<std::string>({"flownet", "primary", "classifier"}));
   torch::NoGradGuard g;
   BundleModel primary(bundle, "primary");
-  models::Detector det = train::load_detector(run / "detect" / "checkpoints" / "best.pt",
-                                              c10::Device(c10::kCPU));
+  models::Detector det =
+      train::load_detector(run / "detect" / "checkpoints" / "best.pt", c10::Device(c10::kCPU));
   const torch::Tensor x = torch::rand({1, 2, 64, 96});
   EXPECT_LE(max_diff(primary.detect(x).heatmap, det->forward(x).heatmap), 1e-6);
   EXPECT_LE(max_diff(primary.detect(x).log_distance, det->forward(x).log_distance), 1e-6);
   BundleModel cls(bundle, "classifier");
-  models::SecondaryClassifier sc = train::load_classifier(
-      run / "classify" / "checkpoints" / "best.pt", c10::Device(c10::kCPU));
+  models::SecondaryClassifier sc =
+      train::load_classifier(run / "classify" / "checkpoints" / "best.pt", c10::Device(c10::kCPU));
   const torch::Tensor crops = torch::rand({5, 2, 32, 32});  // another batch than the file's 3
   EXPECT_LE(max_diff(cls.classify(crops), sc->forward(crops)), 1e-6);
   EXPECT_THROW(primary.detect(torch::rand({1, 2, 64, 64})), Error);  // traced at 64x96
@@ -544,9 +548,8 @@ TEST_F(ExportTest, RunWithoutDetectorIsAnInputErrorNamingTheFolder) {
     FAIL();
   } catch (const Error& e) {
     EXPECT_EQ(e.exit_code(), 1);
-    EXPECT_EQ(std::string(e.what()).rfind((dir_ / "empty_run").string() +
-                                              ": no detect/checkpoints/best.pt or last.pt",
-                                          0),
+    EXPECT_EQ(std::string(e.what()).rfind(
+                  (dir_ / "empty_run").string() + ": no detect/checkpoints/best.pt or last.pt", 0),
               0u)
         << e.what();
   }

@@ -18,25 +18,6 @@
 namespace airtrack::cli {
 namespace {
 
-struct StageArgs {
-  ConfigArgs config;
-  std::string models, data, out;
-};
-
-CLI::App* add_stage(CLI::App& app, const std::string& name, const std::string& about,
-                    const std::string& issue) {
-  auto args = std::make_shared<StageArgs>();
-  CLI::App* cmd = app.add_subcommand(name, about);
-  args->config.add_to(*cmd, "configs/pipeline/*.json");
-  cmd->add_option("--models", args->models, "model bundle or run folder");
-  cmd->add_option("--data", args->data, "AOT-layout dataset root");
-  cmd->add_option("--out", args->out, "output folder");
-  on_run(*cmd, [name, issue]() -> int {
-    runtime_error(name + " is not in this build yet (" + issue + ")");
-  });
-  return cmd;
-}
-
 struct EvalAlignArgs {
   std::string checkpoint, data, json;
   int max_pairs = 200;
@@ -311,8 +292,6 @@ void add_eval_results(CLI::App& eval) {
 
 void add_pipeline_commands(CLI::App& app) {
   add_mine(app);
-  add_stage(app, "export", "export checkpoints to TorchScript and ONNX with a bundle manifest",
-            "issue 8");
   add_track(app);
   CLI::App* eval = app.add_subcommand(
       "eval",

@@ -16,6 +16,7 @@
 #include "core/config.hpp"
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
+#include "train/track_job.hpp"
 
 namespace airtrack::exporter {
 
@@ -30,6 +31,9 @@ class BundleModel {
   const std::string& kind() const { return kind_; }
   /// The manifest entry (inputs, outputs, thresholds, config, ...).
   const Json& entry() const { return entry_; }
+  /// Moves the module's weights to `device` (inputs must be there too).
+  void to(c10::Device device) { module_.to(device); }
+
   /// [N, C, H, W] the file was traced at.
   const std::vector<std::int64_t>& input_shape() const { return input_shape_; }
 
@@ -51,5 +55,16 @@ class BundleModel {
 
 /// Names of the models a bundle holds, in manifest order.
 std::vector<std::string> bundle_model_names(const std::filesystem::path& bundle_dir);
+
+/// True when `dir` holds a bundle (a manifest.json), not a run folder.
+bool is_bundle(const std::filesystem::path& dir);
+
+/// The chain's networks from a bundle's TorchScript files (`--backend torchscript` of track and
+/// eval): the primary detector decoded with `config.decode`, and the classifier when the bundle
+/// has one, at config.classifier_threshold or (for -1) the manifest's operating threshold. The
+/// detector run's config comes from the manifest. A usage Error for a bundle with a secondary
+/// detector: the cascade runs on LibTorch modules only, for now.
+train::ChainModels load_bundle_chain(const std::filesystem::path& bundle_dir,
+                                     const train::TrackConfig& config, c10::Device device);
 
 }  // namespace airtrack::exporter

@@ -35,16 +35,31 @@ torch::Tensor crops_tensor(const std::vector<std::vector<cv::Mat>>& samples) {
   return t;
 }
 
-SecondaryFilter::SecondaryFilter(models::SecondaryClassifier net, data::ClsCropParams crops,
-                                 int frames, double threshold, c10::Device device)
-    : net_(std::move(net)), crops_(crops), frames_(frames), threshold_(threshold), device_(device) {
+SecondaryFilter::SecondaryFilter(LogitsFn logits, data::ClsCropParams crops, int frames,
+                                 double threshold, c10::Device device)
+    : logits_(std::move(logits)),
+      crops_(crops),
+      frames_(frames),
+      threshold_(threshold),
+      device_(device) {
+  TORCH_CHECK(logits_, "SecondaryFilter: no network");
   TORCH_CHECK(frames == 1 || frames == 2, "SecondaryFilter: frames must be 1 or 2, got ", frames);
-  TORCH_CHECK(net_->options.trunk.in_channels == frames, "SecondaryFilter: the network takes ",
-              net_->options.trunk.in_channels, " channels, frames is ", frames);
   TORCH_CHECK(threshold >= 0 && threshold <= 1,
               "SecondaryFilter: threshold must be in [0, 1], got ", threshold);
-  net_->to(device_);
-  net_->eval();
+}
+
+SecondaryFilter::SecondaryFilter(models::SecondaryClassifier net, data::ClsCropParams crops,
+                                 int frames, double threshold, c10::Device device)
+    : SecondaryFilter(
+          [net](const torch::Tensor& x) mutable {
+            net->eval();
+            return net->forward(x);
+          },
+          crops, frames, threshold, device) {
+  TORCH_CHECK(net->options.trunk.in_channels == frames, "SecondaryFilter: the network takes ",
+              net->options.trunk.in_channels, " channels, frames is ", frames);
+  net->to(device_);
+  net->eval();
 }
 
 std::vector<float> SecondaryFilter::scores(const cv::Mat& cur, const cv::Mat& warped,
@@ -61,9 +76,8 @@ std::vector<float> SecondaryFilter::scores(const cv::Mat& cur, const cv::Mat& wa
     samples.push_back(cls_channels(cur, warped, cv::Matx33d::eye(), data::cls_window(d.box, crops_),
                                    crops_.size, frames_));
   torch::NoGradGuard no_grad;
-  net_->eval();
   const torch::Tensor p =
-      torch::sigmoid(net_->forward(crops_tensor(samples).to(device_))).to(torch::kCPU).contiguous();
+      torch::sigmoid(logits_(crops_tensor(samples).to(device_))).to(torch::kCPU).contiguous();
   const float* v = p.data_ptr<float>();
   return std::vector<float>(v, v + p.numel());
 }

@@ -10,6 +10,7 @@
 // SecondaryFilter through train::load_secondary_filter (train/classify_job.hpp); this layer
 // does not read checkpoints.
 
+#include <functional>
 #include <vector>
 
 #include <c10/core/Device.h>
@@ -39,10 +40,17 @@ torch::Tensor crops_tensor(const std::vector<std::vector<cv::Mat>>& samples);
 
 class SecondaryFilter {
  public:
+  /// Logits [N] of a batch of crops [N, frames, S, S] (on the filter's device): another runtime
+  /// of the network, e.g. a bundle's TorchScript file (export/bundle_runtime.hpp).
+  using LogitsFn = std::function<torch::Tensor(const torch::Tensor&)>;
+
   /// `frames` (1: I_t only; 2: I_t and the aligned I_{t-1}) must equal the network's
   /// trunk.in_channels; `threshold` in [0, 1]. The network is moved to `device`, eval mode.
   SecondaryFilter(models::SecondaryClassifier net, data::ClsCropParams crops, int frames,
                   double threshold, c10::Device device = c10::Device(c10::kCPU));
+  /// The same with the network behind `logits` (which checks its own channel count).
+  SecondaryFilter(LogitsFn logits, data::ClsCropParams crops, int frames, double threshold,
+                  c10::Device device = c10::Device(c10::kCPU));
 
   /// P(aircraft) of each detection (same order), from one batched forward under NoGradGuard.
   /// `cur`: I_t, CV_8UC1, frame size; `warped`: I_{t-1} already warped onto I_t (the aligner's
@@ -61,7 +69,7 @@ class SecondaryFilter {
   const data::ClsCropParams& crops() const { return crops_; }
 
  private:
-  models::SecondaryClassifier net_;
+  LogitsFn logits_;
   data::ClsCropParams crops_;
   int frames_;
   double threshold_;

@@ -32,13 +32,19 @@ FrameDetector::FrameDetector(const std::filesystem::path& primary,
     cascade_ = std::make_unique<pipeline::CascadeDetector>(net, load_detector(*secondary, device),
                                                            cascade, device);
   } else {
-    primary_ = net;
+    primary_ = [net](const torch::Tensor& x) mutable { return net->forward(x); };
   }
+}
+
+FrameDetector::FrameDetector(ForwardFn forward, const models::DecodeOptions& decode,
+                             c10::Device device)
+    : device_(device), decode_(decode), primary_(std::move(forward)) {
+  if (!primary_) usage_error("FrameDetector: no network");
 }
 
 std::vector<Detection> FrameDetector::detect(const torch::Tensor& input) {
   if (cascade_) return cascade_->detect(input);
-  return models::decode(primary_->forward(input.to(device_)), decode_)[0];
+  return models::decode(primary_(input.to(device_)), decode_)[0];
 }
 
 }  // namespace airtrack::train

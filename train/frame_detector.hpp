@@ -5,6 +5,7 @@
 // options.
 
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -37,6 +38,11 @@ class FrameDetector {
                 const models::DecodeOptions& decode, pipeline::CascadeOptions cascade,
                 c10::Device device, DetectConfig* primary_config = nullptr);
 
+  /// The primary network behind `forward` (another runtime, e.g. a bundle's TorchScript file,
+  /// export/bundle_runtime.hpp), decoded with `decode`; no cascade.
+  using ForwardFn = std::function<models::DetectorOutput(const torch::Tensor&)>;
+  FrameDetector(ForwardFn forward, const models::DecodeOptions& decode, c10::Device device);
+
   /// `input`: [1, 2, H, W] float in [0, 1] (train/loader.hpp pair_tensor), any device.
   /// Detections in frame px, by descending score.
   std::vector<Detection> detect(const torch::Tensor& input);
@@ -44,7 +50,7 @@ class FrameDetector {
  private:
   c10::Device device_;
   models::DecodeOptions decode_;
-  models::Detector primary_{nullptr};
+  ForwardFn primary_;
   std::unique_ptr<pipeline::CascadeDetector> cascade_;
 };
 

@@ -130,17 +130,26 @@ void validate(const TrackConfig& config) {
                  std::to_string(config.classifier_threshold));
 }
 
+ChainModels load_chain_models(const TrackConfig& config, const TrackInputs& inputs,
+                              c10::Device device) {
+  ChainModels m;
+  m.detector = std::make_shared<FrameDetector>(inputs.detector, inputs.secondary, config.decode,
+                                               config.cascade, device, &m.detector_config);
+  if (inputs.classifier)
+    m.classifier = std::make_shared<pipeline::SecondaryFilter>(
+        load_secondary_filter(*inputs.classifier, device, config.classifier_threshold));
+  return m;
+}
+
 TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
-               const std::filesystem::path& out, bool overwrite, c10::Device device) {
+               const std::filesystem::path& out, bool overwrite, c10::Device device,
+               const ChainModels* models) {
   validate(config);
   const auto t0 = Clock::now();
-  DetectConfig detector_config;
-  FrameDetector detector(inputs.detector, inputs.secondary, config.decode, config.cascade, device,
-                         &detector_config);
-  std::optional<pipeline::SecondaryFilter> classifier;
-  if (inputs.classifier)
-    classifier.emplace(
-        load_secondary_filter(*inputs.classifier, device, config.classifier_threshold));
+  const ChainModels loaded = models ? *models : load_chain_models(config, inputs, device);
+  const DetectConfig& detector_config = loaded.detector_config;
+  FrameDetector& detector = *loaded.detector;
+  pipeline::SecondaryFilter* classifier = loaded.classifier.get();
 
   const DetectAlignConfig alignment =
       resolve_alignment(detector_config.alignment, config.alignment, inputs.aligner);
@@ -164,9 +173,9 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   // sidecar homographies; the images themselves are read one at a time below.
   AlignedPairs pairs(dataset, detector_config.reader, 0, detector_config.data.max_frame_gap,
                      alignment, aligner.get());
-  spdlog::info("track: {} flights, {} frames, alignment {}, {}{}", dataset.flights.size(),
+  spdlog::info("track: {} flights, {} frames, alignment {}, {}{} ({})", dataset.flights.size(),
                dataset.num_frames(), alignment.mode, inputs.secondary ? "cascade" : "detector",
-               classifier ? " + classifier" : "");
+               classifier ? " + classifier" : "", loaded.backend);
 
   pipeline::PipelineParams params;
   params.tracker = config.tracker;
@@ -176,10 +185,11 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
       [&detector](const cv::Mat& cur, const cv::Mat& warped) {
         return detector.detect(pair_tensor({{cur, warped}}));
       },
-      aligner.get(), classifier ? &*classifier : nullptr);
+      aligner.get(), classifier);
 
   TrackRun run;
-  run.has_sc = classifier.has_value();
+  run.backend = loaded.backend;
+  run.has_sc = classifier != nullptr;
   if (classifier) run.classifier_threshold = classifier->threshold();
   eval::TrackMetricsCounter off_counter(config.metrics), on_counter(config.metrics);
   Json results_off = Json::array(), results_on = Json::array(), tracks = Json::array();
@@ -341,8 +351,9 @@ std::vector<eval::ReportColumn> report_columns(const TrackRun& r) {
 }
 
 TrackRun evaluate_chain(const TrackConfig& config, const TrackInputs& inputs,
-                        const std::filesystem::path& out, bool overwrite, c10::Device device) {
-  const TrackRun r = track(config, inputs, out, overwrite, device);
+                        const std::filesystem::path& out, bool overwrite, c10::Device device,
+                        const ChainModels* models) {
+  const TrackRun r = track(config, inputs, out, overwrite, device, models);
   char speed[96];
   std::snprintf(speed, sizeof speed, "%.2f frames/s (%.0f ms/frame), peak RSS %.0f MiB",
                 r.frames_per_s, r.frames_per_s > 0 ? 1e3 / r.frames_per_s : 0.0, r.peak_rss_mb);
@@ -352,6 +363,7 @@ TrackRun evaluate_chain(const TrackConfig& config, const TrackInputs& inputs,
                    (inputs.flight ? ", flight " + *inputs.flight : std::string()) + ")"},
       {"flights / frames", std::to_string(r.flights) + " / " + std::to_string(r.frames)},
       {"speed", speed},
+      {"backend", r.backend},
       {"score threshold", std::to_string(config.metrics.score_threshold)}};
   if (inputs.secondary) facts.insert(facts.begin() + 1, {"secondary", inputs.secondary->string()});
   if (inputs.classifier)
@@ -397,6 +409,7 @@ Json to_json(const TrackRun& r) {
             {"sc_off", eval::to_json(r.sc_off)},
             {"sc_on", r.has_sc ? eval::to_json(r.sc_on) : Json()}};
   if (r.has_sc) j["classifier_threshold"] = r.classifier_threshold;
+  j["backend"] = r.backend;
   return j;
 }
 

@@ -32,6 +32,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 #include <utility>
@@ -48,6 +49,8 @@
 #include "pipeline/intruder_state.hpp"
 #include "pipeline/offset_tracker.hpp"
 #include "pipeline/pipeline.hpp"
+#include "pipeline/secondary_filter.hpp"
+#include "train/detect_job.hpp"
 
 namespace airtrack::train {
 
@@ -98,6 +101,23 @@ struct TrackInputs {
   std::string split = "all";
 };
 
+class FrameDetector;
+
+/// The chain's networks, loaded: from the checkpoints of TrackInputs (load_chain_models,
+/// LibTorch modules) or from elsewhere (a bundle's TorchScript files:
+/// exporter::load_bundle_chain, export/bundle_runtime.hpp).
+struct ChainModels {
+  std::shared_ptr<FrameDetector> detector;
+  DetectConfig detector_config;  ///< the detector run's: reader, split, alignment, frame gap
+  std::shared_ptr<pipeline::SecondaryFilter> classifier;  ///< null: SC off only
+  std::string backend = "libtorch";                        ///< what runs them, for the report
+};
+
+/// The networks of `inputs` (checkpoints) on `device`; the classifier threshold is the
+/// config's, or the classifier run's operating threshold for -1.
+ChainModels load_chain_models(const TrackConfig& config, const TrackInputs& inputs,
+                              c10::Device device);
+
 struct TrackRun {
   std::int64_t flights = 0, frames = 0;
   double seconds = 0, frames_per_s = 0;  ///< the whole chain, reading and writing included
@@ -107,14 +127,17 @@ struct TrackRun {
   std::vector<std::pair<std::int64_t, double>> rss_mb;
   bool has_sc = false;                   ///< a classifier was given: sc_on is real
   double classifier_threshold = 0;
+  std::string backend;
   eval::TrackMetrics sc_off, sc_on;  ///< sc_on equals sc_off without a classifier
 };
 
 /// Runs the chain (see the file comment) and writes its outputs into `out`. A config error for
 /// a bad config, input errors naming a checkpoint, the dataset or an unknown flight.
+/// `models`: already loaded networks to run instead of the checkpoints of `inputs` (whose
+/// paths then only describe the run).
 TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
                const std::filesystem::path& out, bool overwrite = false,
-               c10::Device device = c10::Device(c10::kCPU));
+               c10::Device device = c10::Device(c10::kCPU), const ChainModels* models = nullptr);
 
 /// Scores an AOT results file (the format above; a bare AOT img_name is looked up across the
 /// flights) against the ground truth of `data`. Only flights with at least one entry are
@@ -135,7 +158,8 @@ TrackInputs inputs_from_run(const std::filesystem::path& run);
 /// `range_error_vs_range.png` (eval/track_report.hpp).
 TrackRun evaluate_chain(const TrackConfig& config, const TrackInputs& inputs,
                         const std::filesystem::path& out, bool overwrite = false,
-                        c10::Device device = c10::Device(c10::kCPU));
+                        c10::Device device = c10::Device(c10::kCPU),
+                        const ChainModels* models = nullptr);
 
 /// `airtrack eval --results F`: score_results into `out` (`metrics.json`: the TrackMetrics keys
 /// of the one file, and the report with one column).

@@ -1,1 +1,1 @@
-airtrack_library(airtrack_workflow TORCH DEPS airtrack_train airtrack_data airtrack_core)
+airtrack_library(airtrack_workflow TORCH DEPS airtrack_export airtrack_train airtrack_data airtrack_core)

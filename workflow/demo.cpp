@@ -9,6 +9,8 @@
 #include "data/image.hpp"
 #include "data/stats.hpp"
 #include "eval/track_report.hpp"
+#include "export/bundle_runtime.hpp"
+#include "export/exporter.hpp"
 
 namespace airtrack::workflow {
 
@@ -170,20 +172,32 @@ void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrit
             << eval::format_metrics(e.metrics) << "SC on (classifier threshold "
             << e.classifier_threshold << "):\n"
             << eval::format_metrics(e.sc_on) << train::format_sweep(e.sweep, e.sc_on_sweep);
-  // Stage 8: the whole chain on the held-out flights, SC off and SC on: `airtrack eval`.
+  // Stage 8: every model into a bundle for the onboard runtime (TorchScript + ONNX, each proven
+  // equal to LibTorch before it is kept): `airtrack export --run`.
+  const fs::path bundle_dir = out / "bundle";
+  if (overwrite && fs::exists(bundle_dir)) fs::remove_all(bundle_dir);
+  exporter::BundleOptions bo;
+  bo.exports.overwrite = overwrite;
+  const exporter::BundleSummary b = exporter::export_run_bundle(out, bundle_dir, bo);
+  std::cout << exporter::format_summary(b.models) << "bundle: " << b.manifest.string() << "\n";
+  // Stage 9: the whole chain from the bundle's TorchScript files on the held-out flights, SC off
+  // and SC on: `airtrack eval --models runs/demo/bundle`.
   const fs::path eval_dir = out / "eval";
   if (overwrite && fs::exists(eval_dir)) fs::remove_all(eval_dir);
-  train::TrackInputs ti = train::inputs_from_run(out);
+  train::TrackInputs ti;
+  ti.detector = bundle_dir;
   ti.data = data_dir;
   ti.split = "val";
-  const train::TrackRun t = train::evaluate_chain(config.track, ti, eval_dir, overwrite, device);
-  std::cout << "eval (the chain on the held-out flight, " << t.frames << " frames, "
-            << t.frames_per_s << " frames/s, smoke-sized models scored from 0.1):\n"
+  const train::ChainModels models = exporter::load_bundle_chain(bundle_dir, config.track, device);
+  const train::TrackRun t =
+      train::evaluate_chain(config.track, ti, eval_dir, overwrite, device, &models);
+  std::cout << "eval (the chain from the bundle, TorchScript, on the held-out flight, " << t.frames
+            << " frames, " << t.frames_per_s << " frames/s, smoke-sized models scored from 0.1):\n"
             << eval::format_track_table(train::report_columns(t))
             << "report: " << (eval_dir / eval::kReportFile).string() << "\n";
   std::cout << "demo outputs: " << out.string()
             << " (data/, stats.json, preview.png, align/, detect/ with eval.json, mined.bank, "
-               "mine.json, classify/, eval/ with report.md and annotated/, log.txt)\n";
+               "mine.json, classify/, bundle/, eval/ with report.md and annotated/, log.txt)\n";
 }
 
 }  // namespace airtrack::workflow

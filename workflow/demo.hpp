@@ -1,7 +1,7 @@
 #pragma once
 // `airtrack demo`: the whole chain on its embedded default, a small synthetic dataset generated
-// on the spot. It grows stage by stage (generate -> train -> mine -> export -> evaluate) as the
-// stages land; each stage writes into its own folder under the demo's output folder.
+// on the spot: generate -> train (align, detect) -> mine -> train classify -> export -> evaluate;
+// each stage writes into its own folder under the demo's output folder.
 
 #include <filesystem>
 
@@ -57,7 +57,11 @@ void validate(const DemoConfig& config);
 
 /// Runs every stage into `out` (layout: `data/` the generated AOT dataset, `stats.json`,
 /// `preview.png`, `align/` the FlowNet run, `detect/` the detector run and its `eval.json` on
-/// the held-out flight, `config.resolved.json`, `log.txt`) and prints each stage's table.
+/// the held-out flight, `mined.bank` and `mine.json`, `classify/` the classifier run,
+/// `bundle/` every model exported (TorchScript, ONNX, manifest.json), `eval/` the chain's
+/// evaluation from the bundle (`airtrack eval`: metrics.json, report.md, plots, results,
+/// tracks, annotated frames) on the held-out flight, `config.resolved.json`, `log.txt`) and
+/// prints each stage's table.
 /// `seed` replaces a generator seed of -1.
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
               std::uint64_t seed, c10::Device device);

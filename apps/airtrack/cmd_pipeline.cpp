@@ -2,12 +2,14 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "data/aot.hpp"
 #include "eval/track_report.hpp"
+#include "export/bundle_runtime.hpp"
 #include "pipeline/align_eval.hpp"
 #include "pipeline/aligner.hpp"
 #include "train/align_job.hpp"
@@ -136,14 +138,19 @@ struct ChainArgs {
   ConfigArgs config;
   std::string models, detector, secondary, classifier, aligner, data, flight, out, json;
   std::string split = "all";
+  std::string backend;  ///< "" = the natural one: torchscript for a bundle, libtorch otherwise
   bool overwrite = false;
 
   /// The options that name the models and the data of a chain run.
   void add_to(CLI::App& cmd) {
     config.add_to(cmd, "configs/track/default.json");
     cmd.add_option("--models", models,
-                   "run folder with detect/ [secondary/] [classify/] (the demo's layout); "
-                   "replaces --detector/--secondary/--classifier");
+                   "a bundle (`airtrack export --run`) or a run folder with detect/ [secondary/] "
+                   "[classify/] (the demo's layout); replaces --detector/--secondary/--classifier");
+    cmd.add_option("--backend", backend,
+                   "libtorch (C++ modules from checkpoints) or torchscript (a bundle's files); "
+                   "default: torchscript for a bundle, libtorch otherwise")
+        ->check(CLI::IsMember({"libtorch", "torchscript"}));
     cmd.add_option("--detector", detector, "`train detect` checkpoint (primary)");
     cmd.add_option("--secondary", secondary,
                    "secondary detector checkpoint: run the cascade (paper III-B)");
@@ -168,13 +175,32 @@ struct ChainArgs {
     if (out.empty()) usage_error("--out is required");
   }
 
+  bool bundle() const { return !models.empty() && exporter::is_bundle(models); }
+
+  /// The bundle's networks for the torchscript backend; nothing for libtorch (the checkpoints
+  /// of inputs() are loaded by the job).
+  std::optional<train::ChainModels> preloaded(const train::TrackConfig& config) const {
+    if (bundle() && backend == "libtorch")
+      usage_error("--backend libtorch needs checkpoints: give the run folder, not the bundle " +
+                  models);
+    if (!bundle() && backend == "torchscript")
+      usage_error("--backend torchscript runs a bundle (`airtrack export --run`): give --models "
+                  "BUNDLE");
+    if (!bundle()) return std::nullopt;
+    return exporter::load_bundle_chain(models, config, parse_device(runtime_options().device));
+  }
+
   train::TrackInputs inputs() const {
     require();
     train::TrackInputs in;
     if (!models.empty()) {
       if (!detector.empty() || !secondary.empty() || !classifier.empty())
         usage_error("--models replaces --detector, --secondary and --classifier; give one or the other");
-      in = train::inputs_from_run(models);
+      if (bundle()) {
+        in.detector = models;  // describes the run; the networks come from preloaded()
+      } else {
+        in = train::inputs_from_run(models);
+      }
     } else {
       if (detector.empty()) usage_error("--detector or --models is required");
       in.detector = detector;
@@ -209,13 +235,16 @@ void add_track(CLI::App& app) {
       "run the onboard chain offline (alignment, detector or cascade, tracker, SC, intruder "
       "state) and write results.json, tracks.json, metrics.json and annotated frames");
   cmd->footer(
-      "Annotated frames and video: --set annotate.every=N (configs/track/default.json). A model "
-      "bundle from `airtrack export` comes with issue 8.");
+      "Annotated frames and video: --set annotate.every=N (configs/track/default.json). "
+      "--models takes a bundle of `airtrack export --run` (TorchScript backend) or a run folder.");
   args->add_to(*cmd);
   on_run(*cmd, [args]() {
     const auto config = args->config.load<train::TrackConfig>();
-    const train::TrackRun r = train::track(config, args->inputs(), args->out, args->overwrite,
-                                           parse_device(runtime_options().device));
+    const train::TrackInputs in = args->inputs();
+    const auto models = args->preloaded(config);
+    const train::TrackRun r = train::track(config, in, args->out, args->overwrite,
+                                           parse_device(runtime_options().device),
+                                           models ? &*models : nullptr);
     print_run(r);
     if (!args->json.empty()) write_json_atomic(args->json, train::to_json(r));
     return 0;
@@ -250,9 +279,11 @@ void setup_eval(CLI::App& cmd) {
       std::cout << eval::format_track_table({{"results", m}});
       if (!args->chain.json.empty()) write_json_atomic(args->chain.json, eval::to_json(m));
     } else {
+      const train::TrackInputs in = args->chain.inputs();
+      const auto models = args->chain.preloaded(config);
       const train::TrackRun r =
-          train::evaluate_chain(config, args->chain.inputs(), args->chain.out,
-                                args->chain.overwrite, parse_device(runtime_options().device));
+          train::evaluate_chain(config, in, args->chain.out, args->chain.overwrite,
+                                parse_device(runtime_options().device), models ? &*models : nullptr);
       print_run(r);
       if (!args->chain.json.empty()) write_json_atomic(args->chain.json, train::to_json(r));
     }

@@ -15,6 +15,7 @@
 #include "data/image.hpp"
 #include "data/sidecar.hpp"
 #include "data/split.hpp"
+#include "train/distributed.hpp"
 #include "train/loader.hpp"
 
 namespace airtrack::train {
@@ -148,8 +149,12 @@ struct ValSample {
 class AlignTask : public Task {
  public:
   AlignTask(const AlignConfig& config, const data::Dataset& train, const data::Dataset& val,
-            c10::Device device)
-      : config_(config), train_(train, config), val_(val, config), device_(device) {
+            c10::Device device, const DistContext& dist)
+      : config_(config),
+        train_(train, config),
+        val_(val, config),
+        device_(device),
+        shard_(batch_shard(config.batch_size, dist, "batch_size")) {
     torch::manual_seed(std::uint64_t(config.seed));
     model_ = models::FlowNet(config.model);
     model_->to(device_);
@@ -168,7 +173,12 @@ class AlignTask : public Task {
           [this](std::int64_t s) { return train_.batch(s); }, config_.data.loader_threads,
           config_.data.prefetch_batches, step, config_.trainer.steps);
     }
-    const AlignBatch b = prefetch_->take(step);
+    // Every rank draws the step's whole batch (the samples share one generator stream) and
+    // trains on its shard of it.
+    const AlignBatch all = prefetch_->take(step);
+    const std::int64_t first = shard_.begin, n = shard_.size();
+    const AlignBatch b{all.input.narrow(0, first, n), all.flow.narrow(0, first, n),
+                       all.valid.narrow(0, first, n)};
     const models::FlowNetOutput out = model_->forward(b.input.to(device_));
     const losses::FlowLoss l = losses::flow_loss(out.flow, out.confidence, b.flow.to(device_),
                                                  b.valid.to(device_), config_.loss);
@@ -250,6 +260,7 @@ class AlignTask : public Task {
   const AlignConfig& config_;
   AlignSource train_, val_;
   c10::Device device_;
+  Shard shard_;  ///< this rank's samples of each batch
   models::FlowNet model_{nullptr};
   std::unique_ptr<Prefetcher<AlignBatch>> prefetch_;
   std::vector<ValSample> val_samples_;
@@ -280,15 +291,17 @@ AlignTrainSummary train_align(const AlignConfig& config, const std::filesystem::
                               const std::optional<std::filesystem::path>& init) {
   validate(config);
   const auto t0 = std::chrono::steady_clock::now();
+  const std::shared_ptr<DistContext> dist =
+      DistContext::from_environment(config.trainer.distributed);
   const RunData d = open_run(out, resume, bool(init), data_root, config.reader,
-                             config.data.val_fraction, config.seed);
+                             config.data.val_fraction, config.seed, dist.get());
   const data::Dataset &train = d.train, &val = d.val;
   spdlog::info("train align: {} train flights ({} frames), {} val flights; device {}",
                train.flights.size(), train.num_frames(), val.flights.size(), device.str());
 
-  AlignTask task(config, train, val, device);
+  AlignTask task(config, train, val, device, *dist);
   Trainer trainer(config.trainer, task, out, "align", AlignConfig::kVersion,
-                  config::to_json(config));
+                  config::to_json(config), dist);
   if (resume) trainer.resume();
   if (init) trainer.init_from(*init);
   trainer.train();

@@ -89,14 +89,15 @@ class ClassifyTask : public Task {
  public:
   ClassifyTask(const ClassifyConfig& config, const BankSplit& split,
                std::shared_ptr<ImageFileCache> images, const std::filesystem::path& bank,
-               std::size_t bank_entries, c10::Device device)
+               std::size_t bank_entries, c10::Device device, const DistContext& dist)
       : config_(config),
         train_(split.train, config, images, bank.string()),
         val_(split.val, config, images, bank.string()),
         bank_(std::filesystem::absolute(bank)),
         bank_entries_(bank_entries),
         val_flights_(split.val_flights),
-        device_(device) {
+        device_(device),
+        shard_(batch_shard(config.batch_size, dist, "batch_size")) {
     torch::manual_seed(std::uint64_t(config.seed));
     model_ = models::SecondaryClassifier(config.model);
     model_->to(device_);
@@ -125,9 +126,13 @@ class ClassifyTask : public Task {
           [this](std::int64_t s) { return train_.train_batch(s); }, config_.data.loader_threads,
           config_.data.prefetch_batches, step, config_.trainer.steps);
     }
+    // Every rank draws the step's whole batch (one generator stream picks and augments all of
+    // it) and trains on its shard.
     const ClsBatch b = prefetch_->take(step);
-    const torch::Tensor logits = model_->forward(b.input.to(device_));
-    return {{"loss", losses::binary_focal_loss(logits, b.target.to(device_), config_.loss)}};
+    const torch::Tensor input = b.input.narrow(0, shard_.begin, shard_.size());
+    const torch::Tensor target = b.target.narrow(0, shard_.begin, shard_.size());
+    const torch::Tensor logits = model_->forward(input.to(device_));
+    return {{"loss", losses::binary_focal_loss(logits, target.to(device_), config_.loss)}};
   }
 
   std::map<std::string, double> evaluate() override {
@@ -160,6 +165,7 @@ class ClassifyTask : public Task {
   std::size_t bank_entries_;
   std::vector<std::string> val_flights_;
   c10::Device device_;
+  Shard shard_;  ///< this rank's samples of each batch
   models::SecondaryClassifier model_{nullptr};
   std::unique_ptr<Prefetcher<ClsBatch>> prefetch_;
   Json operating_ = nullptr;
@@ -337,7 +343,9 @@ ClassifyTrainSummary train_classify(const ClassifyConfig& config, const std::fil
                                     c10::Device device) {
   validate(config);
   const auto t0 = std::chrono::steady_clock::now();
-  check_run_folder(out, resume, bool(init));
+  const std::shared_ptr<DistContext> dist =
+      DistContext::from_environment(config.trainer.distributed);
+  check_run_folder(out, resume, bool(init), dist.get());
   std::vector<data::MinedDetection> entries = read_bank(bank);
   // A resumed run sees the bank its checkpoint saw: the first `bank_entries` (the bank is
   // append-only; `mine` may have added more since) and the same held-out flights.
@@ -373,7 +381,7 @@ ClassifyTrainSummary train_classify(const ClassifyConfig& config, const std::fil
                   std::to_string(train_pos) + " true and " + std::to_string(train_neg) +
                   " false positives scoring >= data.min_score; the classifier needs both");
   }
-  make_run_folder(out, resume);
+  make_run_folder(out, resume, dist.get());
   spdlog::info(
       "train classify: {} train entries ({} TP, {} FP, {} flights), {} val entries ({} "
       "flights) from {}; device {}",
@@ -385,9 +393,9 @@ ClassifyTrainSummary train_classify(const ClassifyConfig& config, const std::fil
         "validation, no best.pt, and the filter threshold falls back to validation.threshold",
         config.data.val_fraction, split.train_flights.size());
 
-  ClassifyTask task(config, split, images, bank, bank_entries, device);
+  ClassifyTask task(config, split, images, bank, bank_entries, device, *dist);
   Trainer trainer(config.trainer, task, out, "classify", ClassifyConfig::kVersion,
-                  config::to_json(config));
+                  config::to_json(config), dist);
   trainer.register_hook(std::make_unique<OperatingPointHook>(task));
   if (resume) trainer.resume();
   if (init) trainer.init_from(*init);

@@ -12,6 +12,8 @@
 #include <set>
 #include <vector>
 
+#include <unistd.h>
+
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 #include <opencv2/imgproc.hpp>
@@ -22,6 +24,7 @@
 #include "data/split.hpp"
 #include "pipeline/secondary_filter.hpp"
 #include "train/classify_job.hpp"
+#include "train/distributed.hpp"
 #include "train/loader.hpp"
 
 namespace airtrack::train {
@@ -137,19 +140,36 @@ class DetSource {
     return pairs_.pairs()[std::size_t(pairs_.pair_of(flight, frame))];
   }
 
-  /// The batch of `step`, a pure function of (seed, step, eligible bank entries).
-  DetBatch batch(std::int64_t step, const std::vector<data::MinedDetection>& bank) {
+  /// Samples [shard.begin, shard.end) of the batch of `step`, a pure function of (seed, step,
+  /// eligible bank entries): every rank plans the whole batch (cheap: which pair, where), and
+  /// cuts and renders only its shard.
+  DetBatch batch(std::int64_t step, const std::vector<data::MinedDetection>& bank, Shard shard) {
     std::mt19937_64 rng = step_rng(config_.seed, step, 0);
     const std::vector<CropKind> kinds =
         data::batch_composition(config_.batch_size, config_.crops, bank.empty(), has_positives());
     std::vector<DetSample> samples;
-    for (const CropKind kind : kinds) samples.push_back(draw(kind, bank, rng));
+    for (std::int64_t i = 0; i < std::int64_t(kinds.size()); ++i) {
+      const CropPlan plan = this->plan(kinds[std::size_t(i)], bank, rng);
+      if (i >= shard.begin && i < shard.end) samples.push_back(sample(plan.pair, plan.rect, plan.kind));
+    }
     return collate(samples);
   }
 
   /// One crop of the given kind.
   DetSample draw(CropKind kind, const std::vector<data::MinedDetection>& bank,
                  std::mt19937_64& rng) {
+    const CropPlan p = plan(kind, bank, rng);
+    return sample(p.pair, p.rect, p.kind);
+  }
+
+  /// Where a crop of the given kind comes from: all the randomness of a crop, none of the work.
+  struct CropPlan {
+    int pair = 0;
+    cv::Rect rect;
+    CropKind kind = CropKind::kRandom;
+  };
+  CropPlan plan(CropKind kind, const std::vector<data::MinedDetection>& bank,
+                std::mt19937_64& rng) {
     const cv::Size crop(config_.crops.width, config_.crops.height);
     auto pick = [&rng](std::size_t n) {
       return std::uniform_int_distribution<std::size_t>(0, n - 1)(rng);
@@ -158,26 +178,25 @@ class DetSource {
       const auto [p, o] = positives_[pick(positives_.size())];
       const data::FramePair& fp = pairs()[std::size_t(p)];
       const Box& box = frame(fp.flight, fp.cur).objects[std::size_t(o)].box;
-      return sample(p,
-                    data::crop_around({box.cx(), box.cy()}, pairs_.frame_size(fp.flight), crop,
-                                      config_.crops.jitter, rng),
-                    kind);
+      return {p,
+              data::crop_around({box.cx(), box.cy()}, pairs_.frame_size(fp.flight), crop,
+                                config_.crops.jitter, rng),
+              kind};
     }
     if (kind == CropKind::kHardNegative && !bank.empty()) {
       const data::MinedDetection& e = bank[pick(bank.size())];
       const auto f = flight_index_.find(e.flight_id);
       const int p = f == flight_index_.end() ? -1 : pairs_.pair_of(f->second, e.frame);
       if (p >= 0)
-        return sample(p,
-                      data::crop_around({e.box.cx(), e.box.cy()}, pairs_.frame_size(f->second),
-                                        crop, config_.crops.jitter, rng),
-                      kind);
+        return {p,
+                data::crop_around({e.box.cx(), e.box.cy()}, pairs_.frame_size(f->second), crop,
+                                  config_.crops.jitter, rng),
+                kind};
       // An entry of another dataset or split (a bank shared with `mine`): a random crop.
     }
     const int p = int(pick(pairs_.size()));
-    return sample(p,
-                  data::random_crop(pairs_.frame_size(pairs()[std::size_t(p)].flight), crop, rng),
-                  CropKind::kRandom);
+    return {p, data::random_crop(pairs_.frame_size(pairs()[std::size_t(p)].flight), crop, rng),
+            CropKind::kRandom};
   }
 
   /// The crop `rect` of pair `p`: I_t, I_{t-1} warped by the alignment, targets, truth.
@@ -240,14 +259,17 @@ double mean_of(const std::vector<double>& v) {
 class DetectTask : public Task {
  public:
   DetectTask(const DetectConfig& config, const data::Dataset& train, const data::Dataset& val,
-             const std::filesystem::path& out, c10::Device device)
+             const std::filesystem::path& out, c10::Device device,
+             std::shared_ptr<DistContext> dist)
       : config_(config),
         aligner_(make_aligner(config.alignment, device)),
         train_(train, config, aligner_.get()),
         val_(val, config, aligner_.get()),
-        bank_(out / kBankFile),
-        device_(device) {
+        device_(device),
+        dist_(std::move(dist)),
+        shard_(batch_shard(config.batch_size, *dist_, "batch_size")) {
     if (train_.empty()) input_error("train detect: the train split has no (t-1, t) frame pairs");
+    open_bank(out / kBankFile);
     torch::manual_seed(std::uint64_t(config.seed));
     model_ = models::Detector(config.model);
     model_->to(device_);
@@ -262,6 +284,9 @@ class DetectTask : public Task {
     }
     mined_cv_.notify_all();
     prefetch_.reset();
+    bank_.reset();
+    std::error_code ec;
+    if (!mirror_.empty()) std::filesystem::remove(mirror_, ec);
   }
 
   std::shared_ptr<torch::nn::Module> model() override { return model_.ptr(); }
@@ -302,7 +327,7 @@ class DetectTask : public Task {
   std::size_t mined_size() const { return mined_.size(); }
 
   Json state() const override {
-    Json j{{"bank_size", bank_.size()}};
+    Json j{{"bank_size", bank_->size()}};
     if (!mined_file_.empty()) {
       j["mined_bank"] = mined_file_.string();
       j["mined_entries"] = mined_entries_;
@@ -320,15 +345,15 @@ class DetectTask : public Task {
       usage_error("--bank: the run was trained without a mined bank; resume it without --bank");
     }
     const std::size_t n = s.value("bank_size", std::size_t(0));
-    if (bank_.size() < n)
-      input_error(bank_.file().string() + ": holds " + std::to_string(bank_.size()) +
+    if (bank_->size() < n)
+      input_error(bank_->file().string() + ": holds " + std::to_string(bank_->size()) +
                   " hard negatives, the checkpoint expects at least " + std::to_string(n));
-    if (bank_.size() > n)
+    if (bank_->size() > n)
       spdlog::info(
           "resume: rewinding {} from {} to the checkpoint's {} entries (the resumed "
           "steps mine them again)",
-          bank_.file().string(), bank_.size(), n);
-    bank_.truncate(n);
+          bank_->file().string(), bank_->size(), n);
+    bank_->truncate(n);
   }
 
   std::map<std::string, torch::Tensor> losses(std::int64_t step) override {
@@ -336,7 +361,7 @@ class DetectTask : public Task {
       prefetch_.reset();
       set_mined_through(step - 1);
       prefetch_ = std::make_unique<Prefetcher<DetBatch>>(
-          [this](std::int64_t s) { return train_.batch(s, eligible_bank(s)); },
+          [this](std::int64_t s) { return train_.batch(s, eligible_bank(s), shard_); },
           config_.data.loader_threads, config_.data.prefetch_batches, step, config_.trainer.steps);
     }
     if (step % config_.trainer.steps_per_epoch == 0 && config_.crops.hard_negative > 0 &&
@@ -345,7 +370,7 @@ class DetectTask : public Task {
           "epoch at step {}: the hard-negative bank has no entries from earlier epochs; "
           "its {:.0f}% share of each batch goes to random crops",
           step, 100 * config_.crops.hard_negative);
-    const DetBatch b = prefetch_->take(step);
+    const DetBatch b = prefetch_->take(step);  // this rank's shard of the step's batch
     const models::DetectorOutput out = model_->forward(b.input.to(device_));
     const losses::DetLoss l =
         losses::detection_loss(out.heatmap, out.size, out.offset, out.track, out.log_distance,
@@ -357,11 +382,14 @@ class DetectTask : public Task {
   }
 
   std::map<std::string, double> evaluate() override {
+    // Distributed: rank r takes the chunks and frames k with k % world == r, and the sums are
+    // reduced, so the metrics are those of the single process.
+    const std::size_t world = std::size_t(dist_->world_size()), rank = std::size_t(dist_->rank());
     std::map<std::string, double> m;
     if (!val_crops_.empty()) {
       std::map<std::string, std::vector<double>> terms;
       const std::size_t bs = std::size_t(config_.batch_size);
-      for (std::size_t i = 0; i < val_crops_.size(); i += bs) {
+      for (std::size_t i = rank * bs; i < val_crops_.size(); i += bs * world) {
         std::vector<DetSample> chunk(
             val_crops_.begin() + long(i),
             val_crops_.begin() + long(std::min(val_crops_.size(), i + bs)));
@@ -375,28 +403,54 @@ class DetectTask : public Task {
             {"offset", &l.offset}, {"track", &l.track},     {"distance", &l.distance}};
         for (const auto& [k, t] : named) terms[k].push_back(t->item<double>());
       }
-      for (const auto& [k, v] : terms) m[k] = mean_of(v);
+      if (dist_->active()) {
+        // Sums of chunk means and the number of chunks, over the ranks.
+        std::vector<double> sums;
+        const std::size_t chunks = (val_crops_.size() + bs - 1) / bs;
+        for (const char* k : {"loss", "heatmap", "size", "offset", "track", "distance"}) {
+          double x = 0;
+          for (double v : terms[k]) x += v;
+          sums.push_back(x);
+        }
+        sums = dist_->sum(sums);
+        std::size_t i = 0;
+        for (const char* k : {"loss", "heatmap", "size", "offset", "track", "distance"})
+          m[k] = sums[i++] / double(chunks);
+      } else {
+        for (const auto& [k, v] : terms) m[k] = mean_of(v);
+      }
     }
     if (!val_frames_.empty()) {
       eval::DetectionCounter counter(config_.validation.metrics);
-      for (const int p : val_frames_) {
+      for (std::size_t i = rank; i < val_frames_.size(); i += world) {
+        const int p = val_frames_[i];
         const auto [cur, warped] = val_.full(p);
         const torch::Tensor x = pair_tensor({{cur, warped}});
         const auto dets = models::decode(model_->forward(x.to(device_)), config_.validation.decode);
         const data::FramePair& fp = val_.pairs()[std::size_t(p)];
         counter.add_frame(dets[0], val_.frame(fp.flight, fp.cur).objects);
       }
-      const eval::DetectionMetrics d = counter.metrics();
+      eval::DetectionMetrics d = counter.metrics();
+      if (dist_->active()) {  // the counts over the ranks, the ratios as eval/ computes them
+        const std::vector<double> c = dist_->sum(
+            {double(d.true_positives), double(d.false_positives), double(d.matched_truth),
+             double(d.truth), double(d.frames)});
+        auto ratio = [](double a, double b) { return b > 0 ? a / b : std::nan(""); };
+        d.precision = ratio(c[0], c[0] + c[1]);
+        d.recall = ratio(c[2], c[3]);
+        d.fppi = ratio(c[1], c[4]);
+        d.frames = std::int64_t(c[4]);
+      }
       m["precision"] = d.precision;
       m["recall"] = d.recall;
       m["fppi"] = d.fppi;
       m["val_frames"] = double(d.frames);
     }
-    m["bank_size"] = double(bank_.size());
+    m["bank_size"] = double(bank_->size());
     return m;
   }
 
-  std::size_t bank_size() const { return bank_.size(); }
+  std::size_t bank_size() const { return bank_->size(); }
 
  private:
   /// A false positive found before `cutoff` (a bank shared with `mine` holds true positives
@@ -412,7 +466,7 @@ class DetectTask : public Task {
 
   std::size_t eligible_count(std::int64_t step) const {
     const std::int64_t cutoff = epoch_start(step);
-    const std::vector<data::MinedDetection> all = bank_.snapshot();
+    const std::vector<data::MinedDetection> all = bank_->snapshot();
     return mined_.size() +
            std::size_t(std::count_if(all.begin(), all.end(), [&](const data::MinedDetection& e) {
              return hard_negative(e, cutoff);
@@ -427,7 +481,7 @@ class DetectTask : public Task {
       mined_cv_.wait(lock, [&] { return stopping_ || mined_through_ >= cutoff - 1; });
       if (stopping_) throw std::runtime_error("train detect: stopping");
     }
-    std::vector<data::MinedDetection> all = bank_.snapshot();
+    std::vector<data::MinedDetection> all = bank_->snapshot();
     all.erase(
         std::remove_if(all.begin(), all.end(),
                        [&](const data::MinedDetection& e) { return !hard_negative(e, cutoff); }),
@@ -477,7 +531,53 @@ class DetectTask : public Task {
         found.push_back(std::move(e));
       }
     }
-    if (!found.empty()) bank_.add(found);
+    // Each rank mined its shard; every rank adds all of them, in rank order (= the order of the
+    // global batch, as the single process mines it), so the banks, and the batches drawn from
+    // them, stay identical; only rank 0's is the run's file.
+    if (dist_->active()) found = gather_mined(found);
+    if (!found.empty()) bank_->add(found);
+  }
+
+  /// Every rank's `found`, concatenated in rank order (CBOR through an all-gather of bytes).
+  std::vector<data::MinedDetection> gather_mined(const std::vector<data::MinedDetection>& found) {
+    Json local = Json::array();
+    for (const data::MinedDetection& e : found)
+      local.push_back({e.flight_id, e.frame, e.box.x, e.box.y, e.box.w, e.box.h, e.score, e.step,
+                       int(e.label), int(e.object_class), e.range_m, e.source, e.image,
+                       e.prev_image, e.prev_to_cur});
+    const std::vector<std::uint8_t> cbor = Json::to_cbor(local);
+    std::vector<data::MinedDetection> all;
+    for (const std::string& bytes : dist_->all_gather(std::string(cbor.begin(), cbor.end())))
+      for (const Json& j : Json::from_cbor(bytes)) {
+        data::MinedDetection e;
+        e.flight_id = j[0].get<std::string>();
+        e.frame = j[1].get<int>();
+        e.box = {j[2].get<double>(), j[3].get<double>(), j[4].get<double>(), j[5].get<double>()};
+        e.score = j[6].get<float>();
+        e.step = j[7].get<std::int64_t>();
+        e.label = data::MinedLabel(j[8].get<int>());
+        e.object_class = std::uint8_t(j[9].get<int>());
+        e.range_m = j[10].get<float>();
+        e.source = j[11].get<std::string>();
+        e.image = j[12].get<std::string>();
+        e.prev_image = j[13].get<std::string>();
+        e.prev_to_cur = j[14].get<std::array<double, 9>>();
+        all.push_back(std::move(e));
+      }
+    return all;
+  }
+
+  /// Rank 0 (or the single process) opens the run's bank; the other ranks work on a private
+  /// copy of it (the file takes one process at a time), which the same adds keep identical.
+  void open_bank(const std::filesystem::path& file) {
+    if (dist_->is_main()) bank_ = std::make_unique<data::HardNegativeBank>(file);
+    dist_->barrier("hard-negative bank");
+    if (dist_->is_main()) return;
+    mirror_ = std::filesystem::temp_directory_path() /
+              ("airtrack-bank-" + std::to_string(::getpid()) + "-rank" +
+               std::to_string(dist_->rank()) + ".bank");
+    std::filesystem::copy_file(file, mirror_, std::filesystem::copy_options::overwrite_existing);
+    bank_ = std::make_unique<data::HardNegativeBank>(mirror_);
   }
 
   void build_val() {
@@ -493,11 +593,14 @@ class DetectTask : public Task {
   const DetectConfig& config_;
   std::unique_ptr<pipeline::Aligner> aligner_;
   DetSource train_, val_;
-  data::HardNegativeBank bank_;
+  std::unique_ptr<data::HardNegativeBank> bank_;
+  std::filesystem::path mirror_;  ///< ranks other than 0: the private copy of the bank
   std::vector<data::MinedDetection> mined_;  ///< false positives of a `mine` bank (--bank)
   std::filesystem::path mined_file_;
   std::size_t mined_entries_ = 0;
   c10::Device device_;
+  std::shared_ptr<DistContext> dist_;
+  Shard shard_;
   models::Detector model_{nullptr};
   std::unique_ptr<Prefetcher<DetBatch>> prefetch_;
   std::vector<DetSample> val_crops_;
@@ -535,18 +638,20 @@ DetectTrainSummary train_detect(const DetectConfig& config, const std::filesyste
                                 const std::optional<std::filesystem::path>& mined_bank) {
   validate(config);
   const auto t0 = std::chrono::steady_clock::now();
+  const std::shared_ptr<DistContext> dist =
+      DistContext::from_environment(config.trainer.distributed);
   const RunData d = open_run(out, resume, bool(init), data_root, config.reader,
-                             config.data.val_fraction, config.seed);
+                             config.data.val_fraction, config.seed, dist.get());
   const data::Dataset &train = d.train, &val = d.val;
   spdlog::info(
       "train detect: {} train flights ({} frames), {} val flights; alignment {}; device {}",
       train.flights.size(), train.num_frames(), val.flights.size(), config.alignment.mode,
       device.str());
 
-  DetectTask task(config, train, val, out, device);
+  DetectTask task(config, train, val, out, device, dist);
   if (mined_bank) task.use_mined(*mined_bank);
   Trainer trainer(config.trainer, task, out, "detect", DetectConfig::kVersion,
-                  config::to_json(config));
+                  config::to_json(config), dist);
   if (resume) trainer.resume();
   if (init) trainer.init_from(*init);
   trainer.train();

@@ -7,6 +7,7 @@
 #include "core/fs.hpp"
 #include "core/log.hpp"
 #include "data/split.hpp"
+#include "train/distributed.hpp"
 #include "train/trainer.hpp"
 
 namespace airtrack::train {
@@ -25,12 +26,13 @@ torch::Tensor pair_tensor(const std::vector<std::pair<cv::Mat, cv::Mat>>& pairs)
   return t;
 }
 
-void check_run_folder(const std::filesystem::path& out, bool resume, bool init) {
+void check_run_folder(const std::filesystem::path& out, bool resume, bool init,
+                      const DistContext* dist) {
   if (resume && init) usage_error("--resume and --init exclude each other");
   if (resume) {
     if (!std::filesystem::exists(last_checkpoint(out)))
       usage_error("--resume: " + last_checkpoint(out).string() + " does not exist");
-  } else {
+  } else if (!dist || dist->is_main()) {
     std::error_code ec;
     if (std::filesystem::exists(out, ec) && std::filesystem::is_directory(out, ec) &&
         !std::filesystem::is_empty(out, ec))
@@ -40,18 +42,21 @@ void check_run_folder(const std::filesystem::path& out, bool resume, bool init) 
   }
 }
 
-void make_run_folder(const std::filesystem::path& out, bool resume) {
-  if (!resume) prepare_output_dir(out, /*overwrite=*/false);
-  add_log_file(out / "log.txt");
+void make_run_folder(const std::filesystem::path& out, bool resume, DistContext* dist) {
+  if (!dist || dist->is_main()) {
+    if (!resume) prepare_output_dir(out, /*overwrite=*/false);
+    add_log_file(out / "log.txt");
+  }
+  if (dist) dist->barrier("run folder " + out.string());
 }
 
 RunData open_run(const std::filesystem::path& out, bool resume, bool init,
                  const std::filesystem::path& data_root, const data::ReaderConfig& reader,
-                 double val_fraction, std::int64_t seed) {
-  check_run_folder(out, resume, init);
+                 double val_fraction, std::int64_t seed, DistContext* dist) {
+  check_run_folder(out, resume, init, dist);
   RunData d;
   d.all = data::read_aot(data_root, reader);
-  make_run_folder(out, resume);
+  make_run_folder(out, resume, dist);
   data::SplitParams sp;
   sp.val_fraction = val_fraction;
   sp.seed = std::uint64_t(seed);

@@ -28,6 +28,8 @@
 
 namespace airtrack::train {
 
+class DistContext;
+
 /// The data of a training run, split by flight (data/split.hpp).
 struct RunData {
   data::Dataset all, train, val;
@@ -36,17 +38,22 @@ struct RunData {
 /// The common start of every training job: checks the run folder (`resume` needs
 /// `checkpoints/last.pt`; otherwise `out` must be new or empty), reads the dataset BEFORE making
 /// the folder (so a bad --data leaves nothing behind), makes it, adds `log.txt`, and splits the
-/// flights. `init` and `resume` exclude each other (a usage Error).
+/// flights. `init` and `resume` exclude each other (a usage Error). With `dist`, rank 0 alone
+/// checks that a new `out` is empty and makes the folder and its log; every rank reads the data
+/// and they meet at a barrier before going on.
 RunData open_run(const std::filesystem::path& out, bool resume, bool init,
                  const std::filesystem::path& data_root, const data::ReaderConfig& reader,
-                 double val_fraction, std::int64_t seed);
+                 double val_fraction, std::int64_t seed, DistContext* dist = nullptr);
 
 /// The checks of open_run on the run folder alone, for jobs whose data is not an AOT dataset
 /// (`train classify` reads a bank): `init` and `resume` exclude each other, `resume` needs
 /// `checkpoints/last.pt`, otherwise `out` must be new or empty. Usage Errors.
-void check_run_folder(const std::filesystem::path& out, bool resume, bool init);
-/// Makes the run folder (unless resuming) and adds `log.txt`; after the data was read.
-void make_run_folder(const std::filesystem::path& out, bool resume);
+/// With `dist`, only rank 0 checks that a new `out` is empty (the others would see its folder).
+void check_run_folder(const std::filesystem::path& out, bool resume, bool init,
+                      const DistContext* dist = nullptr);
+/// Makes the run folder (unless resuming) and adds `log.txt`; after the data was read. With
+/// `dist`: rank 0 only, then a barrier of all ranks.
+void make_run_folder(const std::filesystem::path& out, bool resume, DistContext* dist = nullptr);
 
 /// A generator seeded by (seed, step, stream): the randomness of one step's batch.
 std::mt19937_64 step_rng(std::int64_t seed, std::int64_t step, std::int64_t stream);

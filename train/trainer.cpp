@@ -298,15 +298,17 @@ class MetricsHook : public HookBase {
               .push_back({j["step"].get<std::int64_t>(), j["loss"].get<double>()});
       }
     }
-    write_file_atomic(file, kept);
+    // Every rank keeps the history (the logged values are the ranks' means); rank 0 writes.
+    if (t.is_main()) write_file_atomic(file, kept);
     start_ = Clock::now();
     window_start_ = start_;
-    if (t.config().progress)
+    if (t.config().progress && t.is_main())
       progress_ = std::make_unique<Progress>("train", t.total_steps() - t.step(), "steps");
   }
 
   void after_step(Trainer& t) override {
     for (const auto& [k, v] : t.last_losses()) sums_[k] += v;
+    if (t.dist().active()) sums_["allreduce_ms"] += t.allreduce_ms();
     ++count_;
     if (progress_) {
       std::ostringstream s;
@@ -326,7 +328,7 @@ class MetricsHook : public HookBase {
     for (const auto& [k, v] : sums_) line[k] = v / double(count_);
     line["samples_per_s"] = window > 0 ? double(count_ * t.task().batch_size()) / window : 0.0;
     line["elapsed_s"] = std::chrono::duration<double>(now - start_).count();
-    append_line(t.run_dir() / kMetricsFile, line);
+    if (t.is_main()) append_line(t.run_dir() / kMetricsFile, line);
     t.train_history.push_back({t.step(), line["loss"].get<double>()});
     sums_.clear();
     count_ = 0;
@@ -361,20 +363,25 @@ class EvalCheckpointHook : public HookBase {
       metrics = t.task().evaluate();
     }
     model->train();
+    // The task reduced what it sharded; the mean over the ranks makes every rank agree on the
+    // values (and so on best.pt) whatever the task did.
+    metrics = t.dist().mean(metrics);
     if (metrics.empty()) return;
     t.last_val_metrics = metrics;
+    const auto it = metrics.find(t.task().best_metric());
+    const bool best = it != metrics.end() && t.offer_best(it->second);
+    if (metrics.count("loss")) t.val_history.push_back({t.step(), metrics.at("loss")});
+    if (!t.is_main()) return;
     Json line = Json::object();
     line["split"] = "val";
     line["step"] = t.step();
     line["epoch"] = (t.step() - 1) / t.config().steps_per_epoch;
     for (const auto& [k, v] : metrics) line[k] = v;
     append_line(t.run_dir() / kMetricsFile, line);
-    if (metrics.count("loss")) t.val_history.push_back({t.step(), metrics.at("loss")});
     std::string summary;
     for (const auto& [k, v] : metrics) summary += " " + k + " " + std::to_string(v);
     spdlog::info("val step {}:{}", t.step(), summary);
-    const auto it = metrics.find(t.task().best_metric());
-    if (it != metrics.end() && t.offer_best(it->second)) t.save(true);
+    if (best) t.save(true);
   }
 };
 
@@ -383,7 +390,7 @@ class LossPlotHook : public HookBase {
  public:
   explicit LossPlotHook(std::string title) : title_(std::move(title)) {}
   void after_step(Trainer& t) override {
-    if (t.epoch_end())
+    if (t.epoch_end() && t.is_main())
       write_file_atomic(t.run_dir() / "loss.png",
                         plot_loss_png(t.train_history, t.val_history, title_), false);
   }
@@ -397,13 +404,14 @@ class LossPlotHook : public HookBase {
 // ---- Trainer -----------------------------------------------------------------------------
 
 Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir, std::string kind,
-                 int config_version, Json resolved)
+                 int config_version, Json resolved, std::shared_ptr<DistContext> dist)
     : config_(std::move(config)),
       task_(task),
       run_dir_(std::move(run_dir)),
       kind_(std::move(kind)),
       config_version_(config_version),
-      resolved_(std::move(resolved)) {
+      resolved_(std::move(resolved)),
+      dist_(dist ? std::move(dist) : std::make_shared<DistContext>()) {
   const OptimizerConfig& o = config_.optimizer;
   if (o.type == "adam")
     optimizer_ = std::make_unique<torch::optim::Adam>(
@@ -415,6 +423,8 @@ Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir
                                                          .weight_decay(o.weight_decay)
                                                          .nesterov(o.nesterov));
   lr_ = o.lr;
+  if (dist_->active())
+    reducer_ = std::make_unique<GradientReducer>(*dist_, task_.model()->parameters());
   register_hook(std::make_unique<LrScheduleHook>());
   register_hook(std::make_unique<MetricsHook>());
   register_hook(std::make_unique<EvalCheckpointHook>());
@@ -422,6 +432,8 @@ Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir
 }
 
 Trainer::~Trainer() = default;
+
+double Trainer::allreduce_ms() const { return reducer_ ? reducer_->last_finish_ms() : 0.0; }
 
 void Trainer::register_hook(std::unique_ptr<HookBase> hook) { hooks_.push_back(std::move(hook)); }
 
@@ -437,6 +449,7 @@ bool Trainer::offer_best(double value) {
 }
 
 void Trainer::save(bool best) {
+  if (!is_main()) return;
   CheckpointInfo info{kind_, config_version_, resolved_, step_, best_metric_, task_.state()};
   std::filesystem::create_directories(run_dir_ / "checkpoints");
   save_checkpoint_file(last_checkpoint(run_dir_), *task_.model(), optimizer_.get(), info);
@@ -453,7 +466,8 @@ void Trainer::resume() {
                  std::to_string(config_version_));
   // Continuing with another config would not be the same run; only its length may change.
   const std::string diff =
-      first_difference(header.config, resolved_, {"trainer.steps", "trainer.progress"});
+      first_difference(header.config, resolved_,
+                       {"trainer.steps", "trainer.progress", "trainer.distributed"});
   if (!diff.empty())
     config_error("--resume: " + diff + " differs from the run's config.resolved.json (" +
                  file.string() + "); resume with the same config, or start a new run with --init");
@@ -479,14 +493,19 @@ void Trainer::run_step() {
   const auto it = losses.find("loss");
   if (it == losses.end()) runtime_error("trainer: the task returned no \"loss\"");
   const torch::Tensor loss = it->second;
-  if (!std::isfinite(loss.item<double>())) {
+  // The logged values are the means over the ranks, taken before backward: a loss that went bad
+  // on one rank stops every rank at the same step.
+  std::map<std::string, double> values;
+  for (const auto& [k, v] : losses) values[k] = v.detach().item<double>();
+  values = dist_->mean(values);
+  if (!std::isfinite(values.at("loss"))) {
     // Stop before the optimizer touches the weights: the last checkpoint stays the last good
     // state, and the message names the term that went bad.
     std::string terms;
-    for (const auto& [k, v] : losses)
-      if (k != "loss") terms += " " + k + " " + std::to_string(v.item<double>());
+    for (const auto& [k, v] : values)
+      if (k != "loss") terms += " " + k + " " + std::to_string(v);
     const auto last = last_checkpoint(run_dir_);
-    runtime_error("loss is " + std::to_string(loss.item<double>()) + " at step " +
+    runtime_error("loss is " + std::to_string(values.at("loss")) + " at step " +
                   std::to_string(step_) + " (" + terms.substr(terms.empty() ? 0 : 1) + "); " +
                   (std::filesystem::exists(last)
                        ? "the last good checkpoint is " + last.string() + " (step " +
@@ -495,27 +514,42 @@ void Trainer::run_step() {
                   "; lower optimizer.lr or set optimizer.grad_clip_norm");
   }
   optimizer_->zero_grad();
+  if (reducer_) reducer_->prepare();
   loss.backward();
+  if (reducer_) reducer_->finish();
   if (config_.optimizer.grad_clip_norm > 0)
     torch::nn::utils::clip_grad_norm_(task_.model()->parameters(),
                                       config_.optimizer.grad_clip_norm);
   optimizer_->step();
-  last_losses_.clear();
-  for (const auto& [k, v] : losses) last_losses_[k] = v.detach().item<double>();
+  last_losses_ = std::move(values);
   ++step_;
 }
 
 void Trainer::train() {
-  std::filesystem::create_directories(run_dir_);
-  write_resolved_config(run_dir_, resolved_);
+  if (is_main()) {
+    std::filesystem::create_directories(run_dir_);
+    write_resolved_config(run_dir_, resolved_);
+  }
+  // Every replica starts from rank 0's weights (after --resume / --init, which every rank
+  // loaded: the broadcast also covers a rank that was initialised differently).
+  dist_->broadcast(*task_.model());
   task_.model()->train();
   for (auto& h : hooks_) h->before_train(*this);
   while (step_ < config_.steps) {
     for (auto& h : hooks_) h->before_step(*this);
+    // BatchNorm statistics follow rank 0 (DDP's broadcast_buffers): the ranks' buffers would
+    // drift apart with their different shards.
+    if (dist_->active()) dist_->broadcast(*task_.model(), /*parameters=*/false, /*buffers=*/true);
     run_step();
     for (auto& h : hooks_) h->after_step(*this);
   }
   for (auto& h : hooks_) h->after_train(*this);
+  // No rank leaves before rank 0 has written the last checkpoints, and the replicas agree.
+  if (dist_->active()) {
+    const std::uint32_t crc = dist_->check_replicas(*task_.model());
+    spdlog::info("distributed: the {} replicas agree after step {} (parameter CRC-32 {:08x})",
+                 dist_->world_size(), step_, crc);
+  }
 }
 
 }  // namespace airtrack::train

@@ -29,6 +29,7 @@
 
 #include "core/config.hpp"
 #include "core/error.hpp"
+#include "train/distributed.hpp"
 
 namespace airtrack::train {
 
@@ -81,6 +82,8 @@ struct TrainerConfig {
   bool progress = true;                ///< progress bar
   OptimizerConfig optimizer;
   ScheduleConfig schedule;
+  /// Used only when a launcher (torchrun, srun) starts several ranks (train/distributed.hpp).
+  DistributedConfig distributed;
 
   template <class V>
   void fields(V& v) {
@@ -90,6 +93,7 @@ struct TrainerConfig {
     v("progress", progress);
     v("optimizer", optimizer);
     v("schedule", schedule);
+    v("distributed", distributed);
   }
 };
 
@@ -107,7 +111,7 @@ class Task {
   virtual std::map<std::string, double> evaluate() { return {}; }
   /// The metric of `evaluate` that picks checkpoints/best.pt (lower is better).
   virtual std::string best_metric() const { return "loss"; }
-  /// Samples per step, for the rate in the log.
+  /// Samples per step (all ranks together), for the rate in the log.
   virtual std::int64_t batch_size() const { return 1; }
   /// The job's own state that a checkpoint must carry for an exact resume (e.g. how many
   /// hard negatives the bank held); `restore` gets it back before training continues.
@@ -191,8 +195,15 @@ class Trainer {
   /// `kind` and `config_version` are stored in checkpoints; `resolved` is the job's resolved
   /// config (written to `run_dir/config.resolved.json` and into every checkpoint). Registers the
   /// default hooks: LR schedule, metrics log + progress, checkpoint, evaluation, loss plot.
+  ///
+  /// `dist` (null: the single process) makes it data-parallel: rank 0's weights are broadcast
+  /// when training starts, the gradients are averaged over the ranks (GradientReducer), the
+  /// floating buffers follow rank 0 before every step, the logged losses are the means over the
+  /// ranks, and only rank 0 writes the run folder (resolved config, metrics.jsonl, loss.png,
+  /// checkpoints). The task draws its rank's shard of each step's batch and reduces its own
+  /// validation metrics; every rank runs every hook, so collectives stay in step.
   Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir, std::string kind,
-          int config_version, Json resolved);
+          int config_version, Json resolved, std::shared_ptr<DistContext> dist = nullptr);
   ~Trainer();
 
   /// Loads `checkpoints/last.pt` (model, optimizer, step, best metric, task state, RNG); a usage
@@ -205,7 +216,7 @@ class Trainer {
 
   /// Runs steps `step()` .. config.steps - 1 with the hooks.
   void train();
-  /// data -> loss -> backward -> (clip) -> step.
+  /// data -> loss -> backward -> (all-reduce) -> (clip) -> step.
   void run_step();
 
   void register_hook(std::unique_ptr<HookBase> hook);
@@ -221,7 +232,13 @@ class Trainer {
   double lr() const { return lr_; }
   void set_lr(double lr);
   double best_metric() const { return best_metric_; }
-  /// Saves checkpoints/last.pt; with `best`, also checkpoints/best.pt.
+  DistContext& dist() { return *dist_; }
+  /// Rank 0 (always, in a single process): the rank that writes files.
+  bool is_main() const { return dist_->is_main(); }
+  /// Milliseconds of gradient all-reduce that backward did not hide, at the last step (0 in a
+  /// single process).
+  double allreduce_ms() const;
+  /// Saves checkpoints/last.pt; with `best`, also checkpoints/best.pt (rank 0 only).
   void save(bool best);
   /// Record a new validation value; true when it is the best so far.
   bool offer_best(double value);
@@ -245,6 +262,8 @@ class Trainer {
   double lr_ = 0;
   double best_metric_ = 1e300;
   std::map<std::string, double> last_losses_;
+  std::shared_ptr<DistContext> dist_;
+  std::unique_ptr<GradientReducer> reducer_;
 };
 
 /// Draws the loss curves (train line, val points; log y axis) as a PNG, via OpenCV.

@@ -8,11 +8,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 make -s build
 
-all=(reader generator detector)
+all=(reader generator detector pipeline)
 # Sections joined into docs/BENCHMARKS.md: the scripts' and the long ones run by name
 # (detector_quality: a 12-minute training run, its commands in the section;
 # secondary_classifier: `bench/run.sh secondary_classifier`, 25-40 minutes).
-sections=(reader generator detector detector_quality secondary_classifier)
+sections=(reader generator detector detector_quality secondary_classifier pipeline)
 selected=("$@")
 [ ${#selected[@]} -eq 0 ] && selected=("${all[@]}")
 mkdir -p docs/bench

@@ -1,0 +1,211 @@
+#!/usr/bin/env bash
+# Onboard-chain speed and memory (issue 7, "Targets"): `airtrack track` (decode -> LK alignment
+# -> HRNet-W18-small-v2 detector -> ResNet-18 secondary classifier -> offset trackers and
+# intruder states, SC off and SC on) against the same chain in PyTorch for Python
+# (bench/python/pipeline.py) on the same full-size 2448x2048 frames, same run, same threads.
+# Weights are random on both sides (a 1-step `train detect`, a 1-step `train classify`; Python
+# builds the same architectures): speed does not depend on the weights as long as the work is
+# the same, so decode.threshold is 0 and every frame sends top_k = 50 detections to the classifier
+# on both sides. Warm-up included on both sides: every frame is counted (the first of the flight
+# has no pair, so decode and tracking only, on both sides).
+# Then the memory check: resident MiB every 100 frames of a PIPE_MEM_FRAMES-frame flight through
+# the C++ chain, with the tiny `smoke` detector and a smaller camera (PIPE_MEM_WIDTH x
+# PIPE_MEM_HEIGHT) so that generating and running it fits in minutes.
+# Writes docs/bench/pipeline.md.
+#   bench/pipeline.sh [BUILD_DIR] [THREADS]
+#   env: PIPE_FRAMES (full-size frames, default 4), PIPE_MEM_FRAMES (1200),
+#        PIPE_MEM_WIDTH / PIPE_MEM_HEIGHT (612 x 512), PIPE_KEEP=DIR (work folder, kept; models
+#        and datasets already there are reused), PIPE_BANK (bank for `train classify`),
+#        PIPE_MEM_PARALLEL=1 (the memory run beside the speed runs)
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+build="${1:-$root/build}"
+threads="${2:-2}"
+frames="${PIPE_FRAMES:-4}"
+mem_frames="${PIPE_MEM_FRAMES:-1200}"
+mem_w="${PIPE_MEM_WIDTH:-612}"
+mem_h="${PIPE_MEM_HEIGHT:-512}"
+py=/usr/bin/python3
+at="$build/airtrack"
+if [ -f "$build/build.ninja" ]; then ninja -C "$build" airtrack >/dev/null; fi  # else: a prebuilt airtrack
+if [ -n "${PIPE_KEEP:-}" ]; then
+  tmp="$PIPE_KEEP"
+  mkdir -p "$tmp"
+else
+  tmp="$(mktemp -d)"
+  trap 'rm -rf "$tmp"' EXIT
+fi
+t_start=$SECONDS
+stamp() { echo "[pipeline.sh +$((SECONDS - t_start)) s] $*" >&2; }
+jget() { "$py" -c 'import json,sys; j=json.load(open(sys.argv[1]))
+for k in sys.argv[2].split("."): j=j[k]
+print(j)' "$1" "$2"; }
+gen() {  # out flights frames width height
+  "$at" --log-level warn generate --config "$root/configs/generate/default.json" \
+    --set flights="$2" --set frames_per_flight="$3" --set camera.width="$4" \
+    --set camera.height="$5" --out "$1" >/dev/null
+}
+
+# ---- Models: random weights with the presets' architectures --------------------------------
+# (skipped for those already in the work folder, PIPE_KEEP)
+stamp "models"
+if [ ! -f "$tmp/det_smoke/checkpoints/last.pt" ] || [ ! -f "$tmp/det/checkpoints/last.pt" ]; then
+  gen "$tmp/small" 2 30 612 512
+fi
+[ -f "$tmp/det_smoke/checkpoints/last.pt" ] ||
+  "$at" --threads "$threads" --log-level warn train detect --config "$root/configs/detect/smoke.json" \
+    --data "$tmp/small" --out "$tmp/det_smoke" --set trainer.progress=false >/dev/null
+[ -f "$tmp/det/checkpoints/last.pt" ] ||
+  "$at" --threads "$threads" --log-level warn train detect --config "$root/configs/detect/default.json" \
+    --data "$tmp/small" --out "$tmp/det" --set trainer.steps=1 --set trainer.steps_per_epoch=1 \
+    --set data.val_crops=0 --set data.val_frames=0 --set trainer.progress=false >/dev/null
+# `train classify` needs a bank with true and false positives on its train flights, which a
+# random detector does not find: PIPE_BANK (default: the demo's runs/demo/mined.bank, `make
+# demo`), else the smoke detector's, mined at threshold 0 (may hold no true positive).
+bank="${PIPE_BANK:-$root/runs/demo/mined.bank}"
+if [ ! -f "$tmp/cls/checkpoints/last.pt" ] && [ ! -f "$bank" ]; then
+  bank="$tmp/bank"
+  "$at" --threads "$threads" --log-level warn mine --detector "$tmp/det_smoke/checkpoints/last.pt" \
+    --data "$tmp/small" --out "$bank" --set threshold=0.0 >/dev/null
+fi
+[ -f "$tmp/cls/checkpoints/last.pt" ] ||
+  "$at" --threads "$threads" --log-level warn train classify \
+    --config "$root/configs/classify/default.json" --bank "$bank" --out "$tmp/cls" \
+    --set trainer.steps=1 --set trainer.steps_per_epoch=1 --set batch_size=8 \
+    --set data.cache_mb=64 --set data.loader_threads=1 --set trainer.progress=false >/dev/null
+
+# ---- Memory: a long flight (a function: PIPE_MEM_PARALLEL=1 runs it beside the speed part) ----
+mem_part() {
+  stamp "memory: $mem_frames frames at ${mem_w}x${mem_h}"
+  [ -f "$tmp/long/ImageSets/groundtruth.json" ] || gen "$tmp/long" 1 "$mem_frames" "$mem_w" "$mem_h"
+  stamp "memory: generated"
+  rm -rf "$tmp/track_long"
+  "$at" --threads "$threads" --log-level warn track --detector \
+    "$tmp/det_smoke/checkpoints/last.pt" --classifier "$tmp/cls/checkpoints/last.pt" \
+    --data "$tmp/long" --out "$tmp/track_long" --set alignment=lk --json "$tmp/mem.json" >/dev/null
+  stamp "memory: tracked"
+}
+mem_parallel="${PIPE_MEM_PARALLEL:-0}"
+if [ "$mem_parallel" = 1 ]; then
+  mem_part &
+  mem_pid=$!
+fi
+
+# ---- Speed: full-size frames ------------------------------------------------------------------
+stamp "speed: $frames frames at 2448x2048"
+[ -f "$tmp/full/ImageSets/groundtruth.json" ] || gen "$tmp/full" 1 "$frames" 2448 2048
+rm -rf "$tmp/track"
+load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
+cpp_cmd=("$at" --threads "$threads" --log-level warn track --detector "$tmp/det/checkpoints/last.pt"
+  --classifier "$tmp/cls/checkpoints/last.pt" --data "$tmp/full" --out "$tmp/track"
+  --set decode.threshold=0.0 --set alignment=lk --json "$tmp/cpp.json")
+"${cpp_cmd[@]}" >/dev/null
+stamp "C++ done"
+pyrun() {  # name, extra args
+  "$py" "$root/bench/python/pipeline.py" --data "$tmp/full" --threads "$threads" --top-k 50 \
+    --threshold 0 --json "$tmp/py_$1.json" "${@:2}" >/dev/null 2>"$tmp/py_$1.log"
+  stamp "Python $1 done"
+}
+pyrun fp32
+pyrun cl --channels-last
+pyrun bf16 --channels-last --bf16
+load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
+
+if [ "$mem_parallel" = 1 ]; then wait "$mem_pid"; else mem_part; fi
+
+cpu="$(lscpu | sed -n 's/^Model name: *//p' | head -1)"
+mkdir -p "$root/docs/bench"
+"$py" - "$tmp" "$threads" "$frames" "$mem_frames" "${mem_w}x${mem_h}" "$cpu" "$(nproc)" \
+  "$load_before" "$load_after" "$(date -u +%Y-%m-%d)" "$((SECONDS - t_start))" "$mem_parallel" \
+  >"$root/docs/bench/pipeline.md" <<'EOF'
+import json, sys
+d, threads, frames, mem_frames, mem_size, cpu, ncpu, l0, l1, day, wall, par = sys.argv[1:]
+c = json.load(open(d + "/cpp.json"))
+runs = [("Python, fp32 NCHW (PyTorch default)", "fp32"), ("Python, channels-last fp32", "cl"),
+        ("Python, channels-last + bf16 autocast", "bf16")]
+py = {k: json.load(open("%s/py_%s.json" % (d, k))) for _, k in runs}
+stages = ["decode", "align", "detect", "classifier", "tracking", "total"]
+cfps = 1e3 / c["ms_per_frame"]["total"]
+res = json.load(open(d + "/track/results_sc_off.json"))
+boxes = [x for e in res for x in e["detections"]]
+pairs = sum(1 for e in res if e["detections"])
+cwin = sum(max(24.0, 3 * max(b["w"], b["h"])) for b in boxes) / max(len(boxes), 1)
+
+print("# Onboard chain speed and memory")
+print()
+print("Command: `bench/pipeline.sh` (%s; %s s). Target: the C++ chain at least 1.2x the same chain"
+      % (day, wall))
+print("in PyTorch for Python on the same frames; resident memory flat over a long flight.")
+print()
+print("## Speed: %s frames of 2448x2048, %s threads" % (frames, threads))
+print()
+print("| chain | C++ vs it | frames/s | " + " | ".join(s + " ms" for s in stages) + " |")
+print("|---|---|---|" + "---|" * len(stages))
+def row(name, ms, fps, ratio):
+    print("| %s | %s | %.3f | %s |" % (name, ratio, fps, " | ".join("%.0f" % ms[s] for s in stages)))
+row("**airtrack track** (C++, fp32 NCHW)", c["ms_per_frame"], cfps, "")
+for name, k in runs:
+    p = py[k]
+    row(name, p["ms_per_frame"], p["frames_per_s"], "**%.2fx**" % (cfps / p["frames_per_s"]))
+print()
+print("ms per frame: each stage's time summed over every frame, divided by the %d frames (warm-up"
+      % c["frames"])
+print("included on both sides; the first frame of the flight has no pair, so only decode and")
+print("tracking). frames/s = 1000 / total. The C++ run's own `frames_per_s`, model loading and")
+print("writing results.json / tracks.json / metrics.json included: %.3f (%.1f s)." %
+      (c["frames_per_s"], c["seconds"]))
+p = py["fp32"]
+print("Python without the first pair (the cold first forward): %.0f ms per frame, fp32 NCHW;"
+      % p["ms_per_frame_after_first_pair"]["total"])
+print("%.0f channels-last, %.0f bf16." % (py["cl"]["ms_per_frame_after_first_pair"]["total"],
+                                        py["bf16"]["ms_per_frame_after_first_pair"]["total"]))
+print()
+print("Same work on both sides: decode.threshold = 0, so top_k = 50 detections per frame with a")
+print("pair reach the classifier (C++: %d boxes on %d frames; Python: %d on %d); mean classifier"
+      % (len(boxes), pairs, p["detections"], max(p["frames"] - 1, 0)))
+print("window %.1f px (C++) and %.1f px (Python), so both crop 64x64 without the anti-aliasing blur"
+      % (cwin, p["mean_window_px"]))
+print("alike. Random weights on both sides (speed does not depend on them): C++ from 1-step")
+print("`train detect --config configs/detect/default.json` (HRNet-W18-small-v2, head_channels 64)")
+print("and `train classify --config configs/classify/default.json` (ResNet-18, 2x64x64 crops);")
+print("Python builds the same networks (bench/python/detector_train.py, bench/python/pipeline.py).")
+print("Alignment: `alignment=lk` (FlowNet off), LK + RANSAC affine on the 2048x1280 alignment crop")
+print("with data::LkParams' defaults, then warpPerspective of I_{t-1}; SC off and SC on tracking")
+print("branches on both sides. Python: torch 1.13, eval(), inference_mode, torch.set_num_threads(%s);"
+      % threads)
+print("bf16 = torch.autocast('cpu', torch.bfloat16) (this CPU has avx512_bf16).")
+print("Machine: %s, %s cores; load %s before, %s after (other jobs ran beside it:" % (cpu, ncpu, l0, l1))
+print("absolute times are for orientation, the ratios come from the same run).")
+print()
+m = json.load(open(d + "/mem.json"))
+rss = m["rss_mb"]
+print("## Memory: %d frames of one flight, %s" % (m["frames"], mem_size))
+print()
+print("`airtrack track` with the tiny `configs/detect/smoke.json` detector (random weights), the")
+print("ResNet-18 classifier, alignment lk; the camera is %s instead of 2448x2048 so that" % mem_size)
+print("generating and running %s frames fits in minutes here (the chain keeps no per-frame" % mem_frames)
+print("image; the per-frame outputs it does keep, results and tracks JSON, are what can grow).")
+if par == "1":
+    print("It ran beside the speed part (PIPE_MEM_PARALLEL=1), to fit the time.")
+print()
+print("| frames | " + " | ".join(str(f) for f, _ in rss) + " |")
+print("|---|" + "---|" * len(rss))
+print("| resident MiB | " + " | ".join("%.0f" % v for _, v in rss) + " |")
+at = {f: v for f, v in rss}
+if 200 in at and rss[-1][0] >= 1200:
+    print()
+    print("Growth from frame 200 to frame %d: %.1f MiB; peak RSS %.0f MiB; %.2f frames/s." %
+          (rss[-1][0], rss[-1][1] - at[200], m["peak_rss_mb"], m["frames_per_s"]))
+else:
+    print()
+    print("Peak RSS %.0f MiB; %.2f frames/s." % (m["peak_rss_mb"], m["frames_per_s"]))
+print()
+print("C++ speed command (the models and data are made by the script):")
+print()
+print("```")
+print("airtrack --threads %s track --detector DET/checkpoints/last.pt --classifier CLS/checkpoints/last.pt \\" % threads)
+print("  --data FULL --out OUT --set decode.threshold=0.0 --set alignment=lk --json cpp.json")
+print("bench/python/pipeline.py --data FULL --threads %s --top-k 50 --threshold 0 [--channels-last [--bf16]]" % threads)
+print("```")
+EOF
+cat "$root/docs/bench/pipeline.md"

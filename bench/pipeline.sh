@@ -3,10 +3,10 @@
 # -> HRNet-W18-small-v2 detector -> ResNet-18 secondary classifier -> offset trackers and
 # intruder states, SC off and SC on) against the same chain in PyTorch for Python
 # (bench/python/pipeline.py) on the same full-size 2448x2048 frames, same run, same threads.
-# Weights are random on both sides (a 1-step `train detect`, a 1-step `train classify`; Python
-# builds the same architectures): speed does not depend on the weights as long as the work is
-# the same, so decode.threshold is 0 and every frame sends top_k = 50 detections to the classifier
-# on both sides. Warm-up included on both sides: every frame is counted (the first of the flight
+# Same weights on both sides: a 1-step `train detect` and a 1-step `train classify` (near-random
+# weights; speed does not depend on them as long as the work is the same), which Python loads from
+# the C++ checkpoints, so both compute the same boxes; decode.threshold is 0 and every frame sends
+# top_k = 50 detections to the classifier on both sides. Warm-up included on both sides: every frame is counted (the first of the flight
 # has no pair, so decode and tracking only, on both sides).
 # Then the memory check: resident MiB every 100 frames of a PIPE_MEM_FRAMES-frame flight through
 # the C++ chain, with the tiny `smoke` detector and a smaller camera (PIPE_MEM_WIDTH x
@@ -102,9 +102,15 @@ cpp_cmd=("$at" --threads "$threads" --log-level warn track --detector "$tmp/det/
 "${cpp_cmd[@]}" >/dev/null
 stamp "C++ done"
 pyrun() {  # name, extra args
-  "$py" "$root/bench/python/pipeline.py" --data "$tmp/full" --threads "$threads" --top-k 50 \
-    --threshold 0 --json "$tmp/py_$1.json" "${@:2}" >/dev/null 2>"$tmp/py_$1.log"
-  stamp "Python $1 done"
+  rm -f "$tmp/py_$1.json"
+  if "$py" "$root/bench/python/pipeline.py" --data "$tmp/full" --threads "$threads" --top-k 50 \
+    --threshold 0 --detector "$tmp/det/checkpoints/last.pt" \
+    --classifier "$tmp/cls/checkpoints/last.pt" --json "$tmp/py_$1.json" "${@:2}" \
+    >/dev/null 2>"$tmp/py_$1.log"; then
+    stamp "Python $1 done"
+  else  # the report says which run is missing; the log says why
+    stamp "Python $1 FAILED: $(tail -1 "$tmp/py_$1.log")"
+  fi
 }
 pyrun fp32
 pyrun cl --channels-last
@@ -123,7 +129,9 @@ d, threads, frames, mem_frames, mem_size, cpu, ncpu, l0, l1, day, wall, par = sy
 c = json.load(open(d + "/cpp.json"))
 runs = [("Python, fp32 NCHW (PyTorch default)", "fp32"), ("Python, channels-last fp32", "cl"),
         ("Python, channels-last + bf16 autocast", "bf16")]
-py = {k: json.load(open("%s/py_%s.json" % (d, k))) for _, k in runs}
+import os
+py = {k: json.load(open("%s/py_%s.json" % (d, k))) for _, k in runs
+      if os.path.exists("%s/py_%s.json" % (d, k))}
 stages = ["decode", "align", "detect", "classifier", "tracking", "total"]
 cfps = 1e3 / c["ms_per_frame"]["total"]
 res = json.load(open(d + "/track/results_sc_off.json"))
@@ -133,9 +141,10 @@ cwin = sum(max(24.0, 3 * max(b["w"], b["h"])) for b in boxes) / max(len(boxes), 
 
 print("# Onboard chain speed and memory")
 print()
-print("Command: `bench/pipeline.sh` (%s; %s s). Target: the C++ chain at least 1.2x the same chain"
-      % (day, wall))
-print("in PyTorch for Python on the same frames; resident memory flat over a long flight.")
+print("Command: `PIPE_FRAMES=%s bench/pipeline.sh BUILD %s` (%s; %s s). Target: the C++ chain at least"
+      % (frames, threads, day, wall))
+print("1.2x the same chain in PyTorch for Python on the same frames; resident memory flat over a")
+print("long flight.")
 print()
 print("## Speed: %s frames of 2448x2048, %s threads" % (frames, threads))
 print()
@@ -145,6 +154,9 @@ def row(name, ms, fps, ratio):
     print("| %s | %s | %.3f | %s |" % (name, ratio, fps, " | ".join("%.0f" % ms[s] for s in stages)))
 row("**airtrack track** (C++, fp32 NCHW)", c["ms_per_frame"], cfps, "")
 for name, k in runs:
+    if k not in py:
+        print("| %s | (run failed: see py_%s.log) |" % (name, k) + " |" * (len(stages) + 1))
+        continue
     p = py[k]
     row(name, p["ms_per_frame"], p["frames_per_s"], "**%.2fx**" % (cfps / p["frames_per_s"]))
 print()
@@ -154,31 +166,30 @@ print("included on both sides; the first frame of the flight has no pair, so onl
 print("tracking). frames/s = 1000 / total. The C++ run's own `frames_per_s`, model loading and")
 print("writing results.json / tracks.json / metrics.json included: %.3f (%.1f s)." %
       (c["frames_per_s"], c["seconds"]))
-p = py["fp32"]
-print("Python without the first pair (the cold first forward): %.0f ms per frame, fp32 NCHW;"
-      % p["ms_per_frame_after_first_pair"]["total"])
-print("%.0f channels-last, %.0f bf16." % (py["cl"]["ms_per_frame_after_first_pair"]["total"],
-                                        py["bf16"]["ms_per_frame_after_first_pair"]["total"]))
+after = ["%.0f %s" % (py[k]["ms_per_frame_after_first_pair"]["total"], k) for _, k in runs if k in py]
+print("Python without the first pair (the cold first forward), ms per frame: %s." % ", ".join(after))
 print()
+p = py.get("fp32") or next(iter(py.values()), {"detections": 0, "frames": 1, "mean_window_px": 0})
 print("Same work on both sides: decode.threshold = 0, so top_k = 50 detections per frame with a")
 print("pair reach the classifier (C++: %d boxes on %d frames; Python: %d on %d); mean classifier"
       % (len(boxes), pairs, p["detections"], max(p["frames"] - 1, 0)))
 print("window %.1f px (C++) and %.1f px (Python), so both crop 64x64 without the anti-aliasing blur"
       % (cwin, p["mean_window_px"]))
-print("alike. Random weights on both sides (speed does not depend on them): C++ from 1-step")
-print("`train detect --config configs/detect/default.json` (HRNet-W18-small-v2, head_channels 64)")
-print("and `train classify --config configs/classify/default.json` (ResNet-18, 2x64x64 crops);")
-print("Python builds the same networks (bench/python/detector_train.py, bench/python/pipeline.py).")
+print("alike. The same weights on both sides (near-random; speed does not depend on them): C++ from")
+print("1-step `train detect --config configs/detect/default.json` (HRNet-W18-small-v2, head_channels")
+print("64) and `train classify --config configs/classify/default.json` (ResNet-18, 2x64x64 crops);")
+print("Python builds the same networks (bench/python/detector_train.py, bench/python/pipeline.py)")
+print("and loads the C++ checkpoints' state dicts into them (`--detector`, `--classifier`).")
 print("Alignment: `alignment=lk` (FlowNet off), LK + RANSAC affine on the 2048x1280 alignment crop")
 print("with data::LkParams' defaults, then warpPerspective of I_{t-1}; SC off and SC on tracking")
 print("branches on both sides. Python: torch 1.13, eval(), inference_mode, torch.set_num_threads(%s);"
       % threads)
 print("bf16 = torch.autocast('cpu', torch.bfloat16) (this CPU has avx512_bf16).")
-print("Machine: %s, %s cores; load %s before, %s after (other jobs ran beside it:" % (cpu, ncpu, l0, l1))
-print("absolute times are for orientation, the ratios come from the same run).")
+print("Machine: %s, %s cores; load average %s before, %s after (absolute times are for" % (cpu, ncpu, l0, l1))
+print("orientation; the ratios come from the same run).")
 print()
 m = json.load(open(d + "/mem.json"))
-rss = m["rss_mb"]
+rss = [p for i, p in enumerate(m["rss_mb"]) if i == 0 or p[0] != m["rss_mb"][i - 1][0]]
 print("## Memory: %d frames of one flight, %s" % (m["frames"], mem_size))
 print()
 print("`airtrack track` with the tiny `configs/detect/smoke.json` detector (random weights), the")
@@ -205,7 +216,8 @@ print()
 print("```")
 print("airtrack --threads %s track --detector DET/checkpoints/last.pt --classifier CLS/checkpoints/last.pt \\" % threads)
 print("  --data FULL --out OUT --set decode.threshold=0.0 --set alignment=lk --json cpp.json")
-print("bench/python/pipeline.py --data FULL --threads %s --top-k 50 --threshold 0 [--channels-last [--bf16]]" % threads)
+print("bench/python/pipeline.py --data FULL --threads %s --top-k 50 --threshold 0 \\" % threads)
+print("  --detector DET/checkpoints/last.pt --classifier CLS/checkpoints/last.pt [--channels-last [--bf16]]")
 print("```")
 EOF
 cat "$root/docs/bench/pipeline.md"

@@ -18,13 +18,16 @@ OpenCV and numpy, on the frames of an AOT-layout folder, each stage timed as the
 - tracking: both branches, SC off and SC on, each an OffsetTracker (pipeline/offset_tracker.cpp)
   and an IntruderState (pipeline/intruder_state.cpp, constant-acceleration Kalman) in numpy.
 
-The first frame of a flight has no pair: decode and tracking only (as in the C++). Weights are
-random (same architecture); with --threshold 0 top_k detections reach the classifier every
-frame, as on the C++ side with decode.threshold=0.
+The first frame of a flight has no pair: decode and tracking only (as in the C++). With
+--detector / --classifier the weights are those of the C++ checkpoints (an `airtrack train`
+checkpoint is a TorchScript archive: its `model` holds the state dict), so both sides compute the
+same boxes and the same classifier windows; else random weights of the same architecture. With
+--threshold 0 top_k detections reach the classifier every frame, as on the C++ side with
+decode.threshold=0.
 
 Usage (torch 1.13 on /usr/bin/python3):
-  bench/python/pipeline.py --data ROOT [--threads 2] [--frames N] [--channels-last] [--bf16]
-      [--json OUT]
+  bench/python/pipeline.py --data ROOT [--detector CKPT] [--classifier CKPT] [--threads 2]
+      [--frames N] [--channels-last] [--bf16] [--json OUT]
 Writes frames, ms_per_frame {decode, align, detect, classifier, tracking, total} (sums over every
 frame / frames, warm-up included, as `airtrack track --json`), frames_per_s = 1000 / total, the
 same without the first pair (`..._after_first_pair`), and the mean classifier window side.
@@ -180,14 +183,14 @@ class SecondaryClassifier(nn.Module):
         super().__init__()
         self.conv1 = nn.Conv2d(in_channels, stem, 7, 2, 3, bias=False)
         self.bn1 = nn.BatchNorm2d(stem)
-        layers, cin = [], stem
-        for s, (b, w) in enumerate(zip(blocks, widths)):
+        cin = stem
+        for s, (b, w) in enumerate(zip(blocks, widths)):  # layer1..layer4, as models/resnet.cpp
             stage = []
             for i in range(b):
                 stage.append(BasicBlock(cin, w, 2 if s > 0 and i == 0 else 1))
                 cin = w
-            layers.append(nn.Sequential(*stage))
-        self.layers = nn.Sequential(*layers)
+            self.add_module("layer%d" % (s + 1), nn.Sequential(*stage))
+        self.stages = len(blocks)
         self.fc = nn.Linear(cin, 1)
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
@@ -195,7 +198,9 @@ class SecondaryClassifier(nn.Module):
 
     def forward(self, x):
         y = F.max_pool2d(F.relu(self.bn1(self.conv1(x))), 3, 2, 1)
-        return self.fc(self.layers(y).mean((2, 3))).squeeze(1)
+        for s in range(self.stages):
+            y = getattr(self, "layer%d" % (s + 1))(y)
+        return self.fc(y.mean((2, 3))).squeeze(1)
 
 
 CROPS = dict(size=64, context=3.0, min_window=24.0)  # data/cls_crops.hpp ClsCropParams
@@ -356,9 +361,22 @@ class IntruderState:
 STAGES = ("decode", "align", "detect", "classifier", "tracking")
 
 
+def load_checkpoint(module, path, strip=""):
+    """Copies the weights of an `airtrack train` checkpoint (its `model` submodule's state dict,
+    names as the C++ modules register them, `strip` removed from the front) into `module`."""
+    state = torch.jit.load(path, map_location="cpu").model.state_dict()
+    state = {k[len(strip):] if strip and k.startswith(strip) else k: v for k, v in state.items()}
+    missing, unexpected = module.load_state_dict(state, strict=False)
+    if missing or unexpected:
+        raise SystemExit("%s: weights do not match %s: missing %s, unexpected %s" % (
+            path, type(module).__name__, missing[:3], unexpected[:3]))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", required=True)
+    ap.add_argument("--detector", help="airtrack detector checkpoint (else random weights)")
+    ap.add_argument("--classifier", help="airtrack classifier checkpoint (else random weights)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--frames", type=int, default=0, help="at most this many frames (0: all)")
     ap.add_argument("--top-k", type=int, default=50)
@@ -372,8 +390,13 @@ def main():
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     fmt = torch.channels_last if args.channels_last else torch.contiguous_format
-    detector = Detector().eval().to(memory_format=fmt)
-    classifier = SecondaryClassifier().eval().to(memory_format=fmt)
+    detector, classifier = Detector(), SecondaryClassifier()
+    if args.detector:
+        load_checkpoint(detector, args.detector)
+    if args.classifier:
+        load_checkpoint(classifier, args.classifier, strip="trunk.")
+    detector = detector.eval().to(memory_format=fmt)
+    classifier = classifier.eval().to(memory_format=fmt)
     size = CROPS["size"]
 
     times = {k: 0.0 for k in STAGES}

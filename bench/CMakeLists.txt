@@ -13,3 +13,8 @@ add_executable(export_bench export_bench.cpp)
 airtrack_target_setup(export_bench TORCH)
 target_link_libraries(export_bench PRIVATE airtrack_export airtrack_models airtrack_core)
 set_target_properties(export_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+
+add_executable(inference_bench inference_bench.cpp)
+airtrack_target_setup(inference_bench TORCH)
+target_link_libraries(inference_bench PRIVATE airtrack_export airtrack_models airtrack_core)
+set_target_properties(inference_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)

@@ -12,9 +12,11 @@
 
 #include <torch/torch.h>
 
+#include "core/precision.hpp"
 #include "core/runtime.hpp"
 #include "losses/det_loss.hpp"
 #include "models/detector.hpp"
+#include "models/inference.hpp"
 
 namespace {
 
@@ -43,6 +45,7 @@ int main(int argc, char** argv) {
   std::string preset = "w18_small_v2";
   int batch = 8, crop = 512, steps = 5, warmup = 2, threads = 2;
   bool channels_last = false, default_malloc = false;
+  std::string precision = "fp32";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&] { return std::string(i + 1 < argc ? argv[++i] : ""); };
@@ -58,6 +61,8 @@ int main(int argc, char** argv) {
       warmup = std::stoi(next());
     else if (a == "--threads")
       threads = std::stoi(next());
+    else if (a == "--precision")
+      precision = next();
     else if (a == "--channels-last")
       channels_last = true;
     else if (a == "--default-malloc")
@@ -92,13 +97,18 @@ int main(int argc, char** argv) {
   t.reg_mask.index_put_({torch::indexing::Slice(), 0}, 1.0);
   t.track_mask = t.reg_mask.clone();
   t.range_mask = t.reg_mask.clone();
+  const airtrack::Precision p = airtrack::resolve_precision(precision, torch::kCPU, "--precision");
   net->train();
   double forward_s = 0, total_s = 0;
   for (int i = 0; i < warmup + steps; ++i) {
     const auto t0 = Clock::now();
-    const auto out = net->forward(x);
-    const auto l = airtrack::losses::detection_loss(out.heatmap, out.size, out.offset, out.track,
-                                                    out.log_distance, t);
+    airtrack::losses::DetLoss l;
+    {  // as train/trainer.cpp run_step: forward and losses under autocast, losses in fp32
+      airtrack::AutocastGuard autocast(torch::kCPU, p);
+      const auto out = airtrack::models::to_float(net->forward(x));
+      l = airtrack::losses::detection_loss(out.heatmap, out.size, out.offset, out.track,
+                                           out.log_distance, t);
+    }
     const double f = seconds_since(t0);
     opt.zero_grad();
     l.total.backward();
@@ -110,6 +120,7 @@ int main(int argc, char** argv) {
             << ", \"threads\": " << threads
             << ", \"tuned_malloc\": " << (default_malloc ? "false" : "true")
             << ", \"channels_last\": " << (channels_last ? "true" : "false")
+            << ", \"precision\": \"" << airtrack::precision_name(p) << "\""
             << ", \"crops_per_s\": " << double(batch * steps) / total_s
             << ", \"forward_s\": " << forward_s / steps << ", \"step_s\": " << total_s / steps
             << ", \"conv_peak_gflops\": " << conv_peak_gflops(threads) << "}\n";

@@ -18,6 +18,7 @@
 
 #include "core/config.hpp"
 #include "core/fs.hpp"
+#include "core/runtime.hpp"
 #include "export/check.hpp"
 #include "export/network.hpp"
 #include "export/onnx.hpp"
@@ -61,6 +62,9 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
+  // What `airtrack` does at start (core/runtime.hpp): without the caching allocator, LibTorch
+  // eager page-faults every full-frame activation again (4x slower at 2448x2048 here).
+  configure_allocator();
   torch::set_num_threads(threads);
   cv::setNumThreads(threads);
   fs::create_directories(out);

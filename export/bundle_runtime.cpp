@@ -100,14 +100,16 @@ train::ChainModels load_bundle_chain(const std::filesystem::path& bundle_dir,
     usage_error((bundle_dir / "manifest.json").string() +
                 ": has a secondary detector; the cascade runs on LibTorch modules only, so run "
                 "it from the run folder (--models RUN --backend libtorch)");
+  const models::Inference inference = models::Inference::resolve(config.inference, device);
   train::ChainModels m;
   m.backend = "torchscript";
+  m.inference = inference.describe();
   auto primary = std::make_shared<BundleModel>(bundle_dir, "primary");
   primary->to(device);
   m.detector_config = config::from_json<train::DetectConfig>(
       primary->entry()["config"], (bundle_dir / "manifest.json").string() + ": primary/config");
   m.detector = std::make_shared<train::FrameDetector>(
-      [primary](const torch::Tensor& x) { return primary->detect(x); }, config.decode, device);
+      [primary](const torch::Tensor& x) { return primary->detect(x); }, config.decode, inference);
   if (has("classifier")) {
     auto cls = std::make_shared<BundleModel>(bundle_dir, "classifier");
     cls->to(device);
@@ -117,7 +119,7 @@ train::ChainModels load_bundle_chain(const std::filesystem::path& bundle_dir,
     if (threshold < 0) threshold = cls->entry()["thresholds"].value("operating", cc.validation.threshold);
     m.classifier = std::make_shared<pipeline::SecondaryFilter>(
         [cls](const torch::Tensor& x) { return cls->classify(x); }, cc.crops, cc.frames, threshold,
-        device);
+        inference);
   }
   return m;
 }

@@ -52,17 +52,14 @@ std::vector<Detection> map_crop_detections(const std::vector<std::vector<Detecti
 }
 
 CascadeDetector::CascadeDetector(models::Detector primary, models::Detector secondary,
-                                 CascadeOptions options, c10::Device device)
+                                 CascadeOptions options, const models::Inference& inference)
     : primary_(std::move(primary)),
       secondary_(std::move(secondary)),
       options_(std::move(options)),
-      device_(device) {
+      inference_(inference) {
   TORCH_CHECK(!primary_.is_empty() && !secondary_.is_empty(),
               "CascadeDetector: both detectors are required");
-  for (auto* net : {&primary_, &secondary_}) {
-    (*net)->to(device_);
-    (*net)->eval();
-  }
+  for (auto* net : {&primary_, &secondary_}) models::prepare(**net, inference_);
 }
 
 std::vector<cv::Rect> CascadeDetector::crops_for(const models::DetectorOutput& primary_out,
@@ -79,10 +76,12 @@ std::vector<Detection> CascadeDetector::detect(const torch::Tensor& input) {
   TORCH_CHECK(input.dim() == 4 && input.size(0) == 1 && input.size(1) == 2,
               "CascadeDetector: expected [1, 2, H, W], got ", input.sizes());
   torch::NoGradGuard no_grad;
-  const torch::Tensor x = input.to(device_, torch::kFloat);
+  const torch::Tensor x = input.to(inference_.device, torch::kFloat);
   const int height = static_cast<int>(x.size(2)), width = static_cast<int>(x.size(3));
   const cv::Size frame(width, height);
-  const std::vector<cv::Rect> crops = crops_for(primary_->forward(x), frame);
+  auto primary = [this](const torch::Tensor& t) { return primary_->forward(t); };
+  auto secondary = [this](const torch::Tensor& t) { return secondary_->forward(t); };
+  const std::vector<cv::Rect> crops = crops_for(models::infer(inference_, primary, x), frame);
   if (crops.empty()) return {};
 
   const int c = options_.crop_size;
@@ -94,7 +93,8 @@ std::vector<Detection> CascadeDetector::detect(const torch::Tensor& input) {
     batch[k].slice(1, 0, h).slice(2, 0, w).copy_(
         x[0].slice(1, r.y, r.y + h).slice(2, r.x, r.x + w));
   }
-  return map_crop_detections(models::decode(secondary_->forward(batch), options_.secondary_decode),
+  return map_crop_detections(models::decode(models::infer(inference_, secondary, batch),
+                                            options_.secondary_decode),
                              crops, frame, options_.merge_iou);
 }
 

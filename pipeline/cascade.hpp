@@ -17,6 +17,7 @@
 #include "core/types.hpp"
 #include "models/decode.hpp"
 #include "models/detector.hpp"
+#include "models/inference.hpp"
 
 namespace airtrack::pipeline {
 
@@ -53,9 +54,10 @@ std::vector<Detection> map_crop_detections(const std::vector<std::vector<Detecti
 
 class CascadeDetector {
  public:
-  /// Both networks (any presets) are moved to `device` and put in eval mode.
+  /// Both networks (any presets) are prepared for `inference` (device, memory format, eval
+  /// mode) and run in its precision; their maps are decoded in fp32.
   CascadeDetector(models::Detector primary, models::Detector secondary, CascadeOptions options = {},
-                  c10::Device device = c10::Device(c10::kCPU));
+                  const models::Inference& inference = {});
 
   /// `input`: [1, 2, H, W] float in [0, 1] (I_t, I_{t-1} warped onto I_t), any device; moved to
   /// the networks' device. Detections in frame px, by descending secondary score; empty when no
@@ -73,7 +75,7 @@ class CascadeDetector {
  private:
   models::Detector primary_, secondary_;
   CascadeOptions options_;
-  c10::Device device_;
+  models::Inference inference_;
 };
 
 }  // namespace airtrack::pipeline

@@ -36,12 +36,12 @@ torch::Tensor crops_tensor(const std::vector<std::vector<cv::Mat>>& samples) {
 }
 
 SecondaryFilter::SecondaryFilter(LogitsFn logits, data::ClsCropParams crops, int frames,
-                                 double threshold, c10::Device device)
+                                 double threshold, const models::Inference& inference)
     : logits_(std::move(logits)),
       crops_(crops),
       frames_(frames),
       threshold_(threshold),
-      device_(device) {
+      inference_(inference) {
   TORCH_CHECK(logits_, "SecondaryFilter: no network");
   TORCH_CHECK(frames == 1 || frames == 2, "SecondaryFilter: frames must be 1 or 2, got ", frames);
   TORCH_CHECK(threshold >= 0 && threshold <= 1,
@@ -49,17 +49,17 @@ SecondaryFilter::SecondaryFilter(LogitsFn logits, data::ClsCropParams crops, int
 }
 
 SecondaryFilter::SecondaryFilter(models::SecondaryClassifier net, data::ClsCropParams crops,
-                                 int frames, double threshold, c10::Device device)
+                                 int frames, double threshold,
+                                 const models::Inference& inference)
     : SecondaryFilter(
           [net](const torch::Tensor& x) mutable {
             net->eval();
             return net->forward(x);
           },
-          crops, frames, threshold, device) {
+          crops, frames, threshold, inference) {
   TORCH_CHECK(net->options.trunk.in_channels == frames, "SecondaryFilter: the network takes ",
               net->options.trunk.in_channels, " channels, frames is ", frames);
-  net->to(device_);
-  net->eval();
+  models::prepare(*net, inference_);
 }
 
 std::vector<float> SecondaryFilter::scores(const cv::Mat& cur, const cv::Mat& warped,
@@ -77,7 +77,7 @@ std::vector<float> SecondaryFilter::scores(const cv::Mat& cur, const cv::Mat& wa
                                    crops_.size, frames_));
   torch::NoGradGuard no_grad;
   const torch::Tensor p =
-      torch::sigmoid(logits_(crops_tensor(samples).to(device_))).to(torch::kCPU).contiguous();
+      torch::sigmoid(models::infer(inference_, logits_, crops_tensor(samples))).to(torch::kCPU).contiguous();
   const float* v = p.data_ptr<float>();
   return std::vector<float>(v, v + p.numel());
 }

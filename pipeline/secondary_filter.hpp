@@ -20,6 +20,7 @@
 #include "core/types.hpp"
 #include "data/cls_crops.hpp"
 #include "models/classifier.hpp"
+#include "models/inference.hpp"
 
 namespace airtrack::pipeline {
 
@@ -45,12 +46,13 @@ class SecondaryFilter {
   using LogitsFn = std::function<torch::Tensor(const torch::Tensor&)>;
 
   /// `frames` (1: I_t only; 2: I_t and the aligned I_{t-1}) must equal the network's
-  /// trunk.in_channels; `threshold` in [0, 1]. The network is moved to `device`, eval mode.
+  /// trunk.in_channels; `threshold` in [0, 1]. The network is prepared for `inference` (its
+  /// device, memory format; eval mode) and runs in its precision (models/inference.hpp).
   SecondaryFilter(models::SecondaryClassifier net, data::ClsCropParams crops, int frames,
-                  double threshold, c10::Device device = c10::Device(c10::kCPU));
+                  double threshold, const models::Inference& inference = {});
   /// The same with the network behind `logits` (which checks its own channel count).
   SecondaryFilter(LogitsFn logits, data::ClsCropParams crops, int frames, double threshold,
-                  c10::Device device = c10::Device(c10::kCPU));
+                  const models::Inference& inference = {});
 
   /// P(aircraft) of each detection (same order), from one batched forward under NoGradGuard.
   /// `cur`: I_t, CV_8UC1, frame size; `warped`: I_{t-1} already warped onto I_t (the aligner's
@@ -73,7 +75,7 @@ class SecondaryFilter {
   data::ClsCropParams crops_;
   int frames_;
   double threshold_;
-  c10::Device device_;
+  models::Inference inference_;
 };
 
 }  // namespace airtrack::pipeline

@@ -15,6 +15,7 @@
 #include "data/image.hpp"
 #include "data/sidecar.hpp"
 #include "data/split.hpp"
+#include "models/inference.hpp"
 #include "train/distributed.hpp"
 #include "train/loader.hpp"
 
@@ -179,7 +180,7 @@ class AlignTask : public Task {
     const std::int64_t first = shard_.begin, n = shard_.size();
     const AlignBatch b{all.input.narrow(0, first, n), all.flow.narrow(0, first, n),
                        all.valid.narrow(0, first, n)};
-    const models::FlowNetOutput out = model_->forward(b.input.to(device_));
+    const models::FlowNetOutput out = models::to_float(model_->forward(b.input.to(device_)));
     const losses::FlowLoss l = losses::flow_loss(out.flow, out.confidence, b.flow.to(device_),
                                                  b.valid.to(device_), config_.loss);
     return {{"loss", l.total}, {"flow", l.flow}, {"confidence", l.confidence}};
@@ -196,7 +197,7 @@ class AlignTask : public Task {
       for (std::size_t k = i; k < std::min(val_samples_.size(), i + bs); ++k)
         chunk.push_back(val_samples_[k].sample);
       const AlignBatch b = to_batch(chunk);
-      const models::FlowNetOutput out = model_->forward(b.input.to(device_));
+      const models::FlowNetOutput out = models::to_float(model_->forward(b.input.to(device_)));
       const losses::FlowLoss l = losses::flow_loss(out.flow, out.confidence, b.flow.to(device_),
                                                    b.valid.to(device_), config_.loss);
       const double w = double(chunk.size());

@@ -11,6 +11,7 @@
 
 #include "core/error.hpp"
 #include "data/split.hpp"
+#include "models/inference.hpp"
 
 namespace airtrack::train {
 
@@ -59,7 +60,7 @@ ClassifyEvalResult evaluate_source(models::SecondaryClassifier& net, ClsSampleSo
   const std::size_t bs = std::size_t(config.batch_size);
   for (std::size_t i = 0; i < source.size(); i += bs) {
     const ClsBatch b = source.batch(i, std::min(bs, source.size() - i));
-    const torch::Tensor logits = net->forward(b.input.to(device));
+    const torch::Tensor logits = models::to_float(net->forward(b.input.to(device)));
     const torch::Tensor target = b.target.to(device);
     loss_sum += losses::binary_focal_loss(logits, target, config.loss).item<double>() *
                 double(b.entries.size());
@@ -131,7 +132,7 @@ class ClassifyTask : public Task {
     const ClsBatch b = prefetch_->take(step);
     const torch::Tensor input = b.input.narrow(0, shard_.begin, shard_.size());
     const torch::Tensor target = b.target.narrow(0, shard_.begin, shard_.size());
-    const torch::Tensor logits = model_->forward(input.to(device_));
+    const torch::Tensor logits = models::to_float(model_->forward(input.to(device_)));
     return {{"loss", losses::binary_focal_loss(logits, target.to(device_), config_.loss)}};
   }
 
@@ -453,9 +454,10 @@ ClassifyEvalResult evaluate_classifier(const std::filesystem::path& checkpoint,
 }
 
 pipeline::SecondaryFilter load_secondary_filter(const std::filesystem::path& checkpoint,
-                                                c10::Device device, double threshold_override) {
+                                                const models::Inference& inference,
+                                                double threshold_override) {
   ClassifyConfig config;
-  models::SecondaryClassifier net = load_classifier(checkpoint, device, &config);
+  models::SecondaryClassifier net = load_classifier(checkpoint, inference.device, &config);
   double threshold = config.validation.threshold;
   if (threshold_override >= 0) {
     threshold = threshold_override;
@@ -473,7 +475,8 @@ pipeline::SecondaryFilter load_secondary_filter(const std::filesystem::path& che
           checkpoint.string(), threshold);
     }
   }
-  return pipeline::SecondaryFilter(std::move(net), config.crops, config.frames, threshold, device);
+  return pipeline::SecondaryFilter(std::move(net), config.crops, config.frames, threshold,
+                                   inference);
 }
 
 std::string format_summary(const ClassifyTrainSummary& s) {

@@ -256,9 +256,10 @@ ClassifyEvalResult evaluate_classifier(const std::filesystem::path& checkpoint,
 
 /// The chain's filter from a checkpoint: its config's crops and frames, and threshold =
 /// `threshold_override` when >= 0, else the operating threshold stored with the checkpoint
-/// (its validation's), else the config's validation.threshold (with a warning).
+/// (its validation's), else the config's validation.threshold (with a warning). The network
+/// runs under `inference` (device, precision, memory format).
 pipeline::SecondaryFilter load_secondary_filter(const std::filesystem::path& checkpoint,
-                                                c10::Device device = c10::Device(c10::kCPU),
+                                                const models::Inference& inference = {},
                                                 double threshold_override = -1);
 
 }  // namespace airtrack::train

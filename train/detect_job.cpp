@@ -22,6 +22,7 @@
 #include "core/progress.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "data/split.hpp"
+#include "models/inference.hpp"
 #include "pipeline/secondary_filter.hpp"
 #include "train/classify_job.hpp"
 #include "train/distributed.hpp"
@@ -371,7 +372,7 @@ class DetectTask : public Task {
           "its {:.0f}% share of each batch goes to random crops",
           step, 100 * config_.crops.hard_negative);
     const DetBatch b = prefetch_->take(step);  // this rank's shard of the step's batch
-    const models::DetectorOutput out = model_->forward(b.input.to(device_));
+    const models::DetectorOutput out = models::to_float(model_->forward(b.input.to(device_)));
     const losses::DetLoss l =
         losses::detection_loss(out.heatmap, out.size, out.offset, out.track, out.log_distance,
                                to_device(b.targets, device_), config_.loss);
@@ -394,7 +395,7 @@ class DetectTask : public Task {
             val_crops_.begin() + long(i),
             val_crops_.begin() + long(std::min(val_crops_.size(), i + bs)));
         const DetBatch b = collate(chunk);
-        const models::DetectorOutput out = model_->forward(b.input.to(device_));
+        const models::DetectorOutput out = models::to_float(model_->forward(b.input.to(device_)));
         const losses::DetLoss l =
             losses::detection_loss(out.heatmap, out.size, out.offset, out.track, out.log_distance,
                                    to_device(b.targets, device_), config_.loss);

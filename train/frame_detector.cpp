@@ -24,27 +24,28 @@ data::Dataset select_split(const data::Dataset& all, const std::string& split,
 FrameDetector::FrameDetector(const std::filesystem::path& primary,
                              const std::optional<std::filesystem::path>& secondary,
                              const models::DecodeOptions& decode, pipeline::CascadeOptions cascade,
-                             c10::Device device, DetectConfig* primary_config)
-    : device_(device), decode_(decode) {
-  models::Detector net = load_detector(primary, device, primary_config);
+                             const models::Inference& inference, DetectConfig* primary_config)
+    : inference_(inference), decode_(decode) {
+  models::Detector net = load_detector(primary, inference.device, primary_config);
   if (secondary) {
     cascade.secondary_decode = decode_;
-    cascade_ = std::make_unique<pipeline::CascadeDetector>(net, load_detector(*secondary, device),
-                                                           cascade, device);
+    cascade_ = std::make_unique<pipeline::CascadeDetector>(
+        net, load_detector(*secondary, inference.device), cascade, inference);
   } else {
+    models::prepare(*net, inference_);
     primary_ = [net](const torch::Tensor& x) mutable { return net->forward(x); };
   }
 }
 
 FrameDetector::FrameDetector(ForwardFn forward, const models::DecodeOptions& decode,
-                             c10::Device device)
-    : device_(device), decode_(decode), primary_(std::move(forward)) {
+                             const models::Inference& inference)
+    : inference_(inference), decode_(decode), primary_(std::move(forward)) {
   if (!primary_) usage_error("FrameDetector: no network");
 }
 
 std::vector<Detection> FrameDetector::detect(const torch::Tensor& input) {
   if (cascade_) return cascade_->detect(input);
-  return models::decode(primary_(input.to(device_)), decode_)[0];
+  return models::decode(models::infer(inference_, primary_, input), decode_)[0];
 }
 
 }  // namespace airtrack::train

@@ -18,6 +18,7 @@
 #include "data/dataset.hpp"
 #include "models/decode.hpp"
 #include "models/detector.hpp"
+#include "models/inference.hpp"
 #include "pipeline/cascade.hpp"
 #include "train/detect_job.hpp"
 
@@ -31,24 +32,27 @@ data::Dataset select_split(const data::Dataset& all, const std::string& split,
 
 class FrameDetector {
  public:
-  /// Loads the `train detect` checkpoints onto `device`; the primary's config is returned
-  /// through `primary_config` when not null. `cascade.secondary_decode` is replaced by `decode`.
+  /// Loads the `train detect` checkpoints, prepared for `inference` (its device, precision and
+  /// memory format: models/inference.hpp); the primary's config is returned through
+  /// `primary_config` when not null. `cascade.secondary_decode` is replaced by `decode`.
   FrameDetector(const std::filesystem::path& primary,
                 const std::optional<std::filesystem::path>& secondary,
                 const models::DecodeOptions& decode, pipeline::CascadeOptions cascade,
-                c10::Device device, DetectConfig* primary_config = nullptr);
+                const models::Inference& inference, DetectConfig* primary_config = nullptr);
 
   /// The primary network behind `forward` (another runtime, e.g. a bundle's TorchScript file,
-  /// export/bundle_runtime.hpp), decoded with `decode`; no cascade.
+  /// export/bundle_runtime.hpp), run under `inference` (precision, input format), decoded with
+  /// `decode`; no cascade.
   using ForwardFn = std::function<models::DetectorOutput(const torch::Tensor&)>;
-  FrameDetector(ForwardFn forward, const models::DecodeOptions& decode, c10::Device device);
+  FrameDetector(ForwardFn forward, const models::DecodeOptions& decode,
+                const models::Inference& inference);
 
   /// `input`: [1, 2, H, W] float in [0, 1] (train/loader.hpp pair_tensor), any device.
   /// Detections in frame px, by descending score.
   std::vector<Detection> detect(const torch::Tensor& input);
 
  private:
-  c10::Device device_;
+  models::Inference inference_;
   models::DecodeOptions decode_;
   ForwardFn primary_;
   std::unique_ptr<pipeline::CascadeDetector> cascade_;

@@ -100,7 +100,9 @@ MineSummary mine(const MineConfig& config, const MineInputs& inputs, c10::Device
   models::DecodeOptions decode;
   decode.top_k = config.top_k;
   decode.threshold = config.threshold;
-  FrameDetector detector(inputs.detector, inputs.secondary, decode, config.cascade, device,
+  const models::Inference inference = models::Inference::resolve(config.inference, device);
+  spdlog::info("mine: detector {}", inference.describe());
+  FrameDetector detector(inputs.detector, inputs.secondary, decode, config.cascade, inference,
                          &detector_config);
   const DetectAlignConfig alignment =
       resolve_alignment(detector_config.alignment, config.alignment, inputs.aligner);

@@ -46,6 +46,8 @@ struct MineConfig {
   eval::MatchParams match;
   /// Scores at which the end-of-run summary reports TP, FP and FPPI (those >= threshold).
   std::vector<double> summary_thresholds = {0.05, 0.1, 0.2, 0.3, 0.5, 0.7};
+  /// Precision and memory format of the detectors (auto: bf16 on a CPU with native bf16).
+  models::InferenceConfig inference;
 
   template <class V>
   void fields(V& v) {
@@ -59,6 +61,7 @@ struct MineConfig {
     v("cascade", cascade);
     v("match", match);
     v("summary_thresholds", summary_thresholds, config::in_range(0.0, 1.0));
+    v("inference", inference);
   }
 };
 

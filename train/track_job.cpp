@@ -132,12 +132,14 @@ void validate(const TrackConfig& config) {
 
 ChainModels load_chain_models(const TrackConfig& config, const TrackInputs& inputs,
                               c10::Device device) {
+  const models::Inference inference = models::Inference::resolve(config.inference, device);
   ChainModels m;
+  m.inference = inference.describe();
   m.detector = std::make_shared<FrameDetector>(inputs.detector, inputs.secondary, config.decode,
-                                               config.cascade, device, &m.detector_config);
+                                               config.cascade, inference, &m.detector_config);
   if (inputs.classifier)
     m.classifier = std::make_shared<pipeline::SecondaryFilter>(
-        load_secondary_filter(*inputs.classifier, device, config.classifier_threshold));
+        load_secondary_filter(*inputs.classifier, inference, config.classifier_threshold));
   return m;
 }
 
@@ -173,9 +175,10 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   // sidecar homographies; the images themselves are read one at a time below.
   AlignedPairs pairs(dataset, detector_config.reader, 0, detector_config.data.max_frame_gap,
                      alignment, aligner.get());
-  spdlog::info("track: {} flights, {} frames, alignment {}, {}{} ({})", dataset.flights.size(),
-               dataset.num_frames(), alignment.mode, inputs.secondary ? "cascade" : "detector",
-               classifier ? " + classifier" : "", loaded.backend);
+  spdlog::info("track: {} flights, {} frames, alignment {}, {}{} ({}, {})",
+               dataset.flights.size(), dataset.num_frames(), alignment.mode,
+               inputs.secondary ? "cascade" : "detector", classifier ? " + classifier" : "",
+               loaded.backend, loaded.inference);
 
   pipeline::PipelineParams params;
   params.tracker = config.tracker;
@@ -189,6 +192,7 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
 
   TrackRun run;
   run.backend = loaded.backend;
+  run.inference = loaded.inference;
   run.has_sc = classifier != nullptr;
   if (classifier) run.classifier_threshold = classifier->threshold();
   eval::TrackMetricsCounter off_counter(config.metrics), on_counter(config.metrics);
@@ -364,6 +368,7 @@ TrackRun evaluate_chain(const TrackConfig& config, const TrackInputs& inputs,
       {"flights / frames", std::to_string(r.flights) + " / " + std::to_string(r.frames)},
       {"speed", speed},
       {"backend", r.backend},
+      {"inference", r.inference},
       {"score threshold", std::to_string(config.metrics.score_threshold)}};
   if (inputs.secondary) facts.insert(facts.begin() + 1, {"secondary", inputs.secondary->string()});
   if (inputs.classifier)
@@ -410,6 +415,7 @@ Json to_json(const TrackRun& r) {
             {"sc_on", r.has_sc ? eval::to_json(r.sc_on) : Json()}};
   if (r.has_sc) j["classifier_threshold"] = r.classifier_threshold;
   j["backend"] = r.backend;
+  j["inference"] = r.inference;
   return j;
 }
 

@@ -71,6 +71,8 @@ struct TrackConfig {
   /// DetectAlignConfig; `--aligner` selects "flownet" with that checkpoint.
   std::string alignment = "detector";
   pipeline::AnnotateParams annotate;  ///< annotated frames and video (off by default)
+  /// Precision and memory format of the networks (auto: bf16 on a CPU with native bf16).
+  models::InferenceConfig inference;
 
   template <class V>
   void fields(V& v) {
@@ -83,6 +85,7 @@ struct TrackConfig {
     v("metrics", metrics);
     v("alignment", alignment, config::one_of({"detector", "truth", "lk", "flownet", "none"}));
     v("annotate", annotate);
+    v("inference", inference);
   }
 };
 
@@ -111,6 +114,7 @@ struct ChainModels {
   DetectConfig detector_config;  ///< the detector run's: reader, split, alignment, frame gap
   std::shared_ptr<pipeline::SecondaryFilter> classifier;  ///< null: SC off only
   std::string backend = "libtorch";                        ///< what runs them, for the report
+  std::string inference;  ///< precision and memory format (models::Inference::describe)
 };
 
 /// The networks of `inputs` (checkpoints) on `device`; the classifier threshold is the
@@ -127,7 +131,7 @@ struct TrackRun {
   std::vector<std::pair<std::int64_t, double>> rss_mb;
   bool has_sc = false;                   ///< a classifier was given: sc_on is real
   double classifier_threshold = 0;
-  std::string backend;
+  std::string backend, inference;
   eval::TrackMetrics sc_off, sc_on;  ///< sc_on equals sc_off without a classifier
 };
 

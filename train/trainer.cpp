@@ -19,7 +19,9 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "core/precision.hpp"
 #include "core/progress.hpp"
+#include "models/detector.hpp"
 
 namespace airtrack::train {
 
@@ -359,6 +361,8 @@ class EvalCheckpointHook : public HookBase {
     model->eval();
     std::map<std::string, double> metrics;
     {
+      // In fp32 whatever the training precision: the metric is of the weights (and equals what
+      // `airtrack eval` reports for the checkpoint).
       torch::NoGradGuard no_grad;
       metrics = t.task().evaluate();
     }
@@ -412,6 +416,15 @@ Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir
       config_version_(config_version),
       resolved_(std::move(resolved)),
       dist_(dist ? std::move(dist) : std::make_shared<DistContext>()) {
+  const std::vector<torch::Tensor> params = task_.model()->parameters();
+  if (!params.empty()) device_ = params.front().device();
+  precision_ = resolve_precision(config_.precision, device_, "trainer.precision");
+  if (config_.channels_last) models::to_channels_last(*task_.model());
+  spdlog::info("trainer: {} forward{} on {}{}", precision_name(precision_),
+               config_.channels_last ? ", channels-last" : "", device_.str(),
+               config_.precision != "auto" ? ""
+               : precision_ == Precision::kBf16 ? " (auto: this CPU has native bf16)"
+                                                : " (auto: fp32 on this device)");
   const OptimizerConfig& o = config_.optimizer;
   if (o.type == "adam")
     optimizer_ = std::make_unique<torch::optim::Adam>(
@@ -489,7 +502,12 @@ void Trainer::init_from(const std::filesystem::path& checkpoint) {
 
 void Trainer::run_step() {
   // data -> loss -> backward -> step; everything else is a hook.
-  std::map<std::string, torch::Tensor> losses = task_.losses(step_);
+  std::map<std::string, torch::Tensor> losses;
+  {
+    // Forward and losses under autocast; backward outside it, as torch.autocast prescribes.
+    AutocastGuard autocast(device_, precision_);
+    losses = task_.losses(step_);
+  }
   const auto it = losses.find("loss");
   if (it == losses.end()) runtime_error("trainer: the task returned no \"loss\"");
   const torch::Tensor loss = it->second;

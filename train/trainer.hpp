@@ -29,6 +29,7 @@
 
 #include "core/config.hpp"
 #include "core/error.hpp"
+#include "core/precision.hpp"
 #include "train/distributed.hpp"
 
 namespace airtrack::train {
@@ -80,6 +81,13 @@ struct TrainerConfig {
   std::int64_t steps_per_epoch = 100;  ///< validation, checkpoint and plot after every epoch
   std::int64_t log_every = 10;         ///< a metrics.jsonl train line every this many steps
   bool progress = true;                ///< progress bar
+  /// Forward precision (core/precision.hpp): auto (bf16 on a CPU with native bf16, else fp32),
+  /// fp32, bf16, fp16 (CUDA). Mixed precision is autocast over the forward and the losses (the
+  /// jobs compute them in fp32); weights, gradients and the optimizer stay fp32.
+  std::string precision = "auto";
+  /// The model's 4-D weights in channels-last memory (the convolutions then produce and take
+  /// NHWC activations, the layout oneDNN's bf16 kernels want).
+  bool channels_last = true;
   OptimizerConfig optimizer;
   ScheduleConfig schedule;
   /// Used only when a launcher (torchrun, srun) starts several ranks (train/distributed.hpp).
@@ -91,6 +99,8 @@ struct TrainerConfig {
     v("steps_per_epoch", steps_per_epoch, config::at_least<std::int64_t>(1));
     v("log_every", log_every, config::at_least<std::int64_t>(1));
     v("progress", progress);
+    v("precision", precision, config::one_of({"auto", "fp32", "bf16", "fp16"}));
+    v("channels_last", channels_last);
     v("optimizer", optimizer);
     v("schedule", schedule);
     v("distributed", distributed);
@@ -225,6 +235,8 @@ class Trainer {
   std::int64_t step() const { return step_; }  ///< steps completed
   std::int64_t total_steps() const { return config_.steps; }
   const TrainerConfig& config() const { return config_; }
+  Precision precision() const { return precision_; }
+  c10::Device device() const { return device_; }
   Task& task() { return task_; }
   torch::optim::Optimizer& optimizer() { return *optimizer_; }
   const std::filesystem::path& run_dir() const { return run_dir_; }
@@ -257,6 +269,8 @@ class Trainer {
   int config_version_;
   Json resolved_;
   std::unique_ptr<torch::optim::Optimizer> optimizer_;
+  c10::Device device_ = c10::Device(c10::kCPU);  ///< the model's
+  Precision precision_ = Precision::kFp32;       ///< config_.precision resolved on device_
   std::vector<std::unique_ptr<HookBase>> hooks_;
   std::int64_t step_ = 0;
   double lr_ = 0;

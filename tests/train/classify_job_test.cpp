@@ -310,7 +310,7 @@ TEST_F(ClassifyJob, SmokeTrainingLowersTheLossAndStoresTheOperatingThreshold) {
   EXPECT_NEAR(filter.threshold(), stored, 1e-6);
   EXPECT_EQ(filter.frames(), 2);
   EXPECT_EQ(filter.crops().size, 32);
-  EXPECT_EQ(load_secondary_filter(best_checkpoint(out), torch::kCPU, 0.25).threshold(), 0.25);
+  EXPECT_EQ(load_secondary_filter(best_checkpoint(out), {}, 0.25).threshold(), 0.25);
 
   // evaluate_classifier: the held-out flights again, and everything.
   const ClassifyEvalResult e = evaluate_classifier(best_checkpoint(out), bank_file(), "val");

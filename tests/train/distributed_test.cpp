@@ -81,6 +81,7 @@ TrainerConfig toy_config(std::int64_t steps, const DistributedConfig& d = {}) {
   c.optimizer.lr = 0.1;
   c.optimizer.grad_clip_norm = 0.5;  // clipping acts on the averaged gradient
   c.schedule.cycle_steps = 4;  // the LR of a step does not depend on the run's length (resume)
+  c.precision = "fp32";        // 2e-5 equivalence: bf16 rounds the two summation orders apart
   c.distributed = d;
   return c;
 }

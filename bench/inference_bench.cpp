@@ -1,0 +1,168 @@
+// Inference time of one network on one input under each precision and memory format (issue 10):
+// LibTorch eager fp32 / channels-last / bf16 autocast / bf16 weights, and the traced, frozen,
+// optimised TorchScript (conv + batch norm folded) in fp32 and bf16. Random weights.
+//
+//   inference_bench [--net primary|secondary|classifier|flownet] [--shape N,C,H,W] [--threads 2]
+//                   [--reps 2] [--warmup 1] [--modes eager,eager_cl,autocast_cl,...]
+// Prints one JSON object: {mode: {seconds, max_rel_diff_vs_fp32}}.
+#include <chrono>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <torch/script.h>
+#include <torch/torch.h>
+
+#include "core/precision.hpp"
+#include "core/runtime.hpp"
+#include "export/network.hpp"
+#include "export/torchscript.hpp"
+#include "models/classifier.hpp"
+#include "models/detector.hpp"
+#include "models/flownet.hpp"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using namespace airtrack;
+
+template <class F>
+double mean_seconds(F&& f, int warmup, int reps) {
+  for (int i = 0; i < warmup; ++i) f();
+  const auto t = Clock::now();
+  for (int i = 0; i < reps; ++i) f();
+  return std::chrono::duration<double>(Clock::now() - t).count() / reps;
+}
+
+std::vector<std::int64_t> parse_shape(const std::string& s) {
+  std::vector<std::int64_t> out;
+  std::stringstream ss(s);
+  std::string part;
+  while (std::getline(ss, part, ',')) out.push_back(std::stoll(part));
+  return out;
+}
+
+double max_rel_diff(const std::vector<torch::Tensor>& a, const std::vector<torch::Tensor>& b) {
+  double worst = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    const torch::Tensor x = a[i].to(torch::kFloat), y = b[i].to(torch::kFloat);
+    const double scale = std::max(1.0, x.abs().max().item<double>());
+    worst = std::max(worst, (x - y).abs().max().item<double>() / scale);
+  }
+  return worst;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string net_name = "primary", modes = "eager,eager_cl,autocast,autocast_cl,bf16_cl,frozen,frozen_cl,frozen_bf16_cl",
+              shape_text;
+  int threads = 2, reps = 2, warmup = 1;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    const std::string a = argv[i], v = argv[i + 1];
+    if (a == "--net") net_name = v;
+    else if (a == "--shape") shape_text = v;
+    else if (a == "--threads") threads = std::stoi(v);
+    else if (a == "--reps") reps = std::stoi(v);
+    else if (a == "--warmup") warmup = std::stoi(v);
+    else if (a == "--modes") modes = v;
+    else {
+      std::cerr << "inference_bench: unknown option " << a << "\n";
+      return 2;
+    }
+  }
+  configure_allocator();
+  torch::set_num_threads(threads);
+  torch::manual_seed(0);
+  std::string kind = "detector";
+  std::vector<std::int64_t> shape;
+  // A fresh network per mode, the same weights (the same seed): modes convert it in place.
+  std::function<std::shared_ptr<torch::nn::Module>()> make;
+  if (net_name == "primary") {
+    make = [] {
+      models::DetectorOptions o;
+      o.backbone.preset = "w18_small_v2";
+      return models::Detector(o).ptr();
+    };
+    shape = {1, 2, 2048, 2448};
+  } else if (net_name == "secondary") {
+    make = [] {
+      models::DetectorOptions o;
+      o.backbone.preset = "w32";
+      o.head.head_channels = 128;
+      return models::Detector(o).ptr();
+    };
+    shape = {4, 2, 512, 512};
+  } else if (net_name == "classifier") {
+    make = [] { return models::SecondaryClassifier(models::ClassifierOptions{}).ptr(); };
+    kind = "classifier";
+    shape = {50, 2, 64, 64};
+  } else if (net_name == "flownet") {
+    make = [] { return models::FlowNet(models::FlowNetOptions{}).ptr(); };
+    kind = "flownet";
+    shape = {1, 2, 1280, 2048};
+  } else {
+    std::cerr << "inference_bench: unknown --net " << net_name << "\n";
+    return 2;
+  }
+  auto fresh = [&] {
+    torch::manual_seed(0);
+    std::shared_ptr<torch::nn::Module> m = make();
+    m->eval();
+    return m;
+  };
+  if (!shape_text.empty()) shape = parse_shape(shape_text);
+  exporter::ExportNet net = exporter::describe(fresh(), kind);
+  const torch::Tensor x = torch::rand(shape);
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> ref = net.forward(x);
+
+  std::cout << "{";
+  bool first = true;
+  std::stringstream ms(modes);
+  std::string mode;
+  while (std::getline(ms, mode, ',')) {
+    const bool cl = mode.find("_cl") != std::string::npos;
+    const auto fmt = cl ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
+    std::shared_ptr<torch::nn::Module> m = fresh();
+    exporter::ExportNet n = exporter::describe(m, kind);
+    if (cl) models::to_channels_last(*m);
+    torch::Tensor xi = x.contiguous(fmt);
+    std::function<std::vector<torch::Tensor>()> run;
+    if (mode.rfind("eager", 0) == 0) {
+      run = [&] { return n.forward(xi); };
+    } else if (mode.rfind("autocast", 0) == 0) {
+      run = [&] {
+        AutocastGuard autocast(torch::kCPU, Precision::kBf16);
+        return n.forward(xi);
+      };
+    } else if (mode.rfind("bf16", 0) == 0) {
+      m->to(torch::kBFloat16);
+      if (cl) models::to_channels_last(*m);
+      xi = x.to(torch::kBFloat16).contiguous(fmt);
+      run = [&] { return n.forward(xi); };
+    } else if (mode.rfind("frozen", 0) == 0) {
+      const bool bf = mode.find("bf16") != std::string::npos;
+      if (bf) {
+        m->to(torch::kBFloat16);
+        if (cl) models::to_channels_last(*m);
+        xi = x.to(torch::kBFloat16).contiguous(fmt);
+      }
+      torch::jit::Module traced = exporter::trace_module(*m, n.forward, xi, n.class_name);
+      traced.eval();
+      auto frozen = std::make_shared<torch::jit::Module>(torch::jit::optimize_for_inference(traced));
+      run = [frozen, &xi] { return exporter::run_torchscript(*frozen, xi); };
+    } else {
+      std::cerr << "inference_bench: unknown mode " << mode << "\n";
+      return 2;
+    }
+    std::vector<torch::Tensor> out;
+    const double s = mean_seconds([&] { out = run(); }, warmup, reps);
+    std::cout << (first ? "" : ",") << "\n \"" << mode << "\": {\"seconds\": " << s
+              << ", \"max_rel_diff_vs_fp32\": " << max_rel_diff(ref, out) << "}" << std::flush;
+    first = false;
+  }
+  std::cout << "\n}\n";
+  return 0;
+}

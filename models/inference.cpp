@@ -1,0 +1,42 @@
+#include "models/inference.hpp"
+
+#include <torch/torch.h>
+
+namespace airtrack::models {
+
+Inference Inference::resolve(const InferenceConfig& config, c10::Device device,
+                             const std::string& field) {
+  return Inference(device, resolve_precision(config.precision, device, field + ".precision"),
+                   config.channels_last);
+}
+
+std::string Inference::describe() const {
+  return precision_name(precision) + (channels_last ? ", channels-last" : ", NCHW") + " on " +
+         device.str();
+}
+
+void prepare(torch::nn::Module& module, const Inference& inference) {
+  module.to(inference.device);
+  if (inference.channels_last) to_channels_last(module);
+  module.eval();
+}
+
+torch::Tensor prepare_input(const torch::Tensor& x, const Inference& inference) {
+  const torch::Tensor on = x.to(inference.device);
+  if (!inference.channels_last || on.dim() != 4) return on;
+  return on.contiguous(at::MemoryFormat::ChannelsLast);
+}
+
+torch::Tensor to_float(const torch::Tensor& t) {
+  if (!t.defined()) return t;
+  return t.to(torch::kFloat).contiguous();
+}
+
+DetectorOutput to_float(DetectorOutput o) {
+  return {to_float(o.heatmap), to_float(o.size), to_float(o.offset), to_float(o.track),
+          to_float(o.log_distance)};
+}
+
+FlowNetOutput to_float(FlowNetOutput o) { return {to_float(o.flow), to_float(o.confidence)}; }
+
+}  // namespace airtrack::models

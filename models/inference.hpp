@@ -1,0 +1,78 @@
+#pragma once
+// How the chain's networks run at inference (issue 10): the precision (core/precision.hpp,
+// autocast with fp32 weights) and the memory format (channels-last: NHWC strides, the layout
+// oneDNN's convolutions use without reorders). A forward run through `infer` returns fp32 maps
+// whatever the precision, so decoding, scores and thresholds stay fp32.
+//
+// Measured at 2448x2048 on the primary (bench/inference.sh, docs/BENCHMARKS.md): channels-last
+// and bf16 together run the forward about 2.6x faster than fp32 NCHW here; folding batch norm
+// into the convolutions (a frozen TorchScript graph) adds nothing on top, so the eager modules
+// run as they are.
+
+#include <string>
+#include <utility>
+
+#include <c10/core/Device.h>
+#include <torch/nn/module.h>
+#include <torch/types.h>
+
+#include "core/config.hpp"
+#include "core/precision.hpp"
+#include "models/detector.hpp"
+#include "models/flownet.hpp"
+
+namespace airtrack::models {
+
+/// The config block (`inference`) of the jobs that run networks without training them.
+struct InferenceConfig {
+  /// auto | fp32 | bf16 | fp16 (CUDA): core/precision.hpp resolve_precision.
+  std::string precision = "auto";
+  bool channels_last = true;
+
+  template <class V>
+  void fields(V& v) {
+    v("precision", precision, config::one_of({"auto", "fp32", "bf16", "fp16"}));
+    v("channels_last", channels_last);
+  }
+};
+
+/// An InferenceConfig resolved for a device.
+struct Inference {
+  /// fp32, NCHW on `device` (implicit: a device alone means the plain forward there).
+  Inference(c10::Device device = c10::Device(c10::kCPU), Precision precision = Precision::kFp32,
+            bool channels_last = false)
+      : device(device), precision(precision), channels_last(channels_last) {}
+
+  c10::Device device;
+  Precision precision;
+  bool channels_last;
+
+  /// Resolves `config` on `device` (a config Error naming `field`.precision for a bad value).
+  static Inference resolve(const InferenceConfig& config, c10::Device device,
+                           const std::string& field = "inference");
+  /// "bf16, channels-last on cpu" (for logs and reports).
+  std::string describe() const;
+};
+
+/// Moves `module` to the device and, with channels_last, its 4-D weights to channels-last;
+/// eval mode.
+void prepare(torch::nn::Module& module, const Inference& inference);
+
+/// `x` on the device in the memory format (a 4-D tensor; others only moved).
+torch::Tensor prepare_input(const torch::Tensor& x, const Inference& inference);
+
+/// fp32 copies of lower-precision outputs (fp32 ones as they are), in the default layout.
+torch::Tensor to_float(const torch::Tensor& t);
+DetectorOutput to_float(DetectorOutput o);
+FlowNetOutput to_float(FlowNetOutput o);
+
+/// forward(prepare_input(x)) under the precision's autocast, without gradients; fp32 outputs.
+template <class F>
+auto infer(const Inference& inference, F&& forward, const torch::Tensor& x) {
+  torch::NoGradGuard no_grad;
+  const torch::Tensor input = prepare_input(x, inference);
+  AutocastGuard autocast(inference.device, inference.precision);
+  return to_float(std::forward<F>(forward)(input));
+}
+
+}  // namespace airtrack::models

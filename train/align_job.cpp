@@ -165,6 +165,9 @@ class AlignTask : public Task {
 
   std::shared_ptr<torch::nn::Module> model() override { return model_.ptr(); }
   std::int64_t batch_size() const override { return config_.batch_size; }
+  double data_wait_seconds() const override {
+    return prefetch_ ? prefetch_->last_wait_seconds() : 0.0;
+  }
   std::string best_metric() const override { return "loss"; }
 
   std::map<std::string, torch::Tensor> losses(std::int64_t step) override {

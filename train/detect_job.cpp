@@ -26,6 +26,7 @@
 #include "pipeline/secondary_filter.hpp"
 #include "train/classify_job.hpp"
 #include "train/distributed.hpp"
+#include "train/frame_detector.hpp"
 #include "train/loader.hpp"
 
 namespace airtrack::train {
@@ -293,6 +294,9 @@ class DetectTask : public Task {
   std::shared_ptr<torch::nn::Module> model() override { return model_.ptr(); }
   std::int64_t batch_size() const override { return config_.batch_size; }
   std::string best_metric() const override { return "loss"; }
+  double data_wait_seconds() const override {
+    return prefetch_ ? prefetch_->last_wait_seconds() : 0.0;
+  }
 
   /// Adds the false positives of a mined bank (`airtrack mine`) on this run's train flights to
   /// the hard-negative share, eligible from the first step. Only the bank's first `count`
@@ -666,6 +670,38 @@ DetectTrainSummary train_detect(const DetectConfig& config, const std::filesyste
   for (const auto& [k, v] : trainer.last_val_metrics) s.last_val[k] = v;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return s;
+}
+
+LoaderProbe probe_detect_loader(const DetectConfig& config, const std::filesystem::path& data_root,
+                                std::int64_t steps, bool keep_batches, c10::Device device) {
+  validate(config);
+  if (steps < 1) usage_error("probe_detect_loader: steps must be >= 1, got " + std::to_string(steps));
+  const data::Dataset train =
+      select_split(data::read_aot(data_root, config.reader), "train", config);
+  const std::unique_ptr<pipeline::Aligner> aligner = make_aligner(config.alignment, device);
+  DetSource source(train, config, aligner.get());
+  if (source.empty()) input_error(data_root.string() + ": the train split has no (t-1, t) frame pairs");
+  const Shard all{0, config.batch_size};
+  const std::vector<data::MinedDetection> no_bank;
+  LoaderProbe r;
+  const auto t0 = std::chrono::steady_clock::now();
+  {
+    Prefetcher<DetBatch> prefetch([&](std::int64_t s) { return source.batch(s, no_bank, all); },
+                                  config.data.loader_threads, config.data.prefetch_batches, 0,
+                                  steps);
+    for (std::int64_t s = 0; s < steps; ++s) {
+      const DetBatch b = prefetch.take(s);
+      r.samples += b.input.size(0);
+      if (keep_batches) {
+        r.inputs.push_back(b.input);
+        r.heatmaps.push_back(b.targets.heatmap);
+      }
+    }
+  }
+  r.steps = steps;
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.samples_per_s = r.seconds > 0 ? double(r.samples) / r.seconds : 0.0;
+  return r;
 }
 
 DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,

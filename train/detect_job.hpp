@@ -147,6 +147,21 @@ DetectTrainSummary train_detect(
     c10::Device device = c10::Device(c10::kCPU),
     const std::optional<std::filesystem::path>& mined_bank = std::nullopt);
 
+/// The training loader of `train detect` on its own (issue 10): the batches of steps 0 ..
+/// steps - 1 of the run's train flights as the run draws them (decode, alignment, crops, target
+/// rendering; `data.loader_threads` workers, `data.prefetch_batches` ahead), with no network
+/// consuming them, so `samples_per_s` is the most the loader can feed. No bank: the
+/// hard-negative share goes to random crops, as in a run's first epoch.
+struct LoaderProbe {
+  std::int64_t steps = 0, samples = 0;
+  double seconds = 0, samples_per_s = 0;
+  std::vector<torch::Tensor> inputs;  ///< with keep_batches: each step's [B, 2, H, W] input
+  std::vector<torch::Tensor> heatmaps;  ///< and its [B, 1, h, w] target heatmap
+};
+LoaderProbe probe_detect_loader(const DetectConfig& config, const std::filesystem::path& data_root,
+                                std::int64_t steps, bool keep_batches = false,
+                                c10::Device device = c10::Device(c10::kCPU));
+
 struct DetectEvalOptions {
   std::string split = "val";    ///< "val": the checkpoint run's held-out flights; "all"
   int max_frames = 200;         ///< frames evaluated, spread evenly over the pairs (0 = all)

@@ -6,6 +6,7 @@
 // Batches are a pure function of the step (each job seeds its sampling by (seed, step)), so a
 // resumed run sees exactly the batches an uninterrupted one would, whatever the thread timing.
 
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <exception>
@@ -125,12 +126,15 @@ class Prefetcher {
     for (auto& t : threads_) t.join();
   }
 
-  /// The batch of `step`, which must be the next one.
+  /// The batch of `step`, which must be the next one. Blocks until a worker has made it; how
+  /// long is last_wait_seconds().
   Batch take(std::int64_t step) {
+    const auto t0 = std::chrono::steady_clock::now();
     std::unique_lock<std::mutex> lock(mutex_);
     if (step != next_ || step >= end_)
       throw std::logic_error("Prefetcher: steps must be taken in order, before the end");
     cv_.wait(lock, [&] { return ready_.count(step) > 0; });
+    last_wait_s_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     auto [batch, error] = std::move(ready_[step]);
     ready_.erase(step);
     ++next_;
@@ -140,6 +144,8 @@ class Prefetcher {
   }
 
   std::int64_t next() const { return next_; }
+  /// Seconds the last take() waited for its batch: the time the training step starved.
+  double last_wait_seconds() const { return last_wait_s_; }
 
  private:
   void work(int k, int n, std::int64_t first) {
@@ -171,6 +177,7 @@ class Prefetcher {
   Make make_;
   int ahead_;
   std::int64_t next_, end_;
+  double last_wait_s_ = 0;
   std::vector<std::thread> threads_;
   std::map<std::int64_t, std::pair<Batch, std::exception_ptr>> ready_;
   std::mutex mutex_;

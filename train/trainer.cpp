@@ -311,6 +311,7 @@ class MetricsHook : public HookBase {
   void after_step(Trainer& t) override {
     for (const auto& [k, v] : t.last_losses()) sums_[k] += v;
     if (t.dist().active()) sums_["allreduce_ms"] += t.allreduce_ms();
+    wait_s_ += t.task().data_wait_seconds();
     ++count_;
     if (progress_) {
       std::ostringstream s;
@@ -329,11 +330,14 @@ class MetricsHook : public HookBase {
     line["lr"] = t.lr();
     for (const auto& [k, v] : sums_) line[k] = v / double(count_);
     line["samples_per_s"] = window > 0 ? double(count_ * t.task().batch_size()) / window : 0.0;
+    // The share of the window the step spent waiting for the loader (target: under 5 %).
+    line["data_wait_fraction"] = window > 0 ? wait_s_ / window : 0.0;
     line["elapsed_s"] = std::chrono::duration<double>(now - start_).count();
     if (t.is_main()) append_line(t.run_dir() / kMetricsFile, line);
     t.train_history.push_back({t.step(), line["loss"].get<double>()});
     sums_.clear();
     count_ = 0;
+    wait_s_ = 0;
     window_start_ = now;
   }
 
@@ -346,6 +350,7 @@ class MetricsHook : public HookBase {
   std::unique_ptr<Progress> progress_;
   std::map<std::string, double> sums_;
   std::int64_t count_ = 0;
+  double wait_s_ = 0;  ///< loader waits in the window
   Clock::time_point start_, window_start_;
 };
 

@@ -123,6 +123,9 @@ class Task {
   virtual std::string best_metric() const { return "loss"; }
   /// Samples per step (all ranks together), for the rate in the log.
   virtual std::int64_t batch_size() const { return 1; }
+  /// Seconds the last losses() call waited for its batch (the loader's prefetcher), logged as
+  /// the step time's `data_wait_fraction`; 0 for a task without a loader.
+  virtual double data_wait_seconds() const { return 0; }
   /// The job's own state that a checkpoint must carry for an exact resume (e.g. how many
   /// hard negatives the bank held); `restore` gets it back before training continues.
   virtual Json state() const { return Json::object(); }

@@ -1,4 +1,5 @@
 // `airtrack train align|detect|classify`.
+#include <cstdio>
 #include <iostream>
 
 #include "apps/airtrack/cli.hpp"
@@ -65,8 +66,25 @@ void add_detect_trainer(CLI::App& train) {
       "configs/detect/{smoke,default,paper_primary,paper_secondary}.json", *args);
   cmd->add_option("--bank", args->bank,
                   "a bank of `airtrack mine`: its false positives join the hard negatives");
-  on_run(*cmd, [args]() {
+  auto loader_steps = std::make_shared<std::int64_t>(0);
+  cmd->add_option("--loader-only", *loader_steps,
+                  "time the training loader alone for this many batches (decode, alignment, "
+                  "crops, targets; no network, nothing written) and print its samples/s")
+      ->check(CLI::PositiveNumber)
+      ->excludes("--resume");
+  cmd->get_option("--out")->required(false);
+  on_run(*cmd, [args, loader_steps]() {
     const auto config = args->config.load<train::DetectConfig>();
+    if (*loader_steps > 0) {
+      const train::LoaderProbe p = train::probe_detect_loader(
+          config, args->data, *loader_steps, false, parse_device(runtime_options().device));
+      std::printf("train detect --loader-only: %lld batches of %d in %.2f s: %.2f samples/s "
+                  "(%d loader threads, %d batches ahead)\n",
+                  static_cast<long long>(p.steps), config.batch_size, p.seconds, p.samples_per_s,
+                  config.data.loader_threads, config.data.prefetch_batches);
+      return 0;
+    }
+    if (args->out.empty()) usage_error("--out is required");
     const auto s = train::train_detect(
         config, args->data, args->out, args->resume, args->init_path(),
         parse_device(runtime_options().device),

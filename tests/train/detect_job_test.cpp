@@ -223,6 +223,49 @@ TEST_F(DetectJob, AMinedBanksFalsePositivesJoinTheHardNegatives) {
                Error);
 }
 
+TEST_F(DetectJob, LoaderBatchesDoNotDependOnTheNumberOfWorkers) {
+  // Each step's batch is a function of (seed, step): 1 worker and 3 workers racing each other
+  // hand the trainer the same inputs and targets, in step order.
+  DetectConfig c = tiny();
+  c.crops.random = 0.5, c.crops.hard_negative = 0, c.crops.positive = 0.5;
+  c.data.loader_threads = 1;
+  const LoaderProbe one = probe_detect_loader(c, root_ / "data", 5, true);
+  c.data.loader_threads = 3;
+  c.data.prefetch_batches = 5;
+  const LoaderProbe three = probe_detect_loader(c, root_ / "data", 5, true);
+  ASSERT_EQ(one.inputs.size(), 5u);
+  ASSERT_EQ(three.inputs.size(), 5u);
+  EXPECT_EQ(one.samples, 5 * c.batch_size);
+  EXPECT_GT(one.samples_per_s, 0);
+  for (std::size_t s = 0; s < 5; ++s) {
+    EXPECT_EQ(one.inputs[s].sizes(), torch::IntArrayRef({4, 2, 64, 64}));
+    EXPECT_TRUE(torch::equal(one.inputs[s], three.inputs[s])) << "step " << s;
+    EXPECT_TRUE(torch::equal(one.heatmaps[s], three.heatmaps[s])) << "step " << s;
+  }
+  // Not one batch repeated: the steps draw different crops, some of them with an object.
+  EXPECT_FALSE(torch::equal(one.inputs[0], one.inputs[1]));
+  double peak = 0;
+  for (const auto& h : one.heatmaps) peak = std::max(peak, h.max().item<double>());
+  EXPECT_EQ(peak, 1.0);
+}
+
+TEST_F(DetectJob, ATrainingLogsTheShareOfTimeSpentWaitingForData) {
+  DetectConfig c = tiny();
+  c.data.val_crops = 0, c.data.val_frames = 0;
+  c.trainer.steps = 4;
+  c.trainer.log_every = 2;
+  train_detect(c, root_ / "data", root_ / "wait", false);
+  const auto lines = read_lines(root_ / "wait" / "metrics.jsonl", "train");
+  ASSERT_EQ(lines.size(), 2u);
+  for (const auto& l : lines) {
+    ASSERT_TRUE(l.contains("data_wait_fraction")) << l.dump();
+    EXPECT_GE(l["data_wait_fraction"].get<double>(), 0.0);
+    EXPECT_LE(l["data_wait_fraction"].get<double>(), 1.0);
+  }
+  // The first window includes the wait for the very first batch, which nothing prefetched.
+  EXPECT_GT(lines[0]["data_wait_fraction"].get<double>(), 0.0);
+}
+
 TEST_F(DetectJob, ValidateRejectsInconsistentConfigs) {
   DetectConfig c = tiny();
   c.alignment.mode = "flownet";  // without a checkpoint

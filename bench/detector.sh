@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
-# Detector training throughput (issue 5): `airtrack train detect` (data loading, alignment,
-# targets, mining included) against the same network, batch and loss in PyTorch for Python
-# (bench/python/detector_train.py, a torch DataLoader reading the same PNGs), same machine, same
-# run, same threads. HRNet-W18-small-v2 + five heads, 512x512 crops, batch 8, fp32. Also: the
-# network alone (bench/detector_bench.cpp), with and without the allocator tuning, NCHW and
-# channels-last, and the achieved GFLOP/s against a measured 3x3-conv peak.
+# Detector training throughput (issues 5 and 10): `airtrack train detect` (data loading,
+# alignment, targets, mining included) at its default precision (auto: bf16 autocast +
+# channels-last on a CPU with native bf16) and in fp32 NCHW, against the same network, batch and
+# loss in PyTorch for Python (bench/python/detector_train.py, a torch DataLoader reading the same
+# PNGs) at its best settings (bf16 autocast + channels-last) and its defaults, same machine, same
+# run, same threads. HRNet-W18-small-v2 + five heads, 512x512 crops, batch 8, SGD. Also: the
+# network alone (bench/detector_bench.cpp) per precision and memory format and with glibc's
+# default allocator, the loader alone (`train detect --loader-only`), the share of the step spent
+# waiting for data, and the achieved GFLOP/s against a measured 3x3-conv peak.
 # Prints a markdown table and writes docs/bench/detector.md.
 #   bench/detector.sh [BUILD_DIR] [THREADS] [STEPS]
 set -euo pipefail
@@ -20,73 +23,97 @@ data="$tmp/data"
 "$build/airtrack" --log-level warn generate --config "$root/configs/generate/default.json" \
   --set flights=2 --set frames_per_flight=40 --out "$data" >/dev/null
 load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
+jq1() { "$py" -c 'import json,sys; j=json.load(open(sys.argv[1])); print(j[sys.argv[2]])' "$@"; }
 
-# airtrack: warmup = the first `steps` steps (one metrics line), timed = the next `steps`.
-"$build/airtrack" --threads "$threads" --log-level warn train detect \
-  --config "$root/configs/detect/default.json" --data "$data" --out "$tmp/run" \
-  --set crops.width=512 --set crops.height=512 --set batch_size=8 \
-  --set trainer.steps=$((2 * steps)) --set trainer.log_every="$steps" \
-  --set trainer.steps_per_epoch=$((2 * steps)) --set trainer.progress=false \
-  --set data.val_crops=0 --set data.val_frames=0 >/dev/null
-cpp="$($py -c 'import json,sys; l=[json.loads(x) for x in open(sys.argv[1])]; t=[x for x in l if x["split"]=="train"]; print(t[-1]["samples_per_s"])' "$tmp/run/metrics.jsonl")"
+# airtrack: warm-up = the first `steps` steps (one metrics line), timed = the next `steps`.
+# Prints "crops/s data_wait_fraction" of the timed line.
+cpprun() {  # name, extra --set args
+  "$build/airtrack" --threads "$threads" --log-level info train detect \
+    --config "$root/configs/detect/default.json" --data "$data" --out "$tmp/run_$1" \
+    --set crops.width=512 --set crops.height=512 --set batch_size=8 \
+    --set trainer.steps=$((2 * steps)) --set trainer.log_every="$steps" \
+    --set trainer.steps_per_epoch=$((2 * steps)) --set trainer.progress=false \
+    --set data.val_crops=0 --set data.val_frames=0 "${@:2}" >/dev/null 2>"$tmp/log_$1.txt"
+  "$py" -c 'import json,sys; l=[json.loads(x) for x in open(sys.argv[1])]; t=[x for x in l if x["split"]=="train"][-1]; print(t["samples_per_s"], t["data_wait_fraction"])' "$tmp/run_$1/metrics.jsonl"
+}
+read -r cpp cpp_wait <<<"$(cpprun auto)"
+read -r cpp32 cpp32_wait <<<"$(cpprun fp32 --set trainer.precision=fp32 --set trainer.channels_last=false)"
+# The trainer's log line: "trainer: bf16 forward, channels-last on cpu (auto: ...)".
+precision="$(sed -n 's/.*trainer: \(.*\)$/\1/p' "$tmp/log_auto.txt" | head -1)"
+loader="$("$build/airtrack" --threads "$threads" --log-level warn train detect \
+  --config "$root/configs/detect/default.json" --data "$data" --set crops.width=512 \
+  --set crops.height=512 --set batch_size=8 --loader-only $((2 * steps)) |
+  sed -n 's/.*: \([0-9.]*\) samples\/s.*/\1/p')"
 
 pyrun() {  # extra args; prints crops/s
   "$py" "$root/bench/python/detector_train.py" --data "$data" --crop 512 --batch 8 \
     --threads "$threads" --workers 1 --steps "$steps" --warmup "$steps" --json "$tmp/py.json" \
     "$@" >/dev/null
-  "$py" -c 'import json,sys; print(json.load(open(sys.argv[1]))["crops_per_s"])' "$tmp/py.json"
+  jq1 "$tmp/py.json" crops_per_s
 }
-python_default="$(pyrun)"
+python_best="$(pyrun --channels-last --bf16)"
 python_cl="$(pyrun --channels-last)"
-python_malloc="$(MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=1073741824 pyrun)"
+python_default="$(pyrun)"
 "$py" "$root/bench/python/detector_train.py" --data "$data" --crop 512 --batch 8 --count-flops \
   --json "$tmp/flops.json" >/dev/null
-gflop="$("$py" -c 'import json,sys; print(json.load(open(sys.argv[1]))["forward_gflop"])' "$tmp/flops.json")"
+gflop="$(jq1 "$tmp/flops.json" forward_gflop)"
 
 net() {  # extra args; prints "crops_per_s conv_peak_gflops"
   "$build/bench/detector_bench" --crop 512 --batch 8 --threads "$threads" --steps 2 --warmup 1 "$@" |
     "$py" -c 'import json,sys; j=json.loads(sys.stdin.read()); print(j["crops_per_s"], j["conv_peak_gflops"])'
 }
-read -r net_tuned peak <<<"$(net)"
-read -r net_default _ <<<"$(net --default-malloc)"
+read -r net_bf_cl peak <<<"$(net --precision bf16 --channels-last)"
+read -r net_bf _ <<<"$(net --precision bf16)"
+read -r net_tuned _ <<<"$(net)"
 read -r net_cl _ <<<"$(net --channels-last)"
+read -r net_default _ <<<"$(net --default-malloc)"
 load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
 cpu="$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')"
+bf16_flag="$(grep -o -m1 -w 'avx512_bf16\|amx_bf16' /proc/cpuinfo | sort -u | tr '\n' ' ')"
 
-table="$(awk -v c="$cpp" -v p="$python_default" -v pcl="$python_cl" -v pm="$python_malloc" \
-  -v nt="$net_tuned" -v nd="$net_default" -v ncl="$net_cl" -v g="$gflop" -v peak="$peak" \
-  -v t="$threads" -v s="$steps" -v cpu="$cpu" -v n="$(nproc)" -v l0="$load_before" \
-  -v l1="$load_after" 'BEGIN {
+table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait" -v ld="$loader" \
+  -v pb="$python_best" -v pcl="$python_cl" -v p="$python_default" \
+  -v nbc="$net_bf_cl" -v nb="$net_bf" -v nt="$net_tuned" -v ncl="$net_cl" -v nd="$net_default" \
+  -v g="$gflop" -v peak="$peak" -v t="$threads" -v s="$steps" -v cpu="$cpu" -v n="$(nproc)" \
+  -v l0="$load_before" -v l1="$load_after" -v pr="$precision" -v bf="$bf16_flag" 'BEGIN {
   # A training step costs about 3x the forward FLOPs (forward, input gradients, weight gradients).
   achieved = 3 * g / 8 * c;
-  printf "| | crops/s | vs Python |\n|---|---|---|\n";
-  printf "| **airtrack train detect** (data loading included) | %.2f | **%.2fx** |\n", c, c / p;
-  printf "| Python, torch DataLoader (1 worker), NCHW | %.2f | 1.00x |\n", p;
-  printf "| Python, channels-last | %.2f | %.2fx |\n", pcl, pcl / p;
-  printf "| Python, with airtrack'\''s malloc settings (env) | %.2f | %.2fx |\n", pm, pm / p;
-  printf "| network only, C++ (tuned malloc, NCHW) | %.2f | %.2fx |\n", nt, nt / p;
-  printf "| network only, C++, glibc default malloc | %.2f | %.2fx |\n", nd, nd / p;
-  printf "| network only, C++, channels-last | %.2f | %.2fx |\n", ncl, ncl / p;
+  printf "| | vs Python bf16 + channels-last | vs airtrack fp32 | crops/s | waiting for data |\n|---|---|---|---|---|\n";
+  printf "| **airtrack train detect**, default (bf16 autocast + channels-last) | **%.2fx** | **%.2fx** | %.2f | %.1f %% |\n", c / pb, c / c32, c, 100 * cw;
+  printf "| airtrack train detect, fp32 NCHW | %.2fx | 1.00x | %.2f | %.1f %% |\n", c32 / pb, c32, 100 * c32w;
+  printf "| Python, bf16 autocast + channels-last (its best) | 1.00x | %.2fx | %.2f | |\n", pb / c32, pb;
+  printf "| Python, channels-last fp32 | %.2fx | %.2fx | %.2f | |\n", pcl / pb, pcl / c32, pcl;
+  printf "| Python, fp32 NCHW (PyTorch defaults) | %.2fx | %.2fx | %.2f | |\n", p / pb, p / c32, p;
+  printf "| network only, C++, bf16 + channels-last | %.2fx | %.2fx | %.2f | |\n", nbc / pb, nbc / c32, nbc;
+  printf "| network only, C++, bf16 NCHW | %.2fx | %.2fx | %.2f | |\n", nb / pb, nb / c32, nb;
+  printf "| network only, C++, fp32 NCHW | %.2fx | %.2fx | %.2f | |\n", nt / pb, nt / c32, nt;
+  printf "| network only, C++, fp32 channels-last | %.2fx | %.2fx | %.2f | |\n", ncl / pb, ncl / c32, ncl;
+  printf "| network only, C++, fp32, glibc default allocator | %.2fx | %.2fx | %.2f | |\n", nd / pb, nd / c32, nd;
+  printf "| the loader alone (`train detect --loader-only`, 1 thread) | | | %.2f | |\n", ld;
   printf "\nForward: %.1f GFLOP per batch of 8 512x512 crops (torch.profiler); training at %.2f crops/s\n", g, c;
-  printf "achieves about %.0f GFLOP/s (3x forward), against a measured 3x3-conv forward peak of %.0f GFLOP/s\n", achieved, peak;
-  printf "(64->64 channels, 8x128x128, NCHW, %d threads): %.0f %% of the conv peak.\n", t, 100 * achieved / peak;
-  printf "\nHRNet-W18-small-v2 + five heads, 4.64 M parameters, batch 8, 512x512, fp32, SGD; %d threads;\n", t;
-  printf "%d warm-up + %d timed steps each; machine: %s, %d cores; load %s before, %s after.\n", s, s, cpu, n, l0, l1;
+  printf "achieves about %.0f GFLOP/s (3x forward), against a measured fp32 3x3-conv forward peak of %.0f GFLOP/s\n", achieved, peak;
+  printf "(64->64 channels, 8x128x128, NCHW, %d threads).\n", t;
+  printf "\nHRNet-W18-small-v2 + five heads, 4.64 M parameters, batch 8, 512x512, SGD; %d threads;\n", t;
+  printf "%d warm-up + %d timed steps each (network only: 1 + 2). The default run resolved %s\n", s, s, pr;
+  printf "(this CPU: %s). Waiting for data: the share of the timed window the step spent in the\n", bf;
+  printf "prefetcher (`data_wait_fraction` in metrics.jsonl). Machine: %s, %d cores; load %s before, %s after.\n", cpu, n, l0, l1;
 }')"
 echo "$table"
 mkdir -p "$root/docs/bench"
 {
   echo "# Detector training throughput"
   echo
-  echo "Command: \`bench/detector.sh $build $threads $steps\` ($(date -u +%Y-%m-%d)). Target: at least"
-  echo "1.1x the same network, batch and loss in PyTorch for Python, data loading included."
+  echo "Command: \`bench/detector.sh BUILD $threads $steps\` ($(date -u +%Y-%m-%d)). Targets: at least"
+  echo "1.1x PyTorch for Python at its best settings (bf16 autocast + channels-last), data loading"
+  echo "included, and at least 2.5x airtrack's own fp32; the step waits for data under 5 % of its time."
   echo
   echo "$table"
   echo
-  echo "Where the difference comes from: HRNet's thin layers are memory bound (in the Python"
-  echo "profile batch norm, ReLU and add take 63 % of the forward, convolutions 32 %), and glibc"
-  echo "serves every activation over its mmap threshold with a fresh mmap, so each step page-faults"
-  echo "its activations again. \`airtrack\` installs a caching CPU allocator that reuses them (core/runtime.cpp); the"
-  echo "loader threads build batches with OpenCV and plain copies, never ATen operators, so they"
-  echo "do not start a second OpenMP team beside the training step (train/detect_job.cpp)."
+  echo "Where the difference from Python comes from: HRNet's thin layers are memory bound (in the"
+  echo "Python profile batch norm, ReLU and add take 63 % of the fp32 forward, convolutions 32 %), and"
+  echo "glibc serves every activation over its mmap threshold with a fresh mmap, so each step"
+  echo "page-faults its activations again. \`airtrack\` installs a caching CPU allocator that reuses"
+  echo "them (core/runtime.cpp); the loader threads build batches with OpenCV and plain copies, never"
+  echo "ATen operators, so they do not start a second OpenMP team beside the training step"
+  echo "(train/detect_job.cpp). bf16 autocast halves the convolutions' and the activations' bytes."
 } > "$root/docs/bench/detector.md"

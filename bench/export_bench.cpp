@@ -18,6 +18,7 @@
 
 #include "core/config.hpp"
 #include "core/fs.hpp"
+#include "bench/timing.hpp"
 #include "core/runtime.hpp"
 #include "export/check.hpp"
 #include "export/network.hpp"
@@ -29,16 +30,9 @@
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
 using namespace airtrack;
 
-template <class F>
-double mean_seconds(F&& f, int warmup, int reps) {
-  for (int i = 0; i < warmup; ++i) f();
-  const auto t = Clock::now();
-  for (int i = 0; i < reps; ++i) f();
-  return std::chrono::duration<double>(Clock::now() - t).count() / reps;
-}
+using bench::mean_seconds;
 
 }  // namespace
 

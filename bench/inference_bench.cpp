@@ -15,6 +15,7 @@
 #include <torch/torch.h>
 
 #include "core/precision.hpp"
+#include "bench/timing.hpp"
 #include "core/runtime.hpp"
 #include "export/network.hpp"
 #include "export/torchscript.hpp"
@@ -24,16 +25,9 @@
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
 using namespace airtrack;
 
-template <class F>
-double mean_seconds(F&& f, int warmup, int reps) {
-  for (int i = 0; i < warmup; ++i) f();
-  const auto t = Clock::now();
-  for (int i = 0; i < reps; ++i) f();
-  return std::chrono::duration<double>(Clock::now() - t).count() / reps;
-}
+using bench::mean_seconds;
 
 std::vector<std::int64_t> parse_shape(const std::string& s) {
   std::vector<std::int64_t> out;

@@ -94,13 +94,16 @@ fi
 # ---- Speed: full-size frames ------------------------------------------------------------------
 stamp "speed: $frames frames at 2448x2048"
 [ -f "$tmp/full/ImageSets/groundtruth.json" ] || gen "$tmp/full" 1 "$frames" 2448 2048
-rm -rf "$tmp/track"
 load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
-cpp_cmd=("$at" --threads "$threads" --log-level warn track --detector "$tmp/det/checkpoints/last.pt"
-  --classifier "$tmp/cls/checkpoints/last.pt" --data "$tmp/full" --out "$tmp/track"
-  --set decode.threshold=0.0 --set alignment=lk --json "$tmp/cpp.json")
-"${cpp_cmd[@]}" >/dev/null
-stamp "C++ done"
+cpprun() {  # name (track folder and JSON), extra --set args
+  rm -rf "$tmp/$1"
+  "$at" --threads "$threads" --log-level warn track --detector "$tmp/det/checkpoints/last.pt" \
+    --classifier "$tmp/cls/checkpoints/last.pt" --data "$tmp/full" --out "$tmp/$1" \
+    --set decode.threshold=0.0 --set alignment=lk --json "$tmp/$1.json" "${@:2}" >/dev/null
+  stamp "C++ $1 done"
+}
+cpprun track  # the default inference: auto (bf16 + channels-last on a CPU with native bf16)
+cpprun track_fp32 --set inference.precision=fp32 --set inference.channels_last=false
 pyrun() {  # name, extra args
   rm -f "$tmp/py_$1.json"
   if "$py" "$root/bench/python/pipeline.py" --data "$tmp/full" --threads "$threads" --top-k 50 \
@@ -126,7 +129,8 @@ mkdir -p "$root/docs/bench"
   >"$root/docs/bench/pipeline.md" <<'EOF'
 import json, sys
 d, threads, frames, mem_frames, mem_size, cpu, ncpu, l0, l1, day, wall, par = sys.argv[1:]
-c = json.load(open(d + "/cpp.json"))
+c = json.load(open(d + "/track.json"))
+c32 = json.load(open(d + "/track_fp32.json"))
 runs = [("Python, fp32 NCHW (PyTorch default)", "fp32"), ("Python, channels-last fp32", "cl"),
         ("Python, channels-last + bf16 autocast", "bf16")]
 import os
@@ -148,11 +152,14 @@ print("long flight.")
 print()
 print("## Speed: %s frames of 2448x2048, %s threads" % (frames, threads))
 print()
-print("| chain | C++ vs it | frames/s | " + " | ".join(s + " ms" for s in stages) + " |")
+print("| chain | airtrack (default) vs it | frames/s | " + " | ".join(s + " ms" for s in stages) + " |")
 print("|---|---|---|" + "---|" * len(stages))
 def row(name, ms, fps, ratio):
     print("| %s | %s | %.3f | %s |" % (name, ratio, fps, " | ".join("%.0f" % ms[s] for s in stages)))
-row("**airtrack track** (C++, fp32 NCHW)", c["ms_per_frame"], cfps, "")
+row("**airtrack track**, default (%s)" % c.get("inference", "?"), c["ms_per_frame"], cfps, "")
+c32fps = 1e3 / c32["ms_per_frame"]["total"]
+row("airtrack track, `inference.precision=fp32`, NCHW", c32["ms_per_frame"], c32fps,
+    "%.2fx" % (cfps / c32fps))
 for name, k in runs:
     if k not in py:
         print("| %s | (run failed: see py_%s.log) |" % (name, k) + " |" * (len(stages) + 1))
@@ -215,7 +222,8 @@ print("C++ speed command (the models and data are made by the script):")
 print()
 print("```")
 print("airtrack --threads %s track --detector DET/checkpoints/last.pt --classifier CLS/checkpoints/last.pt \\" % threads)
-print("  --data FULL --out OUT --set decode.threshold=0.0 --set alignment=lk --json cpp.json")
+print("  --data FULL --out OUT --set decode.threshold=0.0 --set alignment=lk --json track.json \\")
+print("  [--set inference.precision=fp32 --set inference.channels_last=false]")
 print("bench/python/pipeline.py --data FULL --threads %s --top-k 50 --threshold 0 \\" % threads)
 print("  --detector DET/checkpoints/last.pt --classifier CLS/checkpoints/last.pt [--channels-last [--bf16]]")
 print("```")

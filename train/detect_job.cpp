@@ -646,7 +646,8 @@ DetectTrainSummary train_detect(const DetectConfig& config, const std::filesyste
   const std::shared_ptr<DistContext> dist =
       DistContext::from_environment(config.trainer.distributed);
   const RunData d = open_run(out, resume, bool(init), data_root, config.reader,
-                             config.data.val_fraction, config.seed, dist.get());
+                             config.data.val_fraction,
+                             config.data.split_seed_for(config.seed), dist.get());
   const data::Dataset &train = d.train, &val = d.val;
   spdlog::info(
       "train detect: {} train flights ({} frames), {} val flights; alignment {}; device {}",
@@ -714,7 +715,7 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   const data::Dataset all = data::read_aot(data_root, config.reader);
   data::SplitParams sp;
   sp.val_fraction = config.data.val_fraction;
-  sp.seed = std::uint64_t(config.seed);
+  sp.seed = std::uint64_t(config.data.split_seed_for(config.seed));
   const data::Dataset dataset =
       options.split == "all" ? all : data::subset(all, data::split_flights(all, sp).val);
   if (dataset.flights.empty())

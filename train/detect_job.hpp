@@ -46,6 +46,12 @@ struct DetectDataConfig {
   int loader_threads = 1;     ///< threads preparing batches while the network trains
   int prefetch_batches = 4;   ///< batches prepared ahead of the step
   int cache_mb = 2048;        ///< decoded frames kept in memory; 0 = none
+  /// Seed of the train / val flight split; -1: the run's seed. Runs that differ only in their
+  /// seed (initialisation, crops) then hold out the same flights and compare on them.
+  std::int64_t split_seed = -1;
+
+  /// The split seed in force for a run seeded `seed`.
+  std::int64_t split_seed_for(std::int64_t seed) const { return split_seed >= 0 ? split_seed : seed; }
 
   template <class V>
   void fields(V& v) {
@@ -56,6 +62,7 @@ struct DetectDataConfig {
     v("loader_threads", loader_threads, config::in_range(1, 64));
     v("prefetch_batches", prefetch_batches, config::in_range(1, 1024));
     v("cache_mb", cache_mb, config::in_range(0, 1 << 20));
+    v("split_seed", split_seed, config::at_least<std::int64_t>(-1));
   }
 };
 

@@ -12,7 +12,7 @@ data::Dataset select_split(const data::Dataset& all, const std::string& split,
     config_error("split: expected all, train or val, got '" + split + "'");
   data::SplitParams sp;
   sp.val_fraction = detector.data.val_fraction;
-  sp.seed = std::uint64_t(detector.seed);
+  sp.seed = std::uint64_t(detector.data.split_seed_for(detector.seed));
   const data::Split s = data::split_flights(all, sp);
   // Not data::subset: an empty list there means every flight.
   data::Dataset out;

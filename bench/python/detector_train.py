@@ -17,7 +17,7 @@ Simplifications that do not change the work per step:
 
 Usage (torch 1.13 on /usr/bin/python3):
   bench/python/detector_train.py --data ROOT [--steps 20] [--warmup 3] [--batch 8] [--crop 512]
-      [--threads 2] [--workers 1] [--channels-last] [--device cpu|cuda] [--json OUT]
+      [--threads 2] [--workers 1] [--channels-last] [--bf16] [--device cpu|cuda] [--json OUT]
 ROOT holds ImageSets/groundtruth.json and Images/<flight_id>/<img_name> (data/aot.hpp).
 """
 import argparse
@@ -406,6 +406,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
     ap.add_argument("--workers", type=int, default=1, help="DataLoader worker processes")
     ap.add_argument("--channels-last", action="store_true")
+    ap.add_argument("--bf16", action="store_true",
+                    help="torch.autocast(cpu, bfloat16) over forward and loss (loss in fp32)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="write the result here")
@@ -453,7 +455,8 @@ def main():
             start = time.perf_counter()
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
         x = batch.pop("input").contiguous(memory_format=memory_format)
-        loss = detection_loss(model(x), batch)
+        with torch.autocast(device.type, torch.bfloat16, enabled=args.bf16):
+            loss = detection_loss([o.float() for o in model(x)], batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -466,6 +469,7 @@ def main():
     result = {"crops_per_s": crops_per_s, "steps": args.steps, "batch": args.batch,
               "threads": args.threads, "params": params, "workers": args.workers,
               "crop": args.crop, "warmup": args.warmup, "channels_last": args.channels_last,
+              "bf16": args.bf16,
               "device": args.device, "seconds": seconds, "torch": torch.__version__}
     if args.json:
         with open(args.json, "w") as f:

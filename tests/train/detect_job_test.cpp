@@ -15,6 +15,7 @@
 #include "data/split.hpp"
 #include "tests/train/fixtures.hpp"
 #include "train/classify_job.hpp"
+#include "train/frame_detector.hpp"
 
 namespace airtrack::train {
 namespace {
@@ -264,6 +265,24 @@ TEST_F(DetectJob, ATrainingLogsTheShareOfTimeSpentWaitingForData) {
   }
   // The first window includes the wait for the very first batch, which nothing prefetched.
   EXPECT_GT(lines[0]["data_wait_fraction"].get<double>(), 0.0);
+}
+
+TEST_F(DetectJob, SplitSeedHoldsOutTheSameFlightsWhateverTheRunSeed) {
+  const data::Dataset all = data::read_aot(root_ / "data", tiny().reader);
+  auto val_flight = [&](std::int64_t seed, std::int64_t split_seed) {
+    DetectConfig c = tiny();
+    c.seed = seed;
+    c.data.split_seed = split_seed;
+    const data::Dataset v = select_split(all, "val", c);
+    EXPECT_EQ(v.flights.size(), 1u);
+    return v.flights.at(0).id;
+  };
+  bool seed_moves_it = false;
+  for (std::int64_t seed = 0; seed < 10; ++seed) {
+    EXPECT_EQ(val_flight(seed, 7), val_flight(7, -1)) << "seed " << seed;
+    seed_moves_it |= val_flight(seed, -1) != val_flight(7, -1);
+  }
+  EXPECT_TRUE(seed_moves_it) << "without split_seed the run seed picks the held-out flight";
 }
 
 TEST_F(DetectJob, ValidateRejectsInconsistentConfigs) {

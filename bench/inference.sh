@@ -32,6 +32,7 @@ load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
 cpu="$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')"
 bf16_flag="$(grep -o -m1 -w 'avx512_bf16\|amx_bf16' /proc/cpuinfo | sort -u | tr '\n' ' ')"
 
+fold="$("$py" -c 'import json,sys; c=json.load(open(sys.argv[1])); print("%.2f" % (c["autocast_cl"]["seconds"] / c["frozen_bf16_cl"]["seconds"]))' "$tmp/cpp_primary.json")"
 table="$("$py" - "$tmp" <<'PY'
 import json, sys
 d = sys.argv[1]
@@ -75,7 +76,9 @@ mkdir -p "$root/docs/bench"
   echo "gradients, random weights; $threads threads; this CPU has: $bf16_flag. Machine: $cpu,"
   echo "$(nproc) cores; load $load_before before, $load_after after."
   echo
-  echo "Batch norm folding (the frozen TorchScript rows, torch::jit::optimize_for_inference) gains"
-  echo "nothing over the eager bf16 + channels-last forward here, so \`airtrack track\` keeps the"
-  echo "eager modules (models/inference.hpp); the exported bundle's ONNX files fold it (export/)."
+  echo "Batch norm folded into the convolutions (the frozen TorchScript rows, traced and passed"
+  echo "through torch::jit::optimize_for_inference, bf16 weights) runs the full-frame primary ${fold}x"
+  echo "as fast as the eager bf16 + channels-last forward in this run. \`airtrack track\` keeps the"
+  echo "eager modules (models/inference.hpp: any input size, the cascade's two networks, no tracing"
+  echo "at load); the exported bundle's ONNX files fold batch norm (export/)."
 } > "$root/docs/bench/inference.md"

@@ -5,9 +5,9 @@
 // whatever the precision, so decoding, scores and thresholds stay fp32.
 //
 // Measured at 2448x2048 on the primary (bench/inference.sh, docs/BENCHMARKS.md): channels-last
-// and bf16 together run the forward about 2.6x faster than fp32 NCHW here; folding batch norm
-// into the convolutions (a frozen TorchScript graph) adds nothing on top, so the eager modules
-// run as they are.
+// and bf16 together run the forward about 2.5x faster than fp32 NCHW here; folding batch norm
+// into the convolutions (a frozen TorchScript graph) adds 5-12 % on top, not taken: the eager
+// modules take any input size without tracing at load, and the cascade runs two of them.
 
 #include <string>
 #include <utility>

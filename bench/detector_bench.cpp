@@ -4,12 +4,14 @@
 // GFLOP/s against a measured 3x3-conv peak on the same machine.
 //
 //   detector_bench [--preset w18_small_v2] [--batch 8] [--crop 512] [--steps 5] [--warmup 2]
-//                  [--threads 2] [--channels-last] [--default-malloc]
-// Prints one JSON line.
+//                  [--threads 2] [--channels-last] [--default-malloc] [--precision fp32|bf16]
+//                  [--profile TRACE.json]
+// Prints one JSON line; --profile also writes the timed steps' operators (chrome://tracing).
 #include <chrono>
 #include <iostream>
 #include <string>
 
+#include <torch/csrc/autograd/profiler_legacy.h>
 #include <torch/torch.h>
 
 #include "core/precision.hpp"
@@ -45,7 +47,7 @@ int main(int argc, char** argv) {
   std::string preset = "w18_small_v2";
   int batch = 8, crop = 512, steps = 5, warmup = 2, threads = 2;
   bool channels_last = false, default_malloc = false;
-  std::string precision = "fp32";
+  std::string precision = "fp32", profile;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&] { return std::string(i + 1 < argc ? argv[++i] : ""); };
@@ -63,6 +65,8 @@ int main(int argc, char** argv) {
       threads = std::stoi(next());
     else if (a == "--precision")
       precision = next();
+    else if (a == "--profile")  // a chrome://tracing JSON of the timed steps' operators
+      profile = next();
     else if (a == "--channels-last")
       channels_last = true;
     else if (a == "--default-malloc")
@@ -100,7 +104,10 @@ int main(int argc, char** argv) {
   const airtrack::Precision p = airtrack::resolve_precision(precision, torch::kCPU, "--precision");
   net->train();
   double forward_s = 0, total_s = 0;
+  std::unique_ptr<torch::autograd::profiler::RecordProfile> profiler;
   for (int i = 0; i < warmup + steps; ++i) {
+    if (i == warmup && !profile.empty())
+      profiler = std::make_unique<torch::autograd::profiler::RecordProfile>(profile);
     const auto t0 = Clock::now();
     airtrack::losses::DetLoss l;
     {  // as train/trainer.cpp run_step: forward and losses under autocast, losses in fp32

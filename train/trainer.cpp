@@ -49,6 +49,29 @@ double scheduled_lr(const OptimizerConfig& o, const ScheduleConfig& s, std::int6
   return lo + 0.5 * (o.lr - lo) * (1.0 + std::cos(M_PI * pos / cycle));
 }
 
+// ---- Loss scaling --------------------------------------------------------------------------
+
+bool LossScaler::unscale(const std::vector<torch::Tensor>& params) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor bad;  // count of non-finite gradient values, summed on the device: one sync
+  for (const torch::Tensor& p : params) {
+    if (!p.grad().defined()) continue;
+    torch::Tensor g = p.grad();
+    g.mul_(1.0 / scale_);
+    const torch::Tensor n = torch::logical_not(torch::isfinite(g)).sum();
+    bad = bad.defined() ? bad + n : n;
+  }
+  const bool finite = !bad.defined() || bad.item<std::int64_t>() == 0;
+  if (!finite) {
+    scale_ *= 0.5;
+    good_steps_ = 0;
+  } else if (++good_steps_ >= growth_interval_) {
+    scale_ *= 2.0;
+    good_steps_ = 0;
+  }
+  return finite;
+}
+
 // ---- Checkpoints -------------------------------------------------------------------------
 
 void save_checkpoint(std::ostream& out, torch::nn::Module& model,
@@ -62,6 +85,7 @@ void save_checkpoint(std::ostream& out, torch::nn::Module& model,
   a.write("step", c10::IValue(info.step));
   a.write("best_metric", c10::IValue(info.best_metric));
   a.write("task_state", c10::IValue(info.task_state.dump()));
+  if (info.loss_scale > 0) a.write("loss_scale", c10::IValue(info.loss_scale));
   a.write("rng", at::detail::getDefaultCPUGenerator().get_state());
   torch::serialize::OutputArchive m;
   model.save(m);
@@ -94,6 +118,7 @@ CheckpointInfo read_info(torch::serialize::InputArchive& a, const std::string& w
     info.best_metric = v.toDouble();
     a.read("task_state", v);
     info.task_state = Json::parse(v.toStringRef());
+    if (a.try_read("loss_scale", v)) info.loss_scale = v.toDouble();
   } catch (const c10::Error& e) {
     runtime_error(where + ": damaged checkpoint header: " + e.what_without_backtrace());
   }
@@ -425,6 +450,7 @@ Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir
   if (!params.empty()) device_ = params.front().device();
   precision_ = resolve_precision(config_.precision, device_, "trainer.precision");
   if (config_.channels_last) models::to_channels_last(*task_.model());
+  if (precision_ == Precision::kFp16) scaler_ = std::make_unique<LossScaler>();
   spdlog::info("trainer: {} forward{} on {}{}", precision_name(precision_),
                config_.channels_last ? ", channels-last" : "", device_.str(),
                config_.precision != "auto" ? ""
@@ -468,7 +494,8 @@ bool Trainer::offer_best(double value) {
 
 void Trainer::save(bool best) {
   if (!is_main()) return;
-  CheckpointInfo info{kind_, config_version_, resolved_, step_, best_metric_, task_.state()};
+  CheckpointInfo info{kind_, config_version_, resolved_, step_,
+                      best_metric_, task_.state(), scaler_ ? scaler_->scale() : 0.0};
   std::filesystem::create_directories(run_dir_ / "checkpoints");
   save_checkpoint_file(last_checkpoint(run_dir_), *task_.model(), optimizer_.get(), info);
   if (best) save_checkpoint_file(best_checkpoint(run_dir_), *task_.model(), optimizer_.get(), info);
@@ -492,6 +519,7 @@ void Trainer::resume() {
   const CheckpointInfo info = load_checkpoint_file(file, *task_.model(), optimizer_.get());
   step_ = info.step;
   best_metric_ = info.best_metric;
+  if (scaler_ && info.loss_scale > 0) scaler_->set_scale(info.loss_scale);
   task_.restore(info.task_state);
   spdlog::info("resumed {} at step {} (best metric {})", file.string(), step_, best_metric_);
 }
@@ -538,8 +566,16 @@ void Trainer::run_step() {
   }
   optimizer_->zero_grad();
   if (reducer_) reducer_->prepare();
-  loss.backward();
+  (scaler_ ? loss * scaler_->scale() : loss).backward();
   if (reducer_) reducer_->finish();
+  // After the all-reduce every rank holds the same gradients, so every rank skips alike.
+  if (scaler_ && !scaler_->unscale(task_.model()->parameters())) {
+    spdlog::warn("step {}: fp16 gradients overflowed; step skipped, loss scale now {}", step_,
+                 scaler_->scale());
+    last_losses_ = std::move(values);
+    ++step_;
+    return;
+  }
   if (config_.optimizer.grad_clip_norm > 0)
     torch::nn::utils::clip_grad_norm_(task_.model()->parameters(),
                                       config_.optimizer.grad_clip_norm);

@@ -140,6 +140,28 @@ struct CheckpointInfo {
   std::int64_t step = 0;             ///< optimizer steps completed
   double best_metric = 1e300;        ///< best validation metric so far
   Json task_state = Json::object();  ///< Task::state() at the step
+  double loss_scale = 0;             ///< fp16 training's loss scale (0: no loss scaling)
+};
+
+/// Dynamic loss scaling for fp16 training, the scheme of torch.cuda.amp.GradScaler: the loss is
+/// multiplied by scale() before backward so that small fp16 gradients do not flush to zero;
+/// unscale() divides the gradients back and checks them. An inf or NaN gradient means the scale
+/// overflowed: the step is skipped and the scale halves. After `growth_interval` good steps in
+/// a row it doubles.
+class LossScaler {
+ public:
+  explicit LossScaler(double init = 65536.0, std::int64_t growth_interval = 2000)
+      : scale_(init), growth_interval_(growth_interval) {}
+
+  double scale() const { return scale_; }
+  void set_scale(double s) { scale_ = s; }
+  /// Divides every defined gradient of `params` by the scale; true when all are finite (take
+  /// the step), false when one is not (skip it). Updates the scale either way.
+  bool unscale(const std::vector<torch::Tensor>& params);
+
+ private:
+  double scale_;
+  std::int64_t growth_interval_, good_steps_ = 0;
 };
 
 /// Writes a checkpoint to `out` (binary). `optimizer` may be null (weights only).
@@ -274,6 +296,7 @@ class Trainer {
   std::unique_ptr<torch::optim::Optimizer> optimizer_;
   c10::Device device_ = c10::Device(c10::kCPU);  ///< the model's
   Precision precision_ = Precision::kFp32;       ///< config_.precision resolved on device_
+  std::unique_ptr<LossScaler> scaler_;           ///< fp16 only
   std::vector<std::unique_ptr<HookBase>> hooks_;
   std::int64_t step_ = 0;
   double lr_ = 0;

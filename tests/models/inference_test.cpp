@@ -86,6 +86,33 @@ TEST(Inference, ClassifierInBf16MatchesFp32AndChannelsLastMatchesContiguous) {
   check_settings([] { return SecondaryClassifier(ClassifierOptions{}).ptr(); }, x, 2e-2);
 }
 
+TEST(Inference, ChannelsLastSurvivesToTheHeads) {
+  // No op between the input and the heads silently converts back to NCHW: the raw outputs of a
+  // channels-last forward are still channels-last (checked on maps with C > 1, where the two
+  // layouts differ).
+  const Inference cl(torch::kCPU, Precision::kBf16, true);
+  torch::NoGradGuard no_grad;
+  AutocastGuard autocast(torch::kCPU, Precision::kBf16);
+  {
+    DetectorOptions o;
+    o.backbone.preset = "w18_small_v2";
+    o.head.head_channels = 16;
+    Detector net(o);
+    prepare(*net, cl);
+    const DetectorOutput out = net->forward(prepare_input(torch::rand({1, 2, 64, 96}), cl));
+    EXPECT_TRUE(out.size.is_contiguous(at::MemoryFormat::ChannelsLast));
+    EXPECT_TRUE(out.track.is_contiguous(at::MemoryFormat::ChannelsLast));
+  }
+  {
+    FlowNetOptions o;
+    o.head_channels = 16;
+    FlowNet net(o);
+    prepare(*net, cl);
+    const FlowNetOutput out = net->forward(prepare_input(torch::rand({1, 2, 64, 96}), cl));
+    EXPECT_TRUE(out.flow.is_contiguous(at::MemoryFormat::ChannelsLast));
+  }
+}
+
 TEST(Inference, SettingsResolveAndDescribeThemselves) {
   InferenceConfig c;
   c.precision = "fp32";

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <random>
 #include <sstream>
 
@@ -97,6 +98,36 @@ TEST(Schedule, CosineWithWarmRestartsAndWarmup) {
   s.warmup_steps = 0;
   s.cycle_steps = 0;  // one cycle over the run
   EXPECT_NEAR(scheduled_lr(o, s, 50, 100), 0.55, 1e-12);
+}
+
+TEST(LossScaler, UnscalesSkipsOnOverflowAndGrowsAfterGoodSteps) {
+  // Hand-checked: gradients 4096 and -2048 scaled by 1024 come back as 4 and -2; an inf halves
+  // the scale and reports a skipped step; two good steps in a row (growth_interval 2) double it.
+  torch::Tensor w = torch::zeros({2}, torch::requires_grad());
+  auto set_grad = [&](std::vector<float> g) { w.mutable_grad() = torch::tensor(g); };
+  LossScaler s(1024.0, 2);
+  set_grad({4096.f, -2048.f});
+  EXPECT_TRUE(s.unscale({w}));
+  EXPECT_EQ(w.grad()[0].item<float>(), 4.f);
+  EXPECT_EQ(w.grad()[1].item<float>(), -2.f);
+  EXPECT_EQ(s.scale(), 1024.0);  // one good step: not yet
+  set_grad({1.f, std::numeric_limits<float>::infinity()});
+  EXPECT_FALSE(s.unscale({w}));
+  EXPECT_EQ(s.scale(), 512.0);
+  set_grad({512.f, 0.f});
+  EXPECT_TRUE(s.unscale({w}));
+  EXPECT_EQ(w.grad()[0].item<float>(), 1.f);
+  EXPECT_EQ(s.scale(), 512.0);  // the overflow reset the count
+  set_grad({512.f, std::nanf("")});
+  EXPECT_FALSE(s.unscale({w}));
+  EXPECT_EQ(s.scale(), 256.0);
+  set_grad({1.f, 1.f});
+  EXPECT_TRUE(s.unscale({w}));
+  set_grad({1.f, 1.f});
+  EXPECT_TRUE(s.unscale({w}));
+  EXPECT_EQ(s.scale(), 512.0);  // two good steps in a row
+  // A parameter without a gradient is skipped, not an error.
+  EXPECT_TRUE(s.unscale({torch::zeros({1}, torch::requires_grad())}));
 }
 
 TEST(Checkpoint, StringstreamRoundTripGivesIdenticalOutputs) {

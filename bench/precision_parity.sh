@@ -8,7 +8,7 @@
 # Writes docs/bench/precision_parity.md.
 #   bench/precision_parity.sh [BUILD_DIR] [THREADS]
 #   env: PARITY_WORK (work folder, kept; default /tmp/airtrack_parity), PARITY_STEPS (650),
-#        PARITY_FRAMES (eval frames, 200)
+#        PARITY_FRAMES (eval frames, 200), PARITY_NOTE (a line added to the section)
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$root/build}"
@@ -49,10 +49,10 @@ train fp32_s1 1 fp32
 train bf16_s0 0 bf16
 
 mkdir -p "$root/docs/bench"
-"$py" - "$work" "$steps" "$eval_frames" "$threads" "$(date -u +%Y-%m-%d)" \
+"$py" - "$work" "$steps" "$eval_frames" "$threads" "$(date -u +%Y-%m-%d)" "${PARITY_NOTE:-}" \
   >"$root/docs/bench/precision_parity.md" <<'PY'
 import json, sys
-work, steps, frames, threads, day = sys.argv[1:]
+work, steps, frames, threads, day, note = sys.argv[1:]
 runs = [("fp32, seed 0", "fp32_s0"), ("fp32, seed 1", "fp32_s1"), ("bf16, seed 0", "bf16_s0")]
 def load(k):
     val = [json.loads(l) for l in open("%s/%s/metrics.jsonl" % (work, k)) if '"val"' in l]
@@ -80,7 +80,12 @@ spread = {c: abs(r["fp32_s1"][c] - r["fp32_s0"][c]) for c, _ in cols}
 diff = {c: abs(r["bf16_s0"][c] - r["fp32_s0"][c]) for c, _ in cols}
 print("| fp32 seed spread, \\|s1 - s0\\| | " + " | ".join("%.4f" % spread[c] for c, _ in cols) + " | |")
 print("| bf16 vs fp32, \\|bf16 - fp32 s0\\| | " + " | ".join("%.4f" % diff[c] for c, _ in cols) + " | |")
-print("| within the spread | " + " | ".join("yes" if diff[c] <= spread[c] else "**no**" for c, _ in cols) + " | |")
+def verdict(c):
+    if diff[c] <= spread[c]:
+        return "yes"
+    better = r["bf16_s0"][c] < r["fp32_s0"][c] if c == "val_loss" else r["bf16_s0"][c] > r["fp32_s0"][c]
+    return "**no**: bf16 %s" % ("better" if better else "worse")
+print("| within the spread | " + " | ".join(verdict(c) for c, _ in cols) + " | |")
 print()
 print("The `default` detect preset (HRNet-W18-small-v2, Adam, %s steps of 8 crops of 256x256) on the" % steps)
 print("`default` generator set; every run holds out the same flight (`data.split_seed=0`), so the")
@@ -88,5 +93,11 @@ print("seeds change only the initialisation and the crops. Best val loss: the lo
 print("loss of the run (metrics.jsonl, validated in fp32 whatever the training precision); P and R:")
 print("`airtrack eval detect` of its best.pt on %d full frames of the held-out flight, fp32." % r["fp32_s0"]["frames"])
 print("Both fp32 runs are channels-last, as the bf16 one (only the precision differs). %s threads." % threads)
+print("The validation crops are drawn from the run's seed, so the val losses of the two seeds are")
+print("on different crops (those of fp32 and bf16 seed 0 on the same); P and R are on the same")
+print("frames for all three. Wall times are for orientation (throughput: docs/bench/detector.md).")
+if note:
+    print()
+    print(note)
 PY
 cat "$root/docs/bench/precision_parity.md"

@@ -14,6 +14,17 @@
 
 namespace airtrack::workflow {
 
+namespace {
+
+// The demo's networks are smoke-sized (8 to 64 channels) and gain nothing from bf16 (100 steps
+// of the smoke detector: 3.21 s bf16 against 3.09 s fp32, channels-last, 2 threads), so they
+// run in fp32 and the demo gives the same numbers on every CPU, with or without native bf16.
+// The presets sized for real work keep `auto`.
+void smoke_precision(train::TrainerConfig& t) { t.precision = "fp32"; }
+void smoke_precision(models::InferenceConfig& i) { i.precision = "fp32"; }
+
+}  // namespace
+
 train::AlignConfig DemoConfig::demo_align() {
   train::AlignConfig c;
   c.batch_size = 4;
@@ -28,6 +39,7 @@ train::AlignConfig DemoConfig::demo_align() {
   c.trainer.steps = 20;
   c.trainer.steps_per_epoch = 10;
   c.trainer.log_every = 5;
+  smoke_precision(c.trainer);
   return c;
 }
 
@@ -51,12 +63,14 @@ train::DetectConfig DemoConfig::demo_detect() {
   c.trainer.optimizer.type = "adam";  // as configs/detect/default.json
   c.trainer.optimizer.lr = 5e-4;
   c.trainer.optimizer.grad_clip_norm = 0;
+  smoke_precision(c.trainer);
   return c;
 }
 
 train::MineConfig DemoConfig::demo_mine() {
   train::MineConfig c;
   c.split = "train";
+  smoke_precision(c.inference);
   return c;
 }
 
@@ -73,6 +87,7 @@ train::ClassifyConfig DemoConfig::demo_classify() {
   c.trainer.log_every = 5;
   c.trainer.optimizer.type = "adam";
   c.trainer.optimizer.lr = 0.003;
+  smoke_precision(c.trainer);
   return c;
 }
 
@@ -93,6 +108,7 @@ train::TrackConfig DemoConfig::demo_track() {
   c.metrics.score_threshold = 0.1;
   c.annotate.every = 5;
   c.annotate.max_frames = 20;
+  smoke_precision(c.inference);
   return c;
 }
 

@@ -22,6 +22,7 @@
 #include "models/classifier.hpp"
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
+#include "models/inference.hpp"
 
 namespace {
 

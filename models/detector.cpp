@@ -67,11 +67,4 @@ DetectorOutput DetectorImpl::forward(const torch::Tensor& x) {
   return head->forward(backbone->forward((x - options.input_mean) / options.input_std));
 }
 
-void to_channels_last(torch::nn::Module& module) {
-  for (torch::Tensor& t : module.parameters())
-    if (t.dim() == 4) t.set_data(t.data().contiguous(at::MemoryFormat::ChannelsLast));
-  for (torch::Tensor& t : module.buffers())
-    if (t.dim() == 4) t.set_data(t.data().contiguous(at::MemoryFormat::ChannelsLast));
-}
-
 }  // namespace airtrack::models

@@ -108,9 +108,4 @@ class DetectorImpl : public torch::nn::Module {
 };
 TORCH_MODULE(Detector);
 
-/// Converts every 4-D parameter and buffer of `module` to channels-last memory (NHWC strides;
-/// same shapes and values). Fed channels-last inputs, the convolutions then run without layout
-/// reorders, which trains HRNet about 1.7x faster on this CPU (docs/BENCHMARKS.md).
-void to_channels_last(torch::nn::Module& module);
-
 }  // namespace airtrack::models

@@ -15,6 +15,13 @@ std::string Inference::describe() const {
          device.str();
 }
 
+void to_channels_last(torch::nn::Module& module) {
+  for (torch::Tensor& t : module.parameters())
+    if (t.dim() == 4) t.set_data(t.data().contiguous(at::MemoryFormat::ChannelsLast));
+  for (torch::Tensor& t : module.buffers())
+    if (t.dim() == 4) t.set_data(t.data().contiguous(at::MemoryFormat::ChannelsLast));
+}
+
 void prepare(torch::nn::Module& module, const Inference& inference) {
   module.to(inference.device);
   if (inference.channels_last) to_channels_last(module);

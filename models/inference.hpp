@@ -54,6 +54,12 @@ struct Inference {
   std::string describe() const;
 };
 
+/// Converts every 4-D parameter and buffer of `module` to channels-last memory (NHWC strides;
+/// same shapes and values); the convolutions then produce channels-last activations. Measured
+/// on HRNet training here (docs/bench/detector.md): faster in bf16 (3.90 against 3.65 crops/s
+/// NCHW), slower in fp32 (1.98 against 2.33), because batch norm is slow in that layout.
+void to_channels_last(torch::nn::Module& module);
+
 /// Moves `module` to the device and, with channels_last, its 4-D weights to channels-last;
 /// eval mode.
 void prepare(torch::nn::Module& module, const Inference& inference);

@@ -75,9 +75,8 @@ std::vector<float> SecondaryFilter::scores(const cv::Mat& cur, const cv::Mat& wa
   for (const Detection& d : dets)
     samples.push_back(cls_channels(cur, warped, cv::Matx33d::eye(), data::cls_window(d.box, crops_),
                                    crops_.size, frames_));
-  torch::NoGradGuard no_grad;
-  const torch::Tensor p =
-      torch::sigmoid(models::infer(inference_, logits_, crops_tensor(samples))).to(torch::kCPU).contiguous();
+  const torch::Tensor logits = models::infer(inference_, logits_, crops_tensor(samples));
+  const torch::Tensor p = torch::sigmoid(logits).to(torch::kCPU).contiguous();
   const float* v = p.data_ptr<float>();
   return std::vector<float>(v, v + p.numel());
 }

@@ -21,7 +21,7 @@
 #include "core/fs.hpp"
 #include "core/precision.hpp"
 #include "core/progress.hpp"
-#include "models/detector.hpp"
+#include "models/inference.hpp"
 
 namespace airtrack::train {
 

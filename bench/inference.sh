@@ -19,7 +19,7 @@ ninja -C "$build" inference_bench >/dev/null
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
-modes=eager,eager_cl,autocast,autocast_cl,frozen,frozen_bf16_cl
+modes=eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,frozen,frozen_bf16_cl
 for net in primary classifier; do
   "$build/bench/inference_bench" --net "$net" --threads "$threads" --reps "$reps" --warmup 1 \
     --modes "$modes" >"$tmp/cpp_$net.json"
@@ -32,14 +32,21 @@ load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
 cpu="$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')"
 bf16_flag="$(grep -o -m1 -w 'avx512_bf16\|amx_bf16' /proc/cpuinfo | sort -u | tr '\n' ' ')"
 
-fold="$("$py" -c 'import json,sys; c=json.load(open(sys.argv[1])); print("%.2f" % (c["autocast_cl"]["seconds"] / c["frozen_bf16_cl"]["seconds"]))' "$tmp/cpp_primary.json")"
+ratio() { "$py" -c 'import json,sys; c=json.load(open(sys.argv[1])); print("%.2f" % (c[sys.argv[2]]["seconds"] / c[sys.argv[3]]["seconds"]))' "$tmp/cpp_primary.json" "$1" "$2"; }
+fold_fp32="$(ratio eager eager_fold)"
+fold_bf16="$(ratio autocast_cl autocast_cl_fold)"
+frozen_vs_fold="$(ratio autocast_cl_fold frozen_bf16_cl)"
 table="$("$py" - "$tmp" <<'PY'
 import json, sys
 d = sys.argv[1]
 names = {"primary": "primary detector, 1x2x2048x2448", "classifier": "classifier, 50x2x64x64"}
-cpp_rows = [("eager", "LibTorch eager, fp32 NCHW"), ("eager_cl", "LibTorch eager, fp32 channels-last"),
+cpp_rows = [("eager", "LibTorch eager, fp32 NCHW"),
+            ("eager_fold", "LibTorch eager, fp32 NCHW, BN folded"),
+            ("eager_cl", "LibTorch eager, fp32 channels-last"),
             ("autocast", "LibTorch eager, bf16 autocast NCHW"),
-            ("autocast_cl", "**LibTorch eager, bf16 autocast + channels-last** (`airtrack track`)"),
+            ("autocast_cl", "LibTorch eager, bf16 autocast + channels-last"),
+            ("autocast_cl_fold",
+             "**LibTorch eager, bf16 autocast + channels-last, BN folded** (`airtrack track`)"),
             ("frozen", "frozen TorchScript (BN folded), fp32"),
             ("frozen_bf16_cl", "frozen TorchScript (BN folded), bf16 weights + channels-last")]
 py_rows = [("bf16_cl", "Python, bf16 autocast + channels-last (its best)"),
@@ -76,9 +83,11 @@ mkdir -p "$root/docs/bench"
   echo "gradients, random weights; $threads threads; this CPU has: $bf16_flag. Machine: $cpu,"
   echo "$(nproc) cores; load $load_before before, $load_after after."
   echo
-  echo "Batch norm folded into the convolutions (the frozen TorchScript rows, traced and passed"
-  echo "through torch::jit::optimize_for_inference, bf16 weights) runs the full-frame primary ${fold}x"
-  echo "as fast as the eager bf16 + channels-last forward in this run. \`airtrack track\` keeps the"
-  echo "eager modules (models/inference.hpp: any input size, the cascade's two networks, no tracing"
-  echo "at load); the exported bundle's ONNX files fold batch norm (export/)."
+  echo "Batch norm folded into the convolutions (models/batchnorm.hpp, what \`airtrack track\`,"
+  echo "\`eval\` and \`mine\` do when they load a network) runs the full-frame primary"
+  echo "${fold_bf16}x as fast as without folding in bf16 + channels-last, ${fold_fp32}x in fp32 NCHW"
+  echo "(this run). The frozen TorchScript graph (traced, torch::jit::optimize_for_inference: folds"
+  echo "batch norm too, bf16 weights) runs it ${frozen_vs_fold}x as fast as the folded eager"
+  echo "modules; \`airtrack track\` keeps the eager modules (any input size, the cascade's two"
+  echo "networks, no tracing at load); the exported bundle's ONNX files fold batch norm (export/)."
 } > "$root/docs/bench/inference.md"

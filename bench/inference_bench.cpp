@@ -1,6 +1,7 @@
 // Inference time of one network on one input under each precision and memory format (issue 10):
-// LibTorch eager fp32 / channels-last / bf16 autocast / bf16 weights, and the traced, frozen,
-// optimised TorchScript (conv + batch norm folded) in fp32 and bf16. Random weights.
+// LibTorch eager fp32 / channels-last / bf16 autocast / bf16 weights, each optionally with batch
+// norm folded into the convs (a mode ending in _fold; models/batchnorm.hpp), and the traced,
+// frozen, optimised TorchScript (conv + batch norm folded) in fp32 and bf16. Random weights.
 //
 //   inference_bench [--net primary|secondary|classifier|flownet] [--shape N,C,H,W] [--threads 2]
 //                   [--reps 2] [--warmup 1] [--modes eager,eager_cl,autocast_cl,...]
@@ -19,6 +20,7 @@
 #include "core/runtime.hpp"
 #include "export/network.hpp"
 #include "export/torchscript.hpp"
+#include "models/batchnorm.hpp"
 #include "models/classifier.hpp"
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
@@ -51,7 +53,7 @@ double max_rel_diff(const std::vector<torch::Tensor>& a, const std::vector<torch
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string net_name = "primary", modes = "eager,eager_cl,autocast,autocast_cl,bf16_cl,frozen,frozen_cl,frozen_bf16_cl",
+  std::string net_name = "primary", modes = "eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,bf16_cl,frozen,frozen_cl,frozen_bf16_cl",
               shape_text;
   int threads = 2, reps = 2, warmup = 1;
   for (int i = 1; i + 1 < argc; i += 2) {
@@ -123,6 +125,8 @@ int main(int argc, char** argv) {
     std::shared_ptr<torch::nn::Module> m = fresh();
     exporter::ExportNet n = exporter::describe(m, kind);
     if (cl) models::to_channels_last(*m);
+    // "_fold": batch norm folded into the convs, as models::prepare does for `airtrack track`.
+    if (mode.find("_fold") != std::string::npos) models::fold_batchnorm(*m);
     torch::Tensor xi = x.contiguous(fmt);
     std::function<std::vector<torch::Tensor>()> run;
     if (mode.rfind("eager", 0) == 0) {

@@ -46,7 +46,7 @@ nn::Sequential conv_bn(std::int64_t in, std::int64_t out, std::int64_t kernel, s
                        bool relu) {
   nn::Sequential s(
       nn::Conv2d(nn::Conv2dOptions(in, out, kernel).stride(stride).padding(kernel / 2).bias(false)),
-      nn::BatchNorm2d(out));
+      FoldableBatchNorm2d(out));
   if (relu) s->push_back(nn::ReLU());
   return s;
 }
@@ -155,11 +155,11 @@ BottleneckImpl::BottleneckImpl(const BottleneckOptions& o) : options(o) {
   const std::int64_t p = o.planes(), out = p * kExpansion;
   conv1 =
       register_module("conv1", nn::Conv2d(nn::Conv2dOptions(o.in_channels(), p, 1).bias(false)));
-  bn1 = register_module("bn1", nn::BatchNorm2d(p));
+  bn1 = register_module("bn1", FoldableBatchNorm2d(p));
   conv2 = register_module("conv2", nn::Conv2d(nn::Conv2dOptions(p, p, 3).padding(1).bias(false)));
-  bn2 = register_module("bn2", nn::BatchNorm2d(p));
+  bn2 = register_module("bn2", FoldableBatchNorm2d(p));
   conv3 = register_module("conv3", nn::Conv2d(nn::Conv2dOptions(p, out, 1).bias(false)));
-  bn3 = register_module("bn3", nn::BatchNorm2d(out));
+  bn3 = register_module("bn3", FoldableBatchNorm2d(out));
   if (o.in_channels() != out)
     downsample = register_module("downsample", conv_bn(o.in_channels(), out, 1, 1, false));
 }
@@ -228,10 +228,10 @@ HRNetImpl::HRNetImpl(const HRNetOptions& o) : options(o), stages(hrnet_stages(o)
   conv1 = register_module(
       "conv1",
       nn::Conv2d(nn::Conv2dOptions(o.in_channels, stem, 3).stride(2).padding(1).bias(false)));
-  bn1 = register_module("bn1", nn::BatchNorm2d(stem));
+  bn1 = register_module("bn1", FoldableBatchNorm2d(stem));
   conv2 = register_module(
       "conv2", nn::Conv2d(nn::Conv2dOptions(stem, stem, 3).stride(2).padding(1).bias(false)));
-  bn2 = register_module("bn2", nn::BatchNorm2d(stem));
+  bn2 = register_module("bn2", FoldableBatchNorm2d(stem));
   const HRNetStage& first = stages.front();
   layer1 =
       register_module("layer1", block_chain(first.block, stem, first.channels[0], first.blocks[0]));

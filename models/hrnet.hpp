@@ -35,7 +35,6 @@
 #include <vector>
 
 #include <torch/nn/module.h>
-#include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/modules/container/moduledict.h>
 #include <torch/nn/modules/container/modulelist.h>
 #include <torch/nn/modules/container/sequential.h>
@@ -43,6 +42,7 @@
 #include <torch/nn/pimpl.h>
 
 #include "core/config.hpp"
+#include "models/batchnorm.hpp"
 
 namespace airtrack::models {
 
@@ -125,7 +125,7 @@ class BottleneckImpl : public torch::nn::Module {
 
   BottleneckOptions options;
   torch::nn::Conv2d conv1{nullptr}, conv2{nullptr}, conv3{nullptr};
-  torch::nn::BatchNorm2d bn1{nullptr}, bn2{nullptr}, bn3{nullptr};
+  FoldableBatchNorm2d bn1{nullptr}, bn2{nullptr}, bn3{nullptr};
   torch::nn::Sequential downsample{nullptr};  ///< empty holder for the identity shortcut
 };
 TORCH_MODULE(Bottleneck);
@@ -166,7 +166,7 @@ class HRNetImpl : public torch::nn::Module {
   HRNetOptions options;
   std::vector<HRNetStage> stages;  ///< resolved from `options`
   torch::nn::Conv2d conv1{nullptr}, conv2{nullptr};
-  torch::nn::BatchNorm2d bn1{nullptr}, bn2{nullptr};
+  FoldableBatchNorm2d bn1{nullptr}, bn2{nullptr};
   torch::nn::Sequential layer1{nullptr};
   std::vector<torch::nn::ModuleDict> transitions;  ///< transition1, ... (keys: branch index)
   std::vector<torch::nn::ModuleList> hr_stages;    ///< stage2, ...

@@ -2,17 +2,19 @@
 
 #include <torch/torch.h>
 
+#include "models/batchnorm.hpp"
+
 namespace airtrack::models {
 
 Inference Inference::resolve(const InferenceConfig& config, c10::Device device,
                              const std::string& field) {
   return Inference(device, resolve_precision(config.precision, device, field + ".precision"),
-                   config.channels_last);
+                   config.channels_last, config.fold_batchnorm);
 }
 
 std::string Inference::describe() const {
-  return precision_name(precision) + (channels_last ? ", channels-last" : ", NCHW") + " on " +
-         device.str();
+  return precision_name(precision) + (channels_last ? ", channels-last" : ", NCHW") +
+         (fold_batchnorm ? ", BN folded" : "") + " on " + device.str();
 }
 
 void to_channels_last(torch::nn::Module& module) {
@@ -26,6 +28,7 @@ void prepare(torch::nn::Module& module, const Inference& inference) {
   module.to(inference.device);
   if (inference.channels_last) to_channels_last(module);
   module.eval();
+  if (inference.fold_batchnorm) fold_batchnorm(module);
 }
 
 torch::Tensor prepare_input(const torch::Tensor& x, const Inference& inference) {

@@ -4,10 +4,11 @@
 // oneDNN's convolutions use without reorders). A forward run through `infer` returns fp32 maps
 // whatever the precision, so decoding, scores and thresholds stay fp32.
 //
+// Batch norm is folded into the convolutions (models/batchnorm.hpp) when a network is prepared,
+// as torch.jit.freeze does for TorchScript, while the eager modules keep taking any input size.
+//
 // Measured at 2448x2048 on the primary (bench/inference.sh, docs/BENCHMARKS.md): channels-last
-// and bf16 together run the forward about 2.5x faster than fp32 NCHW here; folding batch norm
-// into the convolutions (a frozen TorchScript graph) adds 5-12 % on top, not taken: the eager
-// modules take any input size without tracing at load, and the cascade runs two of them.
+// and bf16 together run the forward about 2.5x faster than fp32 NCHW here.
 
 #include <string>
 #include <utility>
@@ -28,29 +29,37 @@ struct InferenceConfig {
   /// auto | fp32 | bf16 | fp16 (CUDA): core/precision.hpp resolve_precision.
   std::string precision = "auto";
   bool channels_last = true;
+  /// Fold batch norm into the preceding convs when the networks are loaded.
+  bool fold_batchnorm = true;
 
   template <class V>
   void fields(V& v) {
     v("precision", precision, config::one_of({"auto", "fp32", "bf16", "fp16"}));
     v("channels_last", channels_last);
+    v("fold_batchnorm", fold_batchnorm);
   }
 };
 
 /// An InferenceConfig resolved for a device.
 struct Inference {
-  /// fp32, NCHW on `device` (implicit: a device alone means the plain forward there).
+  /// fp32, NCHW, batch norm folded on `device` (implicit: a device alone means the plain
+  /// forward there).
   Inference(c10::Device device = c10::Device(c10::kCPU), Precision precision = Precision::kFp32,
-            bool channels_last = false)
-      : device(device), precision(precision), channels_last(channels_last) {}
+            bool channels_last = false, bool fold_batchnorm = true)
+      : device(device),
+        precision(precision),
+        channels_last(channels_last),
+        fold_batchnorm(fold_batchnorm) {}
 
   c10::Device device;
   Precision precision;
   bool channels_last;
+  bool fold_batchnorm;
 
   /// Resolves `config` on `device` (a config Error naming `field`.precision for a bad value).
   static Inference resolve(const InferenceConfig& config, c10::Device device,
                            const std::string& field = "inference");
-  /// "bf16, channels-last on cpu" (for logs and reports).
+  /// "bf16, channels-last, BN folded on cpu" (for logs and reports).
   std::string describe() const;
 };
 
@@ -60,8 +69,9 @@ struct Inference {
 /// NCHW), slower in fp32 (1.98 against 2.33), because batch norm is slow in that layout.
 void to_channels_last(torch::nn::Module& module);
 
-/// Moves `module` to the device and, with channels_last, its 4-D weights to channels-last;
-/// eval mode.
+/// Readies an inference-only copy of a network: moves `module` to the device, with
+/// channels_last its 4-D weights to channels-last, eval mode, and with fold_batchnorm its batch
+/// norm folded into its convs (it can no longer be trained).
 void prepare(torch::nn::Module& module, const Inference& inference);
 
 /// `x` on the device in the memory format (a 4-D tensor; others only moved).

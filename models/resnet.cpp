@@ -15,18 +15,18 @@ BasicBlockImpl::BasicBlockImpl(const BasicBlockOptions& o) : options(o) {
                                               .stride(o.stride())
                                               .padding(1)
                                               .bias(false)));
-  bn1 = register_module("bn1", nn::BatchNorm2d(o.out_channels()));
+  bn1 = register_module("bn1", FoldableBatchNorm2d(o.out_channels()));
   conv2 = register_module(
       "conv2",
       nn::Conv2d(nn::Conv2dOptions(o.out_channels(), o.out_channels(), 3).padding(1).bias(false)));
-  bn2 = register_module("bn2", nn::BatchNorm2d(o.out_channels()));
+  bn2 = register_module("bn2", FoldableBatchNorm2d(o.out_channels()));
   if (o.stride() != 1 || o.in_channels() != o.out_channels()) {
     downsample = register_module(
         "downsample",
         nn::Sequential(nn::Conv2d(nn::Conv2dOptions(o.in_channels(), o.out_channels(), 1)
                                       .stride(o.stride())
                                       .bias(false)),
-                       nn::BatchNorm2d(o.out_channels())));
+                       FoldableBatchNorm2d(o.out_channels())));
   }
 }
 
@@ -44,7 +44,7 @@ ResNetImpl::ResNetImpl(const ResNetOptions& o) : options(o) {
       "conv1",
       nn::Conv2d(
           nn::Conv2dOptions(o.in_channels, o.stem_channels, 7).stride(2).padding(3).bias(false)));
-  bn1 = register_module("bn1", nn::BatchNorm2d(o.stem_channels));
+  bn1 = register_module("bn1", FoldableBatchNorm2d(o.stem_channels));
   std::int64_t in = o.stem_channels;
   for (std::size_t s = 0; s < o.blocks.size(); ++s) {
     nn::Sequential stage;

@@ -8,12 +8,12 @@
 #include <vector>
 
 #include <torch/nn/module.h>
-#include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/modules/container/sequential.h>
 #include <torch/nn/modules/conv.h>
 #include <torch/nn/pimpl.h>
 
 #include "core/config.hpp"
+#include "models/batchnorm.hpp"
 
 namespace airtrack::models {
 
@@ -34,7 +34,7 @@ class BasicBlockImpl : public torch::nn::Module {
 
   BasicBlockOptions options;
   torch::nn::Conv2d conv1{nullptr}, conv2{nullptr};
-  torch::nn::BatchNorm2d bn1{nullptr}, bn2{nullptr};
+  FoldableBatchNorm2d bn1{nullptr}, bn2{nullptr};
   torch::nn::Sequential downsample{nullptr};  ///< empty holder for the identity shortcut
 };
 TORCH_MODULE(BasicBlock);
@@ -67,7 +67,7 @@ class ResNetImpl : public torch::nn::Module {
 
   ResNetOptions options;
   torch::nn::Conv2d conv1{nullptr};
-  torch::nn::BatchNorm2d bn1{nullptr};
+  FoldableBatchNorm2d bn1{nullptr};
   std::vector<torch::nn::Sequential> layers;  ///< registered as layer1, layer2, ...
 };
 TORCH_MODULE(ResNet);

@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
+#include "models/batchnorm.hpp"
 
 namespace airtrack::pipeline {
 
@@ -45,6 +46,7 @@ Aligner::Aligner(AlignerParams params, models::FlowNet net, c10::Device device)
   if (!net_.is_empty()) {
     net_->to(device_);
     net_->eval();
+    models::fold_batchnorm(*net_);
   }
 }
 

@@ -46,8 +46,9 @@ struct AlignResult {
 
 class Aligner {
  public:
-  /// `net` may be empty (`models::FlowNet(nullptr)`): then LK, then identity. The net is put in
-  /// eval mode; inference runs on `device`.
+  /// `net` may be empty (`models::FlowNet(nullptr)`): then LK, then identity. The net is moved
+  /// to `device`, put in eval mode and its batch norm folded into its convs
+  /// (models/batchnorm.hpp): give an inference-only copy.
   explicit Aligner(AlignerParams params, models::FlowNet net = models::FlowNet(nullptr),
                    c10::Device device = c10::Device(c10::kCPU));
 

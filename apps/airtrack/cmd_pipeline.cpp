@@ -8,6 +8,7 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "data/aot.hpp"
+#include "data/split.hpp"
 #include "eval/track_report.hpp"
 #include "export/bundle_runtime.hpp"
 #include "pipeline/align_eval.hpp"
@@ -21,7 +22,7 @@ namespace airtrack::cli {
 namespace {
 
 struct EvalAlignArgs {
-  std::string checkpoint, data, json;
+  std::string checkpoint, data, json, split = "val";
   int max_pairs = 200;
   double confidence_threshold = -1;
 };
@@ -34,6 +35,11 @@ void add_eval_align(CLI::App& eval) {
   cmd->add_option("--checkpoint", args->checkpoint, "a `train align` checkpoint")->required();
   cmd->add_option("--data", args->data, "AOT-layout dataset root with Sidecar/")->required();
   cmd->add_option("--json", args->json, "also write the results as JSON to this file");
+  cmd->add_option("--split", args->split,
+                  "val: the flights the align run held out (its val_fraction and seed); all: "
+                  "every flight")
+      ->check(CLI::IsMember({"val", "all"}))
+      ->capture_default_str();
   cmd->add_option("--max-pairs", args->max_pairs, "pairs to evaluate, spread evenly (0 = all)")
       ->capture_default_str();
   cmd->add_option("--confidence-threshold", args->confidence_threshold,
@@ -47,7 +53,15 @@ void add_eval_align(CLI::App& eval) {
         args->confidence_threshold >= 0 ? args->confidence_threshold : config.confidence_threshold;
     params.lk = config.sample.lk;
     const pipeline::Aligner aligner(params, net, device);
-    const data::Dataset dataset = data::read_aot(args->data, config.reader);
+    data::Dataset dataset = data::read_aot(args->data, config.reader);
+    if (args->split == "val")
+      dataset = data::subset(
+          dataset,
+          data::split_flights(dataset, {config.data.val_fraction, std::uint64_t(config.seed)}).val);
+    if (dataset.flights.empty())
+      input_error(args->data + ": --split " + args->split + ": no flights to evaluate");
+    spdlog::info("eval align: {} flights ({} split), {} frames", dataset.flights.size(),
+                 args->split, dataset.num_frames());
     const pipeline::AlignEvalResult r =
         pipeline::evaluate_alignment(dataset, aligner, args->max_pairs);
     std::cout << pipeline::format_table(r);
@@ -184,8 +198,9 @@ struct ChainArgs {
       usage_error("--backend libtorch needs checkpoints: give the run folder, not the bundle " +
                   models);
     if (!bundle() && backend == "torchscript")
-      usage_error("--backend torchscript runs a bundle (`airtrack export --run`): give --models "
-                  "BUNDLE");
+      usage_error(
+          "--backend torchscript runs a bundle (`airtrack export --run`): give --models "
+          "BUNDLE");
     if (!bundle()) return std::nullopt;
     return exporter::load_bundle_chain(models, config, parse_device(runtime_options().device));
   }
@@ -195,7 +210,8 @@ struct ChainArgs {
     train::TrackInputs in;
     if (!models.empty()) {
       if (!detector.empty() || !secondary.empty() || !classifier.empty())
-        usage_error("--models replaces --detector, --secondary and --classifier; give one or the other");
+        usage_error(
+            "--models replaces --detector, --secondary and --classifier; give one or the other");
       if (bundle()) {
         in.detector = models;  // describes the run; the networks come from preloaded()
       } else {
@@ -242,9 +258,9 @@ void add_track(CLI::App& app) {
     const auto config = args->config.load<train::TrackConfig>();
     const train::TrackInputs in = args->inputs();
     const auto models = args->preloaded(config);
-    const train::TrackRun r = train::track(config, in, args->out, args->overwrite,
-                                           parse_device(runtime_options().device),
-                                           models ? &*models : nullptr);
+    const train::TrackRun r =
+        train::track(config, in, args->out, args->overwrite, parse_device(runtime_options().device),
+                     models ? &*models : nullptr);
     print_run(r);
     if (!args->json.empty()) write_json_atomic(args->json, train::to_json(r));
     return 0;
@@ -273,17 +289,16 @@ void setup_eval(CLI::App& cmd) {
     if (!args->results.empty()) {
       args->chain.require();
       train::validate(config);
-      const eval::TrackMetrics m = train::evaluate_results(args->results, args->chain.data,
-                                                           config.metrics, args->chain.out,
-                                                           args->chain.overwrite);
+      const eval::TrackMetrics m = train::evaluate_results(
+          args->results, args->chain.data, config.metrics, args->chain.out, args->chain.overwrite);
       std::cout << eval::format_track_table({{"results", m}});
       if (!args->chain.json.empty()) write_json_atomic(args->chain.json, eval::to_json(m));
     } else {
       const train::TrackInputs in = args->chain.inputs();
       const auto models = args->chain.preloaded(config);
-      const train::TrackRun r =
-          train::evaluate_chain(config, in, args->chain.out, args->chain.overwrite,
-                                parse_device(runtime_options().device), models ? &*models : nullptr);
+      const train::TrackRun r = train::evaluate_chain(
+          config, in, args->chain.out, args->chain.overwrite,
+          parse_device(runtime_options().device), models ? &*models : nullptr);
       print_run(r);
       if (!args->chain.json.empty()) write_json_atomic(args->chain.json, train::to_json(r));
     }

@@ -119,12 +119,12 @@ TEST(Inference, SettingsResolveAndDescribeThemselves) {
   c.channels_last = true;
   const Inference i = Inference::resolve(c, torch::kCPU);
   EXPECT_EQ(i.precision, Precision::kFp32);
-  EXPECT_EQ(i.describe(), "fp32, channels-last on cpu");
+  EXPECT_EQ(i.describe(), "fp32, channels-last, BN folded on cpu");
   c.precision = "fp16";
   EXPECT_THROW(Inference::resolve(c, torch::kCPU), Error);
   // A device alone is the plain forward: fp32, NCHW.
   const Inference plain = c10::Device(c10::kCPU);
-  EXPECT_EQ(plain.describe(), "fp32, NCHW on cpu");
+  EXPECT_EQ(plain.describe(), "fp32, NCHW, BN folded on cpu");
   EXPECT_TRUE(prepare_input(torch::rand({1, 2, 8, 8}), i)
                   .is_contiguous(at::MemoryFormat::ChannelsLast));
 }

@@ -1,6 +1,7 @@
 #include "train/distributed.hpp"
 
 #include <algorithm>
+#include <csignal>
 #include <cstdlib>
 #include <cstring>
 
@@ -135,8 +136,7 @@ bool loopback(const std::string& host) {
 
 DistContext::DistContext(const DistEnv& env, const DistributedConfig& config)
     : env_(env), config_(config), group_(std::make_unique<Group>()) {
-  const auto timeout =
-      std::chrono::milliseconds(std::int64_t(config.timeout_s * 1000.0 + 0.5));
+  const auto timeout = std::chrono::milliseconds(std::int64_t(config.timeout_s * 1000.0 + 0.5));
 #ifndef USE_C10D_NCCL
   if (config.backend == "nccl")
     config_error(
@@ -192,13 +192,17 @@ DistContext::DistContext(const DistEnv& env, const DistributedConfig& config)
 std::shared_ptr<DistContext> DistContext::from_environment(const DistributedConfig& config) {
   const DistEnv env = DistEnv::from_environment();
   if (env.world_size == 1) return std::make_shared<DistContext>();
+  // A peer that dies mid-collective leaves its sockets closed; a write to one raises SIGPIPE,
+  // whose default action kills this rank without a word. Ignored (as Python does at start-up),
+  // the write fails with EPIPE, Gloo throws, and the rank exits with its one-line error.
+  std::signal(SIGPIPE, SIG_IGN);
   auto d = std::make_shared<DistContext>(env, config);
   // One console, one run folder: the other ranks report warnings and errors only.
   if (env.rank != 0 && spdlog::get_level() < spdlog::level::warn)
     spdlog::set_level(spdlog::level::warn);
-  spdlog::info("distributed: rank {} of {} (local rank {}, {}), {} backend, store {}:{}",
-               env.rank, env.world_size, env.local_rank, env.launcher, config.backend,
-               env.master_addr, env.master_port);
+  spdlog::info("distributed: rank {} of {} (local rank {}, {}), {} backend, store {}:{}", env.rank,
+               env.world_size, env.local_rank, env.launcher, config.backend, env.master_addr,
+               env.master_port);
   return d;
 }
 
@@ -361,8 +365,8 @@ GradientReducer::GradientReducer(DistContext& dist, std::vector<torch::Tensor> p
       bytes = 0;
     }
     Bucket& b = buckets_.back();
-    const std::int64_t offset = b.offsets.empty() ? 0 : b.offsets.back() +
-                                                            params_[b.params.back()].numel();
+    const std::int64_t offset =
+        b.offsets.empty() ? 0 : b.offsets.back() + params_[b.params.back()].numel();
     where_[i] = {buckets_.size() - 1, b.params.size()};
     b.params.push_back(i);
     b.offsets.push_back(offset);

@@ -121,8 +121,7 @@ int worker_main(const fs::path& dir) {
     d.bucket_mb = j.at("bucket_mb").get<double>();
     const auto dist = DistContext::from_environment(d);
     const fs::path run = j.at("run").get<std::string>();
-    const fs::path marker =
-        dist->rank() == 1 ? dir / "rank1.step" : fs::path();
+    const fs::path marker = dist->rank() == 1 ? dir / "rank1.step" : fs::path();
     ToyTask task(batch_shard(kGlobalBatch, *dist, "batch"), marker, j.at("slow_ms").get<int>());
     Trainer trainer(toy_config(j.at("steps").get<std::int64_t>(), d), task, run, "toy", 1,
                     Json{{"toy", 1}}, dist);
@@ -228,8 +227,13 @@ class Distributed : public ::testing::Test {
   void TearDown() override { fs::remove_all(dir_); }
 
   void write_job(Json j) {
-    Json base{{"timeout_s", 20.0}, {"overlap", true}, {"bucket_mb", 25.0}, {"steps", 6},
-              {"resume", false},   {"slow_ms", 0},    {"run", (dir_ / "run").string()}};
+    Json base{{"timeout_s", 20.0},
+              {"overlap", true},
+              {"bucket_mb", 25.0},
+              {"steps", 6},
+              {"resume", false},
+              {"slow_ms", 0},
+              {"run", (dir_ / "run").string()}};
     base.update(j);
     write_file_atomic(dir_ / "worker.json", base.dump());
   }
@@ -389,8 +393,8 @@ TEST(DistributedConfig, StrictWithDefaults) {
   EXPECT_EQ(d.trainer.distributed.timeout_s, 30);
   EXPECT_FALSE(d.trainer.distributed.overlap);
   for (const Json& bad : {Json{{"backend", "mpi"}}, Json{{"buckets", 1}}})
-    EXPECT_THROW(
-        config::from_json<DetectConfig>(Json{{"trainer", {{"distributed", bad}}}}, "t"), Error);
+    EXPECT_THROW(config::from_json<DetectConfig>(Json{{"trainer", {{"distributed", bad}}}}, "t"),
+                 Error);
 }
 
 TEST(DistContext, NcclNeedsACudaBuild) {
@@ -419,7 +423,8 @@ TEST_F(Distributed, WithoutOverlapAndWithManySmallBuckets) {
   write_job({{"steps", 4}, {"overlap", false}, {"bucket_mb", 0.0001}});
   ASSERT_TRUE(run_two());
   expect_equivalent(4);
-  write_job({{"steps", 4}, {"overlap", true}, {"bucket_mb", 0.0001}, {"run", (dir_ / "b").string()}});
+  write_job(
+      {{"steps", 4}, {"overlap", true}, {"bucket_mb", 0.0001}, {"run", (dir_ / "b").string()}});
   ASSERT_TRUE(run_two());
   expect_equivalent(4);
 }
@@ -440,11 +445,11 @@ TEST_F(Distributed, AKilledRankMakesTheOtherFail) {
   ::waitpid(b, nullptr, 0);
   double seconds = 0;
   const int status = wait_for(a, 10 + 10, &seconds);
-  ASSERT_TRUE(WIFEXITED(status));
+  ASSERT_TRUE(WIFEXITED(status)) << "rank 0 was killed by signal " << WTERMSIG(status) << "\n"
+                                 << log_of(dir_, 0);
   EXPECT_EQ(WEXITSTATUS(status), 1);
   EXPECT_LE(seconds, 10 + 5);
-  EXPECT_NE(log_of(dir_, 0).find("distributed: rank 0 of 2"), std::string::npos)
-      << log_of(dir_, 0);
+  EXPECT_NE(log_of(dir_, 0).find("distributed: rank 0 of 2"), std::string::npos) << log_of(dir_, 0);
   // The checkpoint of the last epoch is intact.
   const fs::path last = last_checkpoint(dir_ / "run");
   if (fs::exists(last)) {
@@ -465,8 +470,7 @@ TEST_F(Distributed, AStalledRankTimesOut) {
   EXPECT_EQ(WEXITSTATUS(status), 1);
   EXPECT_GE(seconds, 2.0);
   EXPECT_LE(seconds, 3 + 8);
-  EXPECT_NE(log_of(dir_, 0).find("distributed: rank 0 of 2"), std::string::npos)
-      << log_of(dir_, 0);
+  EXPECT_NE(log_of(dir_, 0).find("distributed: rank 0 of 2"), std::string::npos) << log_of(dir_, 0);
 }
 
 // ---- torchrun as the launcher ------------------------------------------------------------------
@@ -489,9 +493,8 @@ TEST_F(Distributed, TorchrunTrainsTheDetectorOnTwoRanks) {
     return "/usr/bin/python3 -m torch.distributed.run --no_python --nproc_per_node=2 "
            "--master_port=" +
            std::to_string(free_port()) + " --redirects 1 --tee 1 " + bin +
-           " --threads 1 train detect --config configs/detect/smoke.json --data " +
-           data.string() + " --out " + run.string() + " --set trainer.steps=" +
-           std::to_string(steps) +
+           " --threads 1 train detect --config configs/detect/smoke.json --data " + data.string() +
+           " --out " + run.string() + " --set trainer.steps=" + std::to_string(steps) +
            " --set trainer.steps_per_epoch=3 --set trainer.log_every=1 "
            "--set trainer.distributed.timeout_s=60 " +
            extra + " >>" + (dir_ / "torchrun.log").string() + " 2>&1";

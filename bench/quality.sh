@@ -96,9 +96,19 @@ stage eval "$work/eval/report.md" \
   $bin eval --detector "$detector" "${cascade[@]}" "${align_flags[@]}" --classifier "$classifier" --data "$data" \
   --split val --out "$work/eval" --set annotate.every="${EVAL_FRAMES_EVERY:-50}" \
   --json "$work/eval.json"
+# With the cascade, the primary alone as well: what the secondary adds (or costs).
+if [ "${SECONDARY:-0}" = 1 ]; then
+  stage eval_primary "$work/eval_primary/report.md" \
+    $bin eval --detector "$detector" "${align_flags[@]}" --classifier "$classifier" --data "$data" \
+    --split val --out "$work/eval_primary" --set annotate.every=0 --json "$work/eval_primary.json"
+fi
 
 mkdir -p docs/bench/quality
 cp "$work/eval/p_track_vs_range.png" "$work/eval/range_error_vs_range.png" docs/bench/quality/
+if [ -e "$work/eval_primary/report.md" ]; then
+  cp "$work/eval_primary/p_track_vs_range.png" docs/bench/quality/p_track_vs_range_primary.png
+  cp "$work/eval_primary/range_error_vs_range.png" docs/bench/quality/range_error_vs_range_primary.png
+fi
 /usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" "$chain_align" \
   "${QUALITY_NOTE:-}" <<'PY'
 import json, os, sys
@@ -161,6 +171,15 @@ for row in open(times):
         continue
     lines.append(f"| {name} | {t if t == 'reused' else str(int(t) // 60) + ' min ' + str(int(t) % 60) + ' s'} |")
 lines += ["", body]
+primary = f"{work}/eval_primary/report.md"
+if secondary == "1" and os.path.exists(primary):
+    p = open(primary).read()
+    p = p[p.index("## Table II"):]
+    p = p[:p.index("\n## ", 5)] if "\n## " in p[5:] else p
+    lines += ["", "# The same chain with the primary detector alone (no cascade)", "",
+              p.replace("## Table II", "## Table II, primary alone", 1), "",
+              "![P(track) vs range, primary alone](bench/quality/p_track_vs_range_primary.png)", "",
+              "![Range error vs range, primary alone](bench/quality/range_error_vs_range_primary.png)"]
 open("docs/bench/quality.md", "w").write("\n".join(lines) + "\n")
 print("wrote docs/bench/quality.md")
 PY

@@ -9,7 +9,8 @@
 # Writes docs/bench/align.md.
 #   bench/align.sh [BUILD_DIR] [PAIRS]     PAIRS full-size pairs to time (default 4)
 # ALIGN_CHECKPOINT and DATA give another FlowNet and dataset (default: bench/quality.sh's, under
-# QUALITY_DIR, /tmp/airtrack_quality).
+# QUALITY_DIR, /tmp/airtrack_quality); ALIGN_TRAIN_S its training wall time in seconds (default:
+# QUALITY_DIR/times.tsv's "align" entry).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$root/build}"
@@ -32,7 +33,7 @@ load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
 "$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$tmp/full" --split all \
   --max-pairs "$pairs" --json "$tmp/full.json" >/dev/null
 load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
-train_s="$(awk -F'\t' '$1 == "align" { print $2 }' "$work/times.tsv" 2>/dev/null || true)"
+train_s=${ALIGN_TRAIN_S:-$(awk -F'\t' '$1 == "align" { print $2 }' "$work/times.tsv" 2>/dev/null || true)}
 
 /usr/bin/python3 - "$tmp" "$checkpoint" "$pairs" "${train_s:-}" "$load_before" "$load_after" <<'PY' >"$tmp/section.md"
 import json, sys

@@ -44,8 +44,13 @@ ExportNet describe(std::shared_ptr<torch::nn::Module> module, const std::string&
     e.normalisation = {
         {"caller", "grey / 255"},
         {"inside", o.input_norm == "fixed" ? "(x - input_mean) / input_std"
-                                           : "per sample: (x - mean(x)) / max(std(x), 1e-3)"},
+                   : o.input_norm == "local"
+                       ? "per frame: (x - box mean) / sqrt(box variance + 255^-2), box of "
+                         "contrast_window px"
+                       : "per sample: (x - mean(x)) / max(std(x), 1e-3)"},
         {"input_norm", o.input_norm},
+        {"contrast_window", o.contrast_window},
+        {"matching", o.matching},
         {"input_mean", o.input_mean},
         {"input_std", o.input_std}};
     e.outputs = {{"flow", "[N, 2, H/32, W/32] (dx, dy) px, frame t-1 -> t at cell centres", 32},

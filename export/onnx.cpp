@@ -368,6 +368,12 @@ class Converter {
       emit_for(out, "Relu", {runtime(in[0], "x")}, n);
     } else if (kind == "aten::sigmoid" || kind == "aten::sigmoid_") {
       emit_for(out, "Sigmoid", {runtime(in[0], "x")}, n);
+    } else if (kind == "aten::sqrt" || kind == "aten::sqrt_") {
+      emit_for(out, "Sqrt", {runtime(in[0], "x")}, n);
+    } else if (kind == "aten::softmax") {
+      softmax(n);
+    } else if (kind == "aten::constant_pad_nd") {
+      pad(n);
     } else if (kind == "aten::add" || kind == "aten::add_" || kind == "aten::sub" ||
                kind == "aten::sub_") {
       if (in.size() > 2 && number(n, 2, "alpha") != 1.0) fail(n, kind + " with alpha != 1");
@@ -678,6 +684,48 @@ class Converter {
              {runtime(n->inputs()[0], "x"), int64s({start}, "starts"), int64s({end}, "ends"),
               int64s({dim}, "axes"), int64s({step}, "steps")},
              n);
+  }
+
+  void softmax(const Node* n) {
+    // Opset 13's Softmax normalises along one axis (PyTorch's); before 13 it flattened the
+    // axes from `axis` on, which is PyTorch's only for the last axis.
+    const auto s = sizes(n->inputs()[0], n);
+    std::int64_t dim = integer(n, 1, "dim");
+    if (dim < 0) dim += s.size();
+    if (n->inputs().size() > 2 && !is_none(n, 2)) fail(n, "aten::softmax with a dtype");
+    const std::int64_t last = std::int64_t(s.size()) - 1;
+    if (options_.opset >= 13 || dim == last) {
+      attr(emit_for(n->output(), "Softmax", {runtime(n->inputs()[0], "x")}, n), "axis", dim);
+      return;
+    }
+    // Opset 11-12: swap dim with the last axis, Softmax over the last, swap back.
+    std::vector<std::int64_t> perm(s.size());
+    for (std::size_t i = 0; i < perm.size(); ++i) perm[i] = std::int64_t(i);
+    std::swap(perm[dim], perm[last]);
+    const std::string doc = scope(n), t = fresh("softmax_t"), sm = fresh("softmax");
+    attr(emit("Transpose", {runtime(n->inputs()[0], "x")}, {t}, doc), "perm", perm);
+    attr(emit("Softmax", {t}, {sm}, doc), "axis", last);
+    attr(emit_for(n->output(), "Transpose", {sm}, n), "perm", perm);
+  }
+
+  void pad(const Node* n) {
+    // aten::constant_pad_nd(self, pad, value): pad = (last_begin, last_end, prev_begin, ...);
+    // ONNX Pad (opset 11+): pads = (begin of every axis..., end of every axis...).
+    const auto s = sizes(n->inputs()[0], n);
+    const auto p = ints(n, 1, "pad");
+    if (p.size() % 2 || p.size() / 2 > s.size()) fail(n, "aten::constant_pad_nd pad " + join(p));
+    std::vector<std::int64_t> pads(2 * s.size(), 0);
+    for (std::size_t k = 0; k < p.size() / 2; ++k) {
+      const std::size_t axis = s.size() - 1 - k;
+      if (p[2 * k] < 0 || p[2 * k + 1] < 0) fail(n, "aten::constant_pad_nd with a crop");
+      pads[axis] = p[2 * k];
+      pads[s.size() + axis] = p[2 * k + 1];
+    }
+    std::vector<std::string> inputs{runtime(n->inputs()[0], "x"), int64s(pads, "pads")};
+    const double value = number(n, 2, "value");
+    if (value != 0.0)  // a rank-0 constant_value; absent = 0
+      inputs.push_back(initializer(torch::scalar_tensor(value, torch::kFloat), "pad_value"));
+    emit_for(n->output(), "Pad", inputs, n);
   }
 
   void linear(const Node* n) {

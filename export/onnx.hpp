@@ -8,7 +8,10 @@
 // Ops mapped (traced aten op -> ONNX):
 //   _convolution / conv2d -> Conv; a batch_norm (eval) right after a conv is folded into the
 //   conv's weights and bias (w' = w g / sqrt(v + eps), b' = (b - m) g / sqrt(v + eps) + beta),
-//   any other -> BatchNormalization; relu -> Relu; sigmoid -> Sigmoid; add / sub / mul / div
+//   any other -> BatchNormalization; relu -> Relu; sigmoid -> Sigmoid; sqrt -> Sqrt; softmax
+//   -> Softmax (before opset 13, between two Transposes for an axis other than the last);
+//   constant_pad_nd -> Pad (constant
+//   mode, pads and value as initializers); add / sub / mul / div
 //   (tensor or scalar, alpha 1) -> Add / Sub / Mul / Div; max_pool2d -> MaxPool; avg_pool2d ->
 //   AveragePool; adaptive_avg_pool2d to 1x1 and mean over (2, 3) -> GlobalAveragePool (+
 //   Flatten without keepdim); other means -> ReduceMean; std -> ReduceMean, Sub, Mul,

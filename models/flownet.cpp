@@ -1,5 +1,8 @@
 #include "models/flownet.hpp"
 
+#include <torch/nn/functional/conv.h>
+#include <torch/nn/functional/padding.h>
+#include <torch/nn/init.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/conv.h>
 
@@ -14,22 +17,79 @@ nn::Sequential make_head(std::int64_t in, std::int64_t mid, std::int64_t out) {
                         nn::Conv2d(nn::Conv2dOptions(mid, out, 1)));
 }
 
+/// A ResNet stage: `blocks` BasicBlocks, the first at stride 2.
+nn::Sequential make_stage(std::int64_t in, std::int64_t out, std::int64_t blocks) {
+  nn::Sequential stage;
+  for (std::int64_t b = 0; b < blocks; ++b)
+    stage->push_back(BasicBlock(BasicBlockOptions(b == 0 ? in : out, out, b == 0 ? 2 : 1)));
+  return stage;
+}
+
+/// Box mean over k x k px, the divisor the number of pixels inside the image (separable).
+torch::Tensor box_mean(const torch::Tensor& x, std::int64_t k) {
+  const std::int64_t p = k / 2;
+  const torch::Tensor r = torch::avg_pool2d(x, {1, k}, {1, 1}, {0, p}, false, false);
+  return torch::avg_pool2d(r, {k, 1}, {1, 1}, {p, 0}, false, false);
+}
+
 }  // namespace
 
 FlowNetImpl::FlowNetImpl(FlowNetOptions o) : options(std::move(o)) {
   TORCH_CHECK(options.trunk.blocks.size() == 4,
               "FlowNet: the trunk needs 4 stages for output stride 32, got ",
               options.trunk.blocks.size());
-  TORCH_CHECK(options.input_norm == "fixed" || options.input_norm == "per_sample",
-              "FlowNet: input_norm must be fixed or per_sample, got ", options.input_norm);
+  TORCH_CHECK(options.input_norm == "fixed" || options.input_norm == "per_sample" ||
+                  options.input_norm == "local",
+              "FlowNet: input_norm must be fixed, per_sample or local, got ", options.input_norm);
+  TORCH_CHECK(options.matching == "stack" || options.matching == "correlation",
+              "FlowNet: matching must be stack or correlation, got ", options.matching);
+  TORCH_CHECK(options.contrast_window % 2 == 1, "FlowNet: contrast_window must be odd, got ",
+              options.contrast_window);
   TORCH_CHECK(options.trunk.in_channels == 2,
               "FlowNet: the trunk takes the 2-channel stack (I_t, I_{t-1}), got in_channels ",
               options.trunk.in_channels);
-  trunk = register_module("trunk", ResNet(options.trunk));
-  const std::int64_t c = trunk->out_channels();
+  std::int64_t c = 0;
+  if (options.matching == "stack") {
+    trunk = register_module("trunk", ResNet(options.trunk));
+    c = trunk->out_channels();
+  } else {
+    const ResNetOptions& t = options.trunk;
+    ResNetOptions front;
+    front.in_channels = 1;
+    front.blocks = {t.blocks[0], t.blocks[1]};
+    front.widths = {t.widths[0], t.widths[1]};
+    front.stem_channels = t.stem_channels;
+    trunk = register_module("trunk", ResNet(front));
+    projection = register_module(
+        "projection", nn::Conv2d(nn::Conv2dOptions(t.widths[1], options.feature_channels, 1)));
+    const std::int64_t d = options.max_displacement, k = (2 * d + 1) * (2 * d + 1);
+    post = register_module(
+        "post", nn::ModuleList(make_stage(k + options.feature_channels, t.widths[2], t.blocks[2]),
+                               make_stage(t.widths[2], t.widths[3], t.blocks[3])));
+    for (auto& m : post->modules(/*include_self=*/false))
+      if (auto* conv = m->as<nn::Conv2d>())
+        nn::init::kaiming_normal_(conv->weight, 0.0, torch::kFanOut, torch::kReLU);
+    c = t.widths[3];
+    // Constants of the forward as buffers, so they follow .to(device) and the tracer sees them
+    // as weights: ones [C, 1, 1, 1] (broadcast over channels), 1 / C [1, C, 1, 1] (mean over
+    // channels) and the displacement (dx, dy) px of each cost-volume channel [2, K, 1, 1] (the
+    // soft-argmax). All three are 1x1 convs, which every ONNX runtime reads.
+    const std::int64_t fc = options.feature_channels;
+    ones_ = register_buffer("ones", torch::ones({fc, 1, 1, 1}));
+    channel_mean_ = register_buffer("channel_mean", torch::full({1, fc, 1, 1}, 1.0 / double(fc)));
+    torch::Tensor disp = torch::zeros({2, k, 1, 1});
+    for (std::int64_t dy = -d; dy <= d; ++dy)
+      for (std::int64_t dx = -d; dx <= d; ++dx) {
+        const std::int64_t i = (dy + d) * (2 * d + 1) + (dx + d);
+        disp[0][i][0][0] = double(8 * dx);
+        disp[1][i][0][0] = double(8 * dy);
+      }
+    displacements_ = register_buffer("displacements", disp);
+  }
   flow_head = register_module("flow_head", make_head(c, options.head_channels, 2));
   confidence_head = register_module("confidence_head", make_head(c, options.head_channels, 1));
-  // Start from "no motion" and "unsure": the last convs begin at zero output.
+  // Start from "no motion" (stack) or "the soft-argmax's flow" (correlation), and "unsure": the
+  // last convs begin at (near) zero output.
   for (auto* head : {&flow_head, &confidence_head}) {
     auto last = (*head)->ptr(2)->as<nn::Conv2d>();
     torch::NoGradGuard g;
@@ -38,22 +98,68 @@ FlowNetImpl::FlowNetImpl(FlowNetOptions o) : options(std::move(o)) {
   }
 }
 
-FlowNetOutput FlowNetImpl::forward(const torch::Tensor& x) {
-  TORCH_CHECK(x.dim() == 4 && x.size(1) == 2, "FlowNet: expected [N, 2, H, W], got ", x.sizes());
-  TORCH_CHECK(x.size(2) % 32 == 0 && x.size(3) % 32 == 0,
-              "FlowNet: H and W must be multiples of 32, got ", x.sizes());
-  torch::Tensor normalised;
+torch::Tensor FlowNetImpl::normalise(const torch::Tensor& x) const {
   if (options.input_norm == "per_sample") {
     const torch::Tensor mean = x.mean({1, 2, 3}, /*keepdim=*/true);
     // The floor keeps a blank (constant) stack finite; image stacks have std >> 1e-3.
     const torch::Tensor std =
         x.std({1, 2, 3}, /*unbiased=*/false, /*keepdim=*/true).clamp_min(1e-3);
-    normalised = (x - mean) / std;
-  } else {
-    normalised = (x - options.input_mean) / options.input_std;
+    return (x - mean) / std;
   }
-  const torch::Tensor f = trunk(normalised);
-  return {flow_head->forward(f) * options.flow_scale, confidence_head->forward(f)};
+  if (options.input_norm == "local") {
+    // Per channel (frame): (x - box mean) / sqrt(box variance + eps); eps = (1 / 255)^2, one
+    // grey level, so flat regions stay near zero rather than amplified noise.
+    const torch::Tensor centred = x - box_mean(x, options.contrast_window);
+    const torch::Tensor var = box_mean(centred * centred, options.contrast_window);
+    return centred / (var + 1.0 / (255.0 * 255.0)).sqrt();
+  }
+  return (x - options.input_mean) / options.input_std;
+}
+
+torch::Tensor FlowNetImpl::match_features(const torch::Tensor& frame) {
+  const torch::Tensor f = projection(trunk(frame));
+  const torch::Tensor rms = (torch::conv2d(f * f, channel_mean_) + 1e-6).sqrt();
+  return f / torch::conv2d(rms, ones_);
+}
+
+torch::Tensor FlowNetImpl::cost_volume(const torch::Tensor& prev, const torch::Tensor& cur,
+                                       std::int64_t d, const torch::Tensor& channel_mean) {
+  TORCH_CHECK(prev.sizes() == cur.sizes() && prev.dim() == 4, "FlowNet: cost volume of ",
+              prev.sizes(), " and ", cur.sizes());
+  TORCH_CHECK(channel_mean.dim() == 4 && channel_mean.size(1) == prev.size(1),
+              "FlowNet: cost volume: channel_mean ", channel_mean.sizes(), " for ", prev.sizes());
+  const std::int64_t h = prev.size(2), w = prev.size(3);
+  const torch::Tensor padded = torch::constant_pad_nd(cur, {d, d, d, d}, 0.0);
+  std::vector<torch::Tensor> costs;
+  costs.reserve((2 * d + 1) * (2 * d + 1));
+  for (std::int64_t dy = 0; dy <= 2 * d; ++dy)
+    for (std::int64_t dx = 0; dx <= 2 * d; ++dx)
+      costs.push_back(
+          torch::conv2d(prev * padded.slice(2, dy, dy + h).slice(3, dx, dx + w), channel_mean));
+  return torch::cat(costs, 1);
+}
+
+FlowNetOutput FlowNetImpl::forward(const torch::Tensor& x) {
+  TORCH_CHECK(x.dim() == 4 && x.size(1) == 2, "FlowNet: expected [N, 2, H, W], got ", x.sizes());
+  TORCH_CHECK(x.size(2) % 32 == 0 && x.size(3) % 32 == 0,
+              "FlowNet: H and W must be multiples of 32, got ", x.sizes());
+  const torch::Tensor normalised = normalise(x);
+  if (options.matching == "stack") {
+    const torch::Tensor f = trunk(normalised);
+    return {flow_head->forward(f) * options.flow_scale, confidence_head->forward(f)};
+  }
+  // Each frame alone through the shared trunk (two calls, not one batch of 2N: the exported
+  // graph then needs no batch slicing).
+  const torch::Tensor prev = match_features(normalised.slice(1, 1, 2));
+  const torch::Tensor cur = match_features(normalised.slice(1, 0, 1));
+  const torch::Tensor cost = cost_volume(prev, cur, options.max_displacement, channel_mean_);
+  // Soft-argmax: the expected displacement under softmax(temperature x cosine), per 1/8 cell;
+  // the mean of the 4 x 4 of them in each 1/32 cell is the base flow.
+  const torch::Tensor p = torch::softmax(cost * options.temperature, 1);
+  const torch::Tensor base = torch::avg_pool2d(torch::conv2d(p, displacements_), {4, 4}, {4, 4});
+  torch::Tensor g = torch::cat({cost, prev}, 1);
+  for (const auto& stage : *post) g = stage->as<nn::Sequential>()->forward(g);
+  return {base + flow_head->forward(g) * options.flow_scale, confidence_head->forward(g)};
 }
 
 }  // namespace airtrack::models

@@ -42,12 +42,17 @@ void randomise_batch_norms(torch::nn::Module& m) {
   }
 }
 
-models::FlowNetOptions tiny_flownet() {
+models::FlowNetOptions tiny_flownet() {  // the presets' form: correlation, local contrast
   models::FlowNetOptions o;
   o.trunk.blocks = {1, 1, 1, 1};
   o.trunk.widths = {8, 16, 16, 32};
   o.trunk.stem_channels = 8;
   o.head_channels = 16;
+  o.matching = "correlation";
+  o.input_norm = "local";
+  o.contrast_window = 15;
+  o.max_displacement = 2;
+  o.feature_channels = 8;
   return o;
 }
 models::DetectorOptions tiny_detector() {
@@ -220,9 +225,9 @@ TEST_F(ExportTest, OnnxOfThePaperPresetsAndOddSizesEqualsLibTorch) {
     ExportNet net = tiny("detector");
     EXPECT_LE(onnx_relative_diff(net, torch::rand({1, 2, 68, 100}), 11), 1e-4);
   }
-  // Full-width ResNet-34 FlowNet (input_norm "fixed", as every align preset; "per_sample" maps
-  // to ONNX but OpenCV DNN 4.6 does not broadcast its [N,1,1,1] statistics, so its export stops
-  // at the check: export/README.md).
+  // Full-width ResNet-34 FlowNet on the stack (the paper preset; input_norm "fixed";
+  // "per_sample" maps to ONNX but OpenCV DNN 4.6 does not broadcast its [N,1,1,1] statistics,
+  // so its export stops at the check: export/README.md).
   {
     models::FlowNetOptions o;
     models::FlowNet f(o);

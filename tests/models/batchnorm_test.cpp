@@ -122,6 +122,9 @@ TEST(BatchNormFold, FlowNetFoldedMatchesUnfolded) {
   FlowNetOptions o;
   o.head_channels = 16;
   check_network(FlowNet(o), torch::rand({1, 2, 64, 96}));
+  o.matching = "correlation";  // its trunk, post stages and heads
+  o.input_norm = "local";
+  check_network(FlowNet(o), torch::rand({1, 2, 64, 96}));
 }
 
 TEST(BatchNormFold, ClassifierFoldedMatchesUnfolded) {

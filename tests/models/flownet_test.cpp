@@ -1,4 +1,5 @@
-// FlowNet (paper III-A) and its ResNet trunk: shapes, parameter counts, gradients.
+// FlowNet (paper III-A) and its ResNet trunk: shapes, parameter counts, gradients; the
+// correlation variant's cost volume and soft-argmax by hand.
 #include "models/flownet.hpp"
 
 #include <gtest/gtest.h>
@@ -16,6 +17,16 @@ FlowNetOptions tiny() {
   return o;
 }
 
+FlowNetOptions tiny_correlation() {
+  FlowNetOptions o = tiny();
+  o.matching = "correlation";
+  o.input_norm = "local";
+  o.contrast_window = 15;
+  o.max_displacement = 2;
+  o.feature_channels = 8;
+  return o;
+}
+
 std::int64_t count(torch::nn::Module& m) {
   std::int64_t n = 0;
   for (const auto& p : m.parameters()) n += p.numel();
@@ -24,14 +35,76 @@ std::int64_t count(torch::nn::Module& m) {
 
 TEST(FlowNet, OutputShapesAtOneThirtySecond) {
   torch::manual_seed(0);
-  FlowNet net(tiny());
-  for (const auto& [h, w] : {std::pair<int, int>{64, 96}, {128, 32}}) {
-    const FlowNetOutput out = net->forward(torch::rand({2, 2, h, w}));
-    EXPECT_EQ(out.flow.sizes(), (std::vector<std::int64_t>{2, 2, h / 32, w / 32}));
-    EXPECT_EQ(out.confidence.sizes(), (std::vector<std::int64_t>{2, 1, h / 32, w / 32}));
+  for (const FlowNetOptions& o : {tiny(), tiny_correlation()}) {
+    FlowNet net(o);
+    for (const auto& [h, w] : {std::pair<int, int>{64, 96}, {128, 32}}) {
+      const FlowNetOutput out = net->forward(torch::rand({2, 2, h, w}));
+      EXPECT_EQ(out.flow.sizes(), (std::vector<std::int64_t>{2, 2, h / 32, w / 32}));
+      EXPECT_EQ(out.confidence.sizes(), (std::vector<std::int64_t>{2, 1, h / 32, w / 32}));
+    }
+    EXPECT_THROW(net->forward(torch::rand({1, 2, 48, 64})), c10::Error);  // 48 % 32 != 0
+    EXPECT_THROW(net->forward(torch::rand({1, 3, 64, 64})), c10::Error);
   }
-  EXPECT_THROW(net->forward(torch::rand({1, 2, 48, 64})), c10::Error);  // 48 % 32 != 0
-  EXPECT_THROW(net->forward(torch::rand({1, 3, 64, 64})), c10::Error);
+  FlowNetOptions even = tiny_correlation();
+  even.contrast_window = 16;
+  EXPECT_THROW(FlowNet{even}, c10::Error);
+}
+
+TEST(FlowNet, CostVolumeByHand) {
+  // prev = 1 everywhere (C = 2), cur = 0 but for (row 1, col 1) = (1, 3): with d = 1 the cost of
+  // prev position p at displacement (dx, dy) is mean_c prev(p) cur(p + (dx, dy)) = 2 where
+  // p + (dx, dy) = (1, 1), else 0; channel (dy + 1) * 3 + (dx + 1).
+  const torch::Tensor prev = torch::ones({1, 2, 3, 3});
+  torch::Tensor cur = torch::zeros({1, 2, 3, 3});
+  cur[0][0][1][1] = 1.0;
+  cur[0][1][1][1] = 3.0;
+  const torch::Tensor mean = torch::full({1, 2, 1, 1}, 0.5);
+  const torch::Tensor c = FlowNetImpl::cost_volume(prev, cur, 1, mean);
+  ASSERT_EQ(c.sizes(), (std::vector<std::int64_t>{1, 9, 3, 3}));
+  EXPECT_DOUBLE_EQ(c.sum().item<double>(), 9 * 2.0);    // every p sees (1, 1) once
+  EXPECT_DOUBLE_EQ(c[0][8][0][0].item<double>(), 2.0);  // p (0, 0), d (+1, +1)
+  EXPECT_DOUBLE_EQ(c[0][4][1][1].item<double>(), 2.0);  // p (1, 1), d (0, 0)
+  EXPECT_DOUBLE_EQ(c[0][0][2][2].item<double>(), 2.0);  // p (2, 2), d (-1, -1)
+  EXPECT_DOUBLE_EQ(c[0][5][1][0].item<double>(), 2.0);  // p (x 0, y 1), d (+1, 0)
+  EXPECT_DOUBLE_EQ(c[0][7][0][1].item<double>(), 2.0);  // p (x 1, y 0), d (0, +1)
+  EXPECT_DOUBLE_EQ(c[0][4][0][0].item<double>(), 0.0);
+}
+
+TEST(FlowNet, UntrainedCorrelationFindsAWholeCellShift) {
+  // Features are shift-equivariant for shifts of whole 1/8 cells (8 px) away from the borders,
+  // so even random weights put the cosine's peak at the true displacement: with a sharp
+  // softmax, the base flow of interior cells is the shift, of the right sign. cur(x, y) =
+  // prev(x - 8, y + 8): the content moves by (+8, -8) px from t-1 to t.
+  torch::manual_seed(3);
+  FlowNetOptions o = tiny_correlation();
+  o.temperature = 1000;
+  FlowNet net(o);
+  net->eval();
+  torch::NoGradGuard g;
+  // Two 256 x 256 windows of one smoothed-noise texture, 8 px apart in x and y.
+  const torch::Tensor big = torch::avg_pool2d(torch::rand({1, 1, 272, 272}), 3, 1, 1);
+  const torch::Tensor prev = big.slice(2, 8, 264).slice(3, 8, 264);
+  const torch::Tensor cur = big.slice(2, 16, 272).slice(3, 0, 256);
+  const FlowNetOutput out = net->forward(torch::cat({cur, prev}, 1));
+  ASSERT_EQ(out.flow.sizes(), (std::vector<std::int64_t>{1, 2, 8, 8}));
+  // Interior 1/32 cells (away from the zero-padded borders).
+  const torch::Tensor inner = out.flow.slice(2, 2, 6).slice(3, 2, 6);
+  EXPECT_NEAR(inner[0][0].median().item<double>(), 8.0, 0.5);
+  EXPECT_NEAR(inner[0][1].median().item<double>(), -8.0, 0.5);
+}
+
+TEST(FlowNet, LocalContrastNormalisationIgnoresExposurePerFrame) {
+  // Each frame under its own exposure a x + b (a > 0): "local" must not see it.
+  torch::manual_seed(0);
+  const torch::Tensor x = torch::rand({1, 2, 64, 64});
+  torch::Tensor y = x.clone();
+  y.slice(1, 0, 1).mul_(0.5).add_(0.3);
+  y.slice(1, 1, 2).mul_(2.0).sub_(0.1);
+  FlowNet net(tiny_correlation());
+  net->eval();
+  torch::NoGradGuard g;
+  const torch::Tensor fx = net->forward(x).flow, fy = net->forward(y).flow;
+  EXPECT_LT((fx - fy).abs().max().item<double>(), 1e-3 * fx.abs().max().item<double>() + 1e-4);
 }
 
 TEST(FlowNet, PerSampleNormalisationIgnoresExposureAndContrast) {
@@ -76,18 +149,30 @@ TEST(ResNet, ResNet34TrunkHasTorchvisionParameterCount) {
   EXPECT_FALSE(named.contains("layer4.3.bn2.bias"));
 }
 
-TEST(FlowNet, GradientsReachEveryParameter) {
-  torch::manual_seed(0);
-  FlowNet net(tiny());
+/// Every parameter of `net` gets a non-zero gradient from one forward / backward.
+void expect_gradients_everywhere(FlowNet& net) {
   const FlowNetOutput out = net->forward(torch::rand({1, 2, 64, 64}));
   (out.flow.sum() + out.confidence.sum()).backward();
   for (const auto& p : net->named_parameters()) {
     ASSERT_TRUE(p.value().grad().defined()) << p.key();
     EXPECT_GT(p.value().grad().abs().sum().item<double>(), 0) << p.key();
   }
-  EXPECT_TRUE(net->named_parameters().contains("flow_head.2.bias"));
-  EXPECT_TRUE(net->named_parameters().contains("confidence_head.0.weight"));
-  EXPECT_TRUE(net->named_parameters().contains("trunk.layer1.0.conv1.weight"));
+}
+
+TEST(FlowNet, GradientsReachEveryParameter) {
+  torch::manual_seed(0);
+  FlowNet stack(tiny());
+  expect_gradients_everywhere(stack);
+  for (const char* key :
+       {"flow_head.2.bias", "confidence_head.0.weight", "trunk.layer1.0.conv1.weight"})
+    EXPECT_TRUE(stack->named_parameters().contains(key)) << key;
+  FlowNet corr(tiny_correlation());
+  expect_gradients_everywhere(corr);
+  for (const char* key : {"trunk.layer2.0.conv1.weight", "projection.weight",
+                          "post.0.0.conv1.weight", "post.1.0.downsample.1.weight"})
+    EXPECT_TRUE(corr->named_parameters().contains(key)) << key;
+  EXPECT_FALSE(corr->named_parameters().contains("trunk.layer3.0.conv1.weight"));
+  EXPECT_TRUE(corr->named_buffers().contains("displacements"));
 }
 
 }  // namespace

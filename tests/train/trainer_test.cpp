@@ -313,7 +313,7 @@ TEST(Trainer, AdamOptimizerLowersTheToyLoss) {
 
 TEST(FlowNetSmoke, FewStepsOnCpuLowerTheLoss) {
   // Tiny FlowNet, 64x64 synthetic affine pairs of a textured image: the loss on the training
-  // batch falls within a few SGD steps (paper III-A's loss).
+  // batch falls within a few SGD steps (paper III-A's loss), for either matching.
   cv::Mat frame(256, 320, CV_8UC1);
   cv::RNG r(4);
   r.fill(frame, cv::RNG::UNIFORM, 0, 256);
@@ -336,12 +336,21 @@ TEST(FlowNetSmoke, FewStepsOnCpuLowerTheLoss) {
     va.push_back(torch::from_blob(s.valid.data, {1, 2, 2}, torch::kFloat).clone());
   }
   const torch::Tensor x = torch::stack(in), tf = torch::stack(fl), tv = torch::stack(va);
+  // Both matchings: the paper's stack and the presets' correlation (smoke preset's shape).
+  for (const std::string matching : {"stack", "correlation"}) {
   models::FlowNetOptions o;
   o.trunk.blocks = {1, 1, 1, 1};
   o.trunk.widths = {8, 16, 16, 32};
   o.trunk.stem_channels = 8;
   o.head_channels = 16;
   o.flow_scale = 4;
+  o.matching = matching;
+  if (matching == "correlation") {
+    o.input_norm = "local";
+    o.contrast_window = 15;
+    o.max_displacement = 2;
+    o.feature_channels = 16;
+  }
   torch::manual_seed(0);
   models::FlowNet net(o);
   torch::optim::SGD opt(net->parameters(), torch::optim::SGDOptions(0.02).momentum(0.9));
@@ -358,7 +367,8 @@ TEST(FlowNetSmoke, FewStepsOnCpuLowerTheLoss) {
     opt.step();
   }
   const double last = loss().item<double>();
-  EXPECT_LT(last, 0.7 * first) << "first " << first << " last " << last;
+  EXPECT_LT(last, 0.7 * first) << matching << ": first " << first << " last " << last;
+  }
 }
 
 }  // namespace

@@ -10,7 +10,7 @@
 #   bench/align.sh [BUILD_DIR] [PAIRS]     PAIRS full-size pairs to time (default 4)
 # ALIGN_CHECKPOINT and DATA give another FlowNet and dataset (default: bench/quality.sh's, under
 # QUALITY_DIR, /tmp/airtrack_quality); ALIGN_TRAIN_S its training wall time in seconds (default:
-# QUALITY_DIR/times.tsv's "align" entry).
+# QUALITY_DIR/times.tsv's "align" entry); ALIGN_NOTE a paragraph on how that FlowNet was made.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$root/build}"
@@ -36,7 +36,7 @@ load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
 train_s=${ALIGN_TRAIN_S:-$(awk -F'\t' '$1 == "align" { print $2 }' "$work/times.tsv" 2>/dev/null || true)}
 
 /usr/bin/python3 - "$tmp" "$checkpoint" "$pairs" "${train_s:-}" "$load_before" "$load_after" <<'PY' >"$tmp/section.md"
-import json, sys
+import json, os, sys
 tmp, checkpoint, pairs, train_s, load_before, load_after = sys.argv[1:]
 held = json.load(open(f"{tmp}/heldout.json"))
 full = json.load(open(f"{tmp}/full.json"))
@@ -58,6 +58,7 @@ out = [
     + ("**met**." if met else f"**not met**: FlowNet's median {median:.2f} px against identity's "
        f"{ident['median_corner_error_px']:.2f} px and LK + RANSAC's {lk['median_corner_error_px']:.2f} px."),
     "",
+] + ([os.environ["ALIGN_NOTE"], ""] if os.environ.get("ALIGN_NOTE") else []) + [
     "| method | vs identity (median) | pairs | failed | median px | p95 px | mean px | ms/pair |",
     "|---|---:|---:|---:|---:|---:|---:|---:|",
 ]
@@ -82,8 +83,9 @@ out += [
     f"{full['flownet']['ms_per_pair']:.0f} | {full['lk']['ms_per_pair']:.0f} | "
     f"{full['flownet']['median_corner_error_px']:.2f} | {full['lk']['median_corner_error_px']:.2f} |",
     "",
-    "FlowNet vs LK (time) = LK ms / FlowNet ms (above 1: FlowNet faster). FlowNet runs in fp32 with "
-    "batch norm folded (pipeline/aligner.cpp); both on 2 threads. Machine: " + cpu + f"; load "
+    "FlowNet vs LK (time) = LK ms / FlowNet ms (above 1: FlowNet faster). FlowNet runs as the "
+    "Aligner does by default (pipeline/aligner.cpp): fp32, batch norm folded, 2 passes (the second "
+    "on I_{t-1} warped by the first estimate); both on 2 threads. Machine: " + cpu + f"; load "
     f"{load_before} before, {load_after} after.",
 ]
 print("\n".join(out))

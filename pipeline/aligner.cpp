@@ -6,7 +6,6 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
-#include "models/batchnorm.hpp"
 
 namespace airtrack::pipeline {
 
@@ -41,28 +40,19 @@ const char* method_name(AlignMethod m) {
   return "?";
 }
 
-Aligner::Aligner(AlignerParams params, models::FlowNet net, c10::Device device)
-    : params_(std::move(params)), net_(std::move(net)), device_(device) {
-  if (!net_.is_empty()) {
-    net_->to(device_);
-    net_->eval();
-    models::fold_batchnorm(*net_);
-  }
+Aligner::Aligner(AlignerParams params, models::FlowNet net, models::Inference inference)
+    : params_(std::move(params)), net_(std::move(net)), inference_(inference) {
+  if (!net_.is_empty()) models::prepare(*net_, inference_);
 }
 
-std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv::Mat& cur,
-                                                   int* support) const {
-  check_pair(prev, cur);
-  if (support) *support = 0;
-  if (net_.is_empty()) return std::nullopt;
-  const cv::Rect crop = data::alignment_crop(prev.cols, prev.rows);
-  const cv::Mat c = cur(crop).clone(), p = prev(crop).clone();
-  torch::NoGradGuard no_grad;
+std::optional<cv::Matx23d> Aligner::net_pass(const cv::Mat& cur, const cv::Mat& prev,
+                                             int* support) const {
   auto to_t = [](const cv::Mat& m) {
     return torch::from_blob(m.data, {m.rows, m.cols}, torch::kUInt8).to(torch::kFloat) / 255.0;
   };
-  const torch::Tensor x = torch::stack({to_t(c), to_t(p)}).unsqueeze(0).to(device_);
-  const models::FlowNetOutput out = net_->forward(x);
+  const torch::Tensor x = torch::stack({to_t(cur), to_t(prev)}).unsqueeze(0);
+  const models::FlowNetOutput out = models::infer(
+      inference_, [this](const torch::Tensor& in) { return net_->forward(in); }, x);
   // [1, 2, h, w] -> CV_32FC2 [h, w]; [1, 1, h, w] -> sigmoid CV_32FC1 [h, w].
   const torch::Tensor f =
       out.flow[0].permute({1, 2, 0}).contiguous().to(torch::kCPU).to(torch::kFloat);
@@ -71,10 +61,32 @@ std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv
   cv::Mat flow(int(f.size(0)), int(f.size(1)), CV_32FC2), conf(flow.size(), CV_32FC1);
   std::memcpy(flow.data, f.data_ptr<float>(), f.numel() * sizeof(float));
   std::memcpy(conf.data, w.data_ptr<float>(), w.numel() * sizeof(float));
-  const std::optional<cv::Matx23d> a =
-      data::fit_affine_to_cell_flow(flow, conf, params_.confidence_threshold,
-                                    params_.ransac_threshold_px, params_.min_cells, support);
+  return data::fit_affine_to_cell_flow(flow, conf, params_.confidence_threshold,
+                                       params_.ransac_threshold_px, params_.min_cells, support);
+}
+
+std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv::Mat& cur,
+                                                   int* support) const {
+  check_pair(prev, cur);
+  if (support) *support = 0;
+  if (net_.is_empty()) return std::nullopt;
+  const cv::Rect crop = data::alignment_crop(prev.cols, prev.rows);
+  const cv::Mat c = cur(crop).clone();
+  std::optional<cv::Matx23d> a = net_pass(c, prev(crop).clone(), support);
   if (!a) return std::nullopt;
+  for (int pass = 1; pass < params_.passes; ++pass) {
+    // I_{t-1} warped by the estimate so far (the whole frame, so the crop's borders see image
+    // content), then the residual A_r from warped to I_t: A = A_r A.
+    cv::Mat warped;
+    cv::warpAffine(prev, warped, crop_to_frame(*a, crop.tl()), prev.size(), cv::INTER_LINEAR,
+                   cv::BORDER_REPLICATE);
+    int residual_support = 0;
+    const std::optional<cv::Matx23d> r = net_pass(c, warped(crop).clone(), &residual_support);
+    if (!r) break;  // keep the coarser estimate
+    const cv::Matx33d h = data::to_homography(*r) * data::to_homography(*a);
+    a = cv::Matx23d(h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2));
+    if (support) *support = residual_support;
+  }
   return crop_to_frame(*a, crop.tl());
 }
 

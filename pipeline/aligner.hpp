@@ -1,7 +1,8 @@
 #pragma once
 // Frame alignment at inference (paper section III-A): FlowNet on the centre-bottom crop of
 // (I_t, I_{t-1}), cells under a confidence threshold dropped, a robust (RANSAC) affine fitted to
-// the remaining cell flows, I_{t-1} warped onto I_t. Falls back to the Lucas-Kanade + RANSAC
+// the remaining cell flows (then, for `passes` > 1, again on I_{t-1} warped by that estimate,
+// adding the residual), I_{t-1} warped onto I_t. Falls back to the Lucas-Kanade + RANSAC
 // affine, then to identity, and says which it used. Conventions: data/align_samples.hpp.
 
 #include <optional>
@@ -13,6 +14,7 @@
 #include "core/config.hpp"
 #include "data/align_samples.hpp"
 #include "models/flownet.hpp"
+#include "models/inference.hpp"
 
 namespace airtrack::pipeline {
 
@@ -20,7 +22,11 @@ struct AlignerParams {
   double confidence_threshold = 0.5;  ///< sigmoid(confidence) a cell needs to enter the fit
   double ransac_threshold_px = 2.0;   ///< estimateAffine2D threshold on cell flows
   int min_cells = 6;                  ///< fewer inlier cells: FlowNet's estimate is not used
-  bool lk_fallback = true;            ///< try LK + RANSAC before identity
+  /// FlowNet passes: each pass after the first warps I_{t-1} by the estimate so far and adds
+  /// the residual the net sees (coarse to fine: the residual is small, where the net is most
+  /// precise).
+  int passes = 2;
+  bool lk_fallback = true;  ///< try LK + RANSAC before identity
   data::LkParams lk;
 
   template <class V>
@@ -28,6 +34,7 @@ struct AlignerParams {
     v("confidence_threshold", confidence_threshold, config::in_range(0.0, 1.0));
     v("ransac_threshold_px", ransac_threshold_px, config::in_range(0.01, 1000.0));
     v("min_cells", min_cells, config::in_range(3, 1000000));
+    v("passes", passes, config::in_range(1, 8));
     v("lk_fallback", lk_fallback);
     v("lk", lk);
   }
@@ -46,11 +53,12 @@ struct AlignResult {
 
 class Aligner {
  public:
-  /// `net` may be empty (`models::FlowNet(nullptr)`): then LK, then identity. The net is moved
-  /// to `device`, put in eval mode and its batch norm folded into its convs
-  /// (models/batchnorm.hpp): give an inference-only copy.
+  /// `net` may be empty (`models::FlowNet(nullptr)`): then LK, then identity. The net is
+  /// readied for `inference` (models::prepare: device, eval mode, channels-last if asked, batch
+  /// norm folded) and runs at its precision: give an inference-only copy. A device alone means
+  /// fp32 NCHW on it.
   explicit Aligner(AlignerParams params, models::FlowNet net = models::FlowNet(nullptr),
-                   c10::Device device = c10::Device(c10::kCPU));
+                   models::Inference inference = models::Inference());
 
   /// The affine mapping frame t-1 (`prev`) to frame t (`cur`), both CV_8UC1 of one size.
   AlignResult estimate(const cv::Mat& prev, const cv::Mat& cur) const;
@@ -68,9 +76,12 @@ class Aligner {
   bool has_net() const { return !net_.is_empty(); }
 
  private:
+  /// One FlowNet pass on crops (I_t, I_{t-1}): the crop-pixel affine t-1 -> t.
+  std::optional<cv::Matx23d> net_pass(const cv::Mat& cur, const cv::Mat& prev, int* support) const;
+
   AlignerParams params_;
   mutable models::FlowNet net_;  // forward is not const; inference does not change it
-  c10::Device device_;
+  models::Inference inference_;
 };
 
 }  // namespace airtrack::pipeline

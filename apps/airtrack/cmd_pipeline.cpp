@@ -25,6 +25,8 @@ struct EvalAlignArgs {
   std::string checkpoint, data, json, split = "val";
   int max_pairs = 200;
   double confidence_threshold = -1;
+  int passes = pipeline::AlignerParams{}.passes;
+  std::string precision = "fp32";
 };
 
 /// `airtrack eval align`: corner error vs the sidecar homography for FlowNet, LK and identity.
@@ -44,6 +46,15 @@ void add_eval_align(CLI::App& eval) {
       ->capture_default_str();
   cmd->add_option("--confidence-threshold", args->confidence_threshold,
                   "cell confidence threshold (default: the checkpoint config's)");
+  cmd->add_option("--passes", args->passes,
+                  "FlowNet passes (each later one on I_{t-1} warped by the estimate so far)")
+      ->check(CLI::Range(1, 8))
+      ->capture_default_str();
+  cmd->add_option("--precision", args->precision,
+                  "FlowNet's precision: fp32, bf16, fp16 (CUDA) or auto (bf16 where the CPU has "
+                  "it; channels-last with bf16)")
+      ->check(CLI::IsMember({"auto", "fp32", "bf16", "fp16"}))
+      ->capture_default_str();
   on_run(*cmd, [args]() {
     const c10::Device device = parse_device(runtime_options().device);
     train::AlignConfig config;
@@ -52,7 +63,12 @@ void add_eval_align(CLI::App& eval) {
     params.confidence_threshold =
         args->confidence_threshold >= 0 ? args->confidence_threshold : config.confidence_threshold;
     params.lk = config.sample.lk;
-    const pipeline::Aligner aligner(params, net, device);
+    params.passes = args->passes;
+    models::InferenceConfig ic;
+    ic.precision = args->precision;
+    ic.channels_last = args->precision != "fp32";
+    const pipeline::Aligner aligner(params, net,
+                                    models::Inference::resolve(ic, device));
     data::Dataset dataset = data::read_aot(args->data, config.reader);
     if (args->split == "val")
       dataset = data::subset(

@@ -54,7 +54,9 @@ TEST(Aligner, FlowNetPathRecoversTranslationAndWarpsOntoCur) {
   const auto [prev, cur] = shifted_pair(5, -3);
   models::FlowNet net = tiny_net();
   set_heads(net, 5, -3, 10);  // every cell confident, flow (5, -3)
-  const Aligner aligner(AlignerParams{}, net);
+  AlignerParams one_pass;
+  one_pass.passes = 1;
+  const Aligner aligner(one_pass, net);
   const AlignResult r = aligner.align(prev, cur);
   EXPECT_EQ(r.method, AlignMethod::kFlowNet);
   EXPECT_STREQ(method_name(r.method), "flownet");
@@ -65,6 +67,25 @@ TEST(Aligner, FlowNetPathRecoversTranslationAndWarpsOntoCur) {
   // The warped previous frame equals the current frame away from the borders.
   const cv::Rect inner(20, 20, 280, 216);
   EXPECT_LE(cv::norm(r.warped_prev(inner), cur(inner), cv::NORM_INF), 1.0);
+}
+
+TEST(Aligner, LaterPassesAddTheResidualOfTheWarpedFrame) {
+  // A net that always answers (5, -3): the second pass sees I_{t-1} warped by (5, -3) and
+  // answers (5, -3) again, which the Aligner composes: A = A_r A = translation (10, -6); three
+  // passes (15, -9).
+  const auto [prev, cur] = shifted_pair(5, -3);
+  for (const int passes : {2, 3}) {
+    models::FlowNet net = tiny_net();
+    set_heads(net, 5, -3, 10);
+    AlignerParams p;
+    p.passes = passes;
+    const AlignResult r = Aligner(p, net).estimate(prev, cur);
+    EXPECT_EQ(r.method, AlignMethod::kFlowNet);
+    EXPECT_NEAR(r.affine(0, 2), 5.0 * passes, 1e-4) << passes;
+    EXPECT_NEAR(r.affine(1, 2), -3.0 * passes, 1e-4) << passes;
+    EXPECT_NEAR(r.affine(0, 0), 1, 1e-6);
+    EXPECT_NEAR(r.affine(0, 1), 0, 1e-6);
+  }
 }
 
 TEST(Aligner, UnconfidentNetFallsBackToLucasKanade) {

@@ -17,14 +17,6 @@ nn::Sequential make_head(std::int64_t in, std::int64_t mid, std::int64_t out) {
                         nn::Conv2d(nn::Conv2dOptions(mid, out, 1)));
 }
 
-/// A ResNet stage: `blocks` BasicBlocks, the first at stride 2.
-nn::Sequential make_stage(std::int64_t in, std::int64_t out, std::int64_t blocks) {
-  nn::Sequential stage;
-  for (std::int64_t b = 0; b < blocks; ++b)
-    stage->push_back(BasicBlock(BasicBlockOptions(b == 0 ? in : out, out, b == 0 ? 2 : 1)));
-  return stage;
-}
-
 /// Box mean over k x k px, the divisor the number of pixels inside the image (separable).
 torch::Tensor box_mean(const torch::Tensor& x, std::int64_t k) {
   const std::int64_t p = k / 2;
@@ -64,8 +56,9 @@ FlowNetImpl::FlowNetImpl(FlowNetOptions o) : options(std::move(o)) {
         "projection", nn::Conv2d(nn::Conv2dOptions(t.widths[1], options.feature_channels, 1)));
     const std::int64_t d = options.max_displacement, k = (2 * d + 1) * (2 * d + 1);
     post = register_module(
-        "post", nn::ModuleList(make_stage(k + options.feature_channels, t.widths[2], t.blocks[2]),
-                               make_stage(t.widths[2], t.widths[3], t.blocks[3])));
+        "post",
+        nn::ModuleList(resnet_stage(k + options.feature_channels, t.widths[2], t.blocks[2], 2),
+                       resnet_stage(t.widths[2], t.widths[3], t.blocks[3], 2)));
     for (auto& m : post->modules(/*include_self=*/false))
       if (auto* conv = m->as<nn::Conv2d>())
         nn::init::kaiming_normal_(conv->weight, 0.0, torch::kFanOut, torch::kReLU);

@@ -36,6 +36,14 @@ torch::Tensor BasicBlockImpl::forward(const torch::Tensor& x) {
   return torch::relu(y + (downsample ? downsample->forward(x) : x));
 }
 
+nn::Sequential resnet_stage(std::int64_t in, std::int64_t out, std::int64_t blocks,
+                            std::int64_t stride) {
+  nn::Sequential stage;
+  for (std::int64_t b = 0; b < blocks; ++b)
+    stage->push_back(BasicBlock(BasicBlockOptions(b == 0 ? in : out, out, b == 0 ? stride : 1)));
+  return stage;
+}
+
 ResNetImpl::ResNetImpl(const ResNetOptions& o) : options(o) {
   TORCH_CHECK(!o.blocks.empty() && o.blocks.size() == o.widths.size(), "ResNet: blocks (",
               o.blocks.size(), " stages) and widths (", o.widths.size(),
@@ -47,13 +55,9 @@ ResNetImpl::ResNetImpl(const ResNetOptions& o) : options(o) {
   bn1 = register_module("bn1", FoldableBatchNorm2d(o.stem_channels));
   std::int64_t in = o.stem_channels;
   for (std::size_t s = 0; s < o.blocks.size(); ++s) {
-    nn::Sequential stage;
-    for (std::int64_t b = 0; b < o.blocks[s]; ++b) {
-      const std::int64_t stride = (s > 0 && b == 0) ? 2 : 1;
-      stage->push_back(BasicBlock(BasicBlockOptions(in, o.widths[s], stride)));
-      in = o.widths[s];
-    }
-    layers.push_back(register_module("layer" + std::to_string(s + 1), stage));
+    layers.push_back(register_module("layer" + std::to_string(s + 1),
+                                     resnet_stage(in, o.widths[s], o.blocks[s], s > 0 ? 2 : 1)));
+    in = o.widths[s];
   }
   // Kaiming init for convs, BN weight 1 / bias 0 (as torchvision).
   for (auto& m : modules(/*include_self=*/false)) {

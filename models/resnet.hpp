@@ -39,6 +39,11 @@ class BasicBlockImpl : public torch::nn::Module {
 };
 TORCH_MODULE(BasicBlock);
 
+/// A ResNet stage: `blocks` BasicBlocks from `in` to `out` channels, the first at `stride`
+/// (torchvision's `layerK`; default PyTorch init, the trunk re-initialises it).
+torch::nn::Sequential resnet_stage(std::int64_t in, std::int64_t out, std::int64_t blocks,
+                                   std::int64_t stride);
+
 /// A ResNet trunk's shape. ResNet-34: blocks {3, 4, 6, 3}; ResNet-18: {2, 2, 2, 2}; widths
 /// {64, 128, 256, 512} (a smaller `widths` gives a narrow network for CPU smoke runs).
 struct ResNetOptions {

@@ -1,7 +1,7 @@
 # Benchmarks; each target is named after its component (generator_*, reader_*).
 add_executable(generator_bench generator_bench.cpp)
 airtrack_target_setup(generator_bench)
-target_link_libraries(generator_bench PRIVATE airtrack_data airtrack_core)
+target_link_libraries(generator_bench PRIVATE airtrack_synth airtrack_data airtrack_core)
 set_target_properties(generator_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
 
 add_executable(detector_bench detector_bench.cpp)

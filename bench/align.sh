@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Frame alignment (issue 4): FlowNet against Lucas-Kanade + RANSAC and identity, as the onboard
+# Frame alignment: FlowNet against Lucas-Kanade + RANSAC and identity, as the onboard
 # Aligner runs them (`airtrack eval align`: corner error of the estimated warp against the
 # generator's homography, and ms per pair). Two tables:
 #   - accuracy on the held-out flight of the `default` synthetic set, for the FlowNet that

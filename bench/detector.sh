@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Detector training throughput (issues 5 and 10): `airtrack train detect` (data loading,
+# Detector training throughput: `airtrack train detect` (data loading,
 # alignment, targets, mining included) at its default precision (auto: bf16 autocast +
 # channels-last on a CPU with native bf16) and in fp32 NCHW, against the same network, batch and
 # loss in PyTorch for Python (bench/python/detector_train.py, a torch DataLoader reading the same

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Data-parallel scaling (issue 9): `airtrack train detect` on 2 ranks x 1 thread (torchrun,
+# Data-parallel scaling: `airtrack train detect` on 2 ranks x 1 thread (torchrun,
 # Gloo over loopback) against 1 rank x 1 thread on the same machine, same global batch, for the
 # detector's `default` (HRNet-W18-small-v2, 256x256 crops, batch 8) and `smoke` (tiny HRNet,
 # 128x128, batch 4) configs; and the gradient all-reduce time per step, after backward

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Inference time of the exported networks (issue 8) at the paper's sizes: LibTorch eager, the
+# Inference time of the exported networks at the paper's sizes: LibTorch eager, the
 # TorchScript file, the ONNX file under OpenCV DNN (bench/export_bench.cpp, one process) and the
 # same ONNX file under ONNX Runtime (onnxruntime-node, from node), same machine, same run, same
 # threads. FlowNet (ResNet-34) on the 2048x1280 alignment crop, the primary (W18-small-v2) on a
@@ -64,7 +64,7 @@ PY
 echo "$table"
 mkdir -p "$root/docs/bench"
 {
-  echo "## Exported networks: inference time (issue 8)"
+  echo "## Exported networks: inference time"
   echo
   echo "\`bench/export.sh\` (bench/export_bench.cpp + onnxruntime-node). Speed-ups against LibTorch"
   echo "eager (higher is faster); seconds per forward of the whole batch."

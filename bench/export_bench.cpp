@@ -1,4 +1,4 @@
-// Inference time of the exported networks (issue 8) at the paper's sizes, under LibTorch eager,
+// Inference time of the exported networks at the paper's sizes, under LibTorch eager,
 // TorchScript (the traced file, loaded back) and OpenCV DNN (the ONNX file), same process, same
 // threads. Writes the ONNX files and the inputs it used into --out, so bench/export.sh can time
 // ONNX Runtime (node) on the same files. Random weights (timing does not depend on them).
@@ -16,9 +16,9 @@
 #include <opencv2/core.hpp>
 #include <opencv2/dnn.hpp>
 
+#include "bench/timing.hpp"
 #include "core/config.hpp"
 #include "core/fs.hpp"
-#include "bench/timing.hpp"
 #include "core/runtime.hpp"
 #include "export/check.hpp"
 #include "export/network.hpp"

@@ -13,7 +13,7 @@
 
 #include "core/config.hpp"
 #include "core/fs.hpp"
-#include "data/generator.hpp"
+#include "data/synth/generator.hpp"
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
@@ -32,7 +32,7 @@ int main(int argc, char** argv) {
     return 2;
   }
   const fs::path out = argv[1];
-  airtrack::data::GenerateConfig c;
+  airtrack::data::synth::GenerateConfig c;
   c.flights = 1;
   c.frames_per_flight = std::stoi(argv[2]);
   c.output.threads = argc > 3 ? std::stoi(argv[3]) : 2;
@@ -42,7 +42,7 @@ int main(int argc, char** argv) {
   c.distractors.birds_per_flight = 2;
   fs::remove_all(out);
   const double c_gen0 = cpu_seconds();
-  const auto summary = airtrack::data::generate_dataset(c, out / "gen", false);
+  const auto summary = airtrack::data::synth::generate_dataset(c, out / "gen", false);
   const double c_gen = cpu_seconds() - c_gen0;
 
   // The same frames, decoded into memory, then only encoded and written.

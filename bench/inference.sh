@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Inference speed per precision and memory format (issue 10): one forward of the primary
+# Inference speed per precision and memory format: one forward of the primary
 # detector on a full 2448x2048 frame pair and of the secondary classifier on 50 crops of 64x64,
 # LibTorch eager (fp32 NCHW, channels-last, bf16 autocast NCHW and channels-last: what `airtrack
 # track` runs, models/inference.hpp) and the traced, frozen and optimised TorchScript graph

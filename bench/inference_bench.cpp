@@ -1,4 +1,4 @@
-// Inference time of one network on one input under each precision and memory format (issue 10):
+// Inference time of one network on one input under each precision and memory format:
 // LibTorch eager fp32 / channels-last / bf16 autocast / bf16 weights, each optionally with batch
 // norm folded into the convs (a mode ending in _fold; models/batchnorm.hpp), and the traced,
 // frozen, optimised TorchScript (conv + batch norm folded) in fp32 and bf16. Random weights.
@@ -15,8 +15,8 @@
 #include <torch/script.h>
 #include <torch/torch.h>
 
-#include "core/precision.hpp"
 #include "bench/timing.hpp"
+#include "core/precision.hpp"
 #include "core/runtime.hpp"
 #include "export/network.hpp"
 #include "export/torchscript.hpp"
@@ -53,17 +53,26 @@ double max_rel_diff(const std::vector<torch::Tensor>& a, const std::vector<torch
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string net_name = "primary", modes = "eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,bf16_cl,frozen,frozen_cl,frozen_bf16_cl",
+  std::string net_name = "primary",
+              modes =
+                  "eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,bf16_cl,frozen,"
+                  "frozen_cl,frozen_bf16_cl",
               shape_text;
   int threads = 2, reps = 2, warmup = 1;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string a = argv[i], v = argv[i + 1];
-    if (a == "--net") net_name = v;
-    else if (a == "--shape") shape_text = v;
-    else if (a == "--threads") threads = std::stoi(v);
-    else if (a == "--reps") reps = std::stoi(v);
-    else if (a == "--warmup") warmup = std::stoi(v);
-    else if (a == "--modes") modes = v;
+    if (a == "--net")
+      net_name = v;
+    else if (a == "--shape")
+      shape_text = v;
+    else if (a == "--threads")
+      threads = std::stoi(v);
+    else if (a == "--reps")
+      reps = std::stoi(v);
+    else if (a == "--warmup")
+      warmup = std::stoi(v);
+    else if (a == "--modes")
+      modes = v;
     else {
       std::cerr << "inference_bench: unknown option " << a << "\n";
       return 2;
@@ -150,7 +159,8 @@ int main(int argc, char** argv) {
       }
       torch::jit::Module traced = exporter::trace_module(*m, n.forward, xi, n.class_name);
       traced.eval();
-      auto frozen = std::make_shared<torch::jit::Module>(torch::jit::optimize_for_inference(traced));
+      auto frozen =
+          std::make_shared<torch::jit::Module>(torch::jit::optimize_for_inference(traced));
       run = [frozen, &xi] { return exporter::run_torchscript(*frozen, xi); };
     } else {
       std::cerr << "inference_bench: unknown mode " << mode << "\n";

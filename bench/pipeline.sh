@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Onboard-chain speed and memory (issue 7, "Targets"): `airtrack track` (decode -> LK alignment
+# Onboard-chain speed and memory: `airtrack track` (decode -> LK alignment
 # -> HRNet-W18-small-v2 detector -> ResNet-18 secondary classifier -> offset trackers and
 # intruder states, SC off and SC on) against the same chain in PyTorch for Python
 # (bench/python/pipeline.py) on the same full-size 2448x2048 frames, same run, same threads.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Accuracy parity of bf16 training (issue 10): the `default` detect preset trained three times on
+# Accuracy parity of bf16 training: the `default` detect preset trained three times on
 # the `default` synthetic set, same steps: fp32 seed 0, fp32 seed 1 (the seed-to-seed spread) and
 # bf16 seed 0, all holding out the same flight (data.split_seed 0), each best.pt evaluated in
 # fp32 on the held-out flight (`airtrack eval detect`). Parity: |bf16 - fp32 seed 0| within

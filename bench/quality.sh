@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The quality benchmark (issue 7; paper Tables II-III, Figs. 4-5): generate the `default`
+# The quality benchmark (paper Tables II-III, Figs. 4-5): generate the `default`
 # synthetic set, train the alignment network, the primary detector (and, with SECONDARY=1, a
 # secondary detector for the cascade) and the classifier with their default presets, mine the
 # detector's train flights, then run the whole chain on the held-out flights with the classifier

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes a synthetic AOT groundtruth.json for bench/reader.sh: N entities over F flights, in the
-shape of the challenge's files (DESIGN.md section 3) and written the way they were, by Python's
+shape of the challenge's files and written the way they were, by Python's
 json module (", " / ": " separators, bare NaN), entities shuffled within each flight.
 
     reader_make_groundtruth.py OUT_ROOT [--entities 1000000] [--flights 50] [--seed 0]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The secondary classifier's benchmark (issue 6; paper III-D, Table II "SC: off / SC: on"): mine
+# The secondary classifier's benchmark (paper III-D, Table II "SC: off / SC: on"): mine
 # the default detector's outputs over its train flights, train the default classifier on the
 # bank, and score the detector on its held-out flight with the classifier off and on. Also the
 # mining speed against the detector's own inference. Writes docs/bench/secondary_classifier.md.

@@ -3,10 +3,10 @@
 // it saves in translation units that do not use torch (measured: 11 s vs 3 s user time for
 // core/types.cpp). Torch layers get their own header (pch_torch.hpp).
 #pragma once
+#include <spdlog/spdlog.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>

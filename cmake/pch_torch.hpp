@@ -1,4 +1,4 @@
 // Precompiled for the layers on the tensor path (models, losses, train, pipeline, export).
 #pragma once
-#include "cmake/pch.hpp"
 #include <torch/torch.h>
+#include "cmake/pch.hpp"

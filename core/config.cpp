@@ -1,6 +1,7 @@
 #include "core/config.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <fstream>
 
 namespace airtrack::config {
@@ -133,3 +134,9 @@ void check_version(const Json& tree, int expected, const std::string& source) {
 }
 
 }  // namespace airtrack::config
+
+namespace airtrack {
+
+Json number_or_null(double v) { return std::isfinite(v) ? Json(v) : Json(nullptr); }
+
+}  // namespace airtrack

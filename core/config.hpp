@@ -36,6 +36,9 @@ namespace airtrack {
 /// JSON with key order preserved, so resolved configs read in declaration order.
 using Json = nlohmann::ordered_json;
 
+/// `v`, or null where JSON has no number for it (NaN, +-infinity).
+Json number_or_null(double v);
+
 namespace config {
 
 // ---- Constraints on a field's value ------------------------------------------------------
@@ -236,6 +239,15 @@ C from_json(const Json& tree, const std::string& source) {
   C config;
   Reader::read_struct(tree, source, "", config);
   return config;
+}
+
+/// Strictly reads a section of a config (no version of its own) into `C` from its defaults;
+/// errors name `source` and the section's key path `path` ("model.trunk.blocks").
+template <class C>
+C section_from_json(const Json& tree, const std::string& source, const std::string& path) {
+  C section;
+  Reader::read_struct(tree, source, path, section);
+  return section;
 }
 
 /// defaults <- file (if any) <- `--set` overrides, each layer strictly checked and errors

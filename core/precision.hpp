@@ -1,5 +1,5 @@
 #pragma once
-// Numeric precision of the networks' forward passes (issue 10; DESIGN.md section 6): fp32, or
+// Numeric precision of the networks' forward passes: fp32, or
 // mixed precision through LibTorch autocast with fp32 master weights (bf16 on CPUs with
 // AVX512-BF16 or AMX, bf16 / fp16 on CUDA). Autocast runs the convolutions and matrix products
 // in the lower precision and leaves the rest in the inputs' dtype; callers convert outputs to fp32

@@ -12,6 +12,7 @@ struct RuntimeOptions {
   int threads = 0;             ///< intra-op threads; 0 = all hardware threads
   std::string device = "cpu";  ///< cpu | cuda | cuda:N
   std::uint64_t seed = 0;
+  bool seed_given = false;  ///< --seed was on the command line (it then overrides configs' seeds)
   std::string log_level = "info";
 };
 
@@ -19,8 +20,8 @@ struct RuntimeOptions {
 /// for CUDA when this LibTorch build or machine has no CUDA device.
 c10::Device parse_device(const std::string& text);
 
-/// Applies the options: logging, LibTorch's thread count (it starts with one here, see
-/// DESIGN.md section 6), the global seeds; checks the device. Logs what it chose.
+/// Applies the options: logging, LibTorch's thread count (it starts with one here: see
+/// runtime.cpp), the global seeds; checks the device. Logs what it chose.
 /// Tunes CPU memory for tensor workloads: glibc malloc settings and a caching CPU allocator for
 /// LibTorch, so a training loop reuses its activation memory instead of page-faulting it in
 /// every step (see runtime.cpp). `apply_runtime` calls it; benchmarks and tests may too.

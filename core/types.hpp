@@ -51,7 +51,7 @@ Json to_json(const Box& b);
 Box box_from_json(const Json& j, const std::string& where);
 
 /// The AOT results-file form: `{"x": cx, "y": cy, "w", "h", "s", "n", "track_id"}` with x, y the
-/// box CENTRE (DESIGN.md section 3), plus `range_m` and `angular_rate_deg_s` when known (keys
+/// box CENTRE, plus `range_m` and `angular_rate_deg_s` when known (keys
 /// the AOT evaluator ignores; `airtrack eval` scores range error and ARE from them).
 Json to_json(const Detection& d);
 Detection detection_from_json(const Json& j, const std::string& where);

@@ -1,1 +1,2 @@
 airtrack_library(airtrack_data DEPS airtrack_core)
+add_subdirectory(synth)

@@ -1,5 +1,5 @@
 #pragma once
-// Training pairs for the frame-alignment network (paper section III-A, DESIGN.md section 4):
+// Training pairs for the frame-alignment network (paper section III-A):
 // 75 % a frame paired with itself warped by a random affine (exact per-cell target flow), 25 %
 // real successive frames whose target is the affine fitted to Lucas-Kanade tracks. Plain OpenCV,
 // no tensors: the trainer turns samples into tensors.

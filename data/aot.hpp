@@ -1,5 +1,5 @@
 #pragma once
-// The AOT dataset reader (DESIGN.md section 3): `<root>/ImageSets/groundtruth.json` plus
+// The AOT dataset reader: `<root>/ImageSets/groundtruth.json` plus
 // `<root>/Images/<flight_id>/<img_name>` -> data::Dataset.
 //
 // A real part's groundtruth.json is hundreds of MB with about a million entities, so it is parsed

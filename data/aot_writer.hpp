@@ -1,5 +1,5 @@
 #pragma once
-// Writes an AOT `groundtruth.json` (DESIGN.md section 3) exactly as the challenge's files are:
+// Writes an AOT `groundtruth.json` exactly as the challenge's files are:
 // Python-json style, bare `NaN` for unknown ranges (nlohmann would write null), one entity per
 // object per frame and one entity without `id` and `bb` for a frame without objects.
 

@@ -1,5 +1,5 @@
 #pragma once
-// The in-memory form of an AOT-layout dataset (DESIGN.md section 3): flights -> frames ->
+// The in-memory form of an AOT-layout dataset: flights -> frames ->
 // objects. Every later stage reads data only through these types, so the same code runs on the
 // real Amazon AOT dataset and on `airtrack generate` output.
 

@@ -1,5 +1,5 @@
 #pragma once
-// Detector training crops (paper IV, DESIGN.md section 4 "Training"): 512x512 crops, a batch of
+// Detector training crops (paper IV): 512x512 crops, a batch of
 // 50 % random crops, 25 % around hard false positives (the false-positive bank) and 25 % around
 // true aircraft. Geometry only: which rect of which frame; the trainer picks the frames, points
 // and objects. Rects are in full-frame pixels, pixel (i, j) covering [j, j + 1) x [i, i + 1).

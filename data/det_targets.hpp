@@ -1,5 +1,5 @@
 #pragma once
-// Detector training targets for one crop (paper III-B, DESIGN.md section 4 "Targets"), in the
+// Detector training targets for one crop (paper III-B), in the
 // CenterNet / CenterTrack form: a Gaussian centre heatmap at output stride 8 and, per object
 // slot, the heatmap index with size, sub-cell offset, track offset and log range to regress
 // there. Plain OpenCV and std; the integrator stacks the slots of a batch into tensors.

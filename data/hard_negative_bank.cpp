@@ -201,6 +201,30 @@ const char* mined_label_name(MinedLabel label) {
   return label == MinedLabel::kTruePositive ? "true_positive" : "false_positive";
 }
 
+std::vector<MinedDetection> read_bank(const std::filesystem::path& file) {
+  if (!std::filesystem::is_regular_file(file))
+    input_error(file.string() + ": no such detection bank (fill one with `airtrack mine`)");
+  const HardNegativeBank bank(file);
+  return bank.snapshot();
+}
+
+MinedDetection mined_detection(const Flight& flight, int prev, int cur, const Detection& det,
+                               const cv::Matx33d& prev_to_cur, std::int64_t step,
+                               const std::string& source) {
+  MinedDetection e;
+  e.flight_id = flight.id;
+  e.frame = cur;
+  e.box = det.box;
+  e.score = det.score;
+  e.step = step;
+  e.source = source;
+  e.image = std::filesystem::absolute(flight.image_path(flight.frames[std::size_t(cur)])).string();
+  e.prev_image =
+      std::filesystem::absolute(flight.image_path(flight.frames[std::size_t(prev)])).string();
+  for (int r = 0; r < 9; ++r) e.prev_to_cur[std::size_t(r)] = prev_to_cur.val[r];
+  return e;
+}
+
 bool MinedDetection::operator==(const MinedDetection& o) const {
   // Bitwise float comparison, so that NaN ranges compare equal to themselves.
   return flight_id == o.flight_id && frame == o.frame && box == o.box && score == o.score &&

@@ -1,6 +1,6 @@
 #pragma once
 // The bank of mined detections: the hard negatives (false positives) of paper IV that detector
-// training samples for a quarter of its later batches (DESIGN.md section 4, "Training"), and the
+// training samples for a quarter of its later batches, and the
 // true and false positives of `airtrack mine` reruns that the secondary classifier (paper III-D)
 // trains on. Shared by detector training, `airtrack mine` and `airtrack train classify`.
 //
@@ -33,7 +33,10 @@
 #include <utility>
 #include <vector>
 
+#include <opencv2/core.hpp>
+
 #include "core/types.hpp"
+#include "data/dataset.hpp"
 
 namespace airtrack::data {
 
@@ -59,7 +62,7 @@ struct MinedDetection {
   std::uint8_t object_class = 0;  ///< data::ObjectClass of the matched object (true positives)
   float range_m = std::numeric_limits<float>::quiet_NaN();  ///< the matched object's range
   /// The model that produced it: "train detect" for training-time mining, else the checkpoint
-  /// names with their CRC-32 (train/mine_job.hpp).
+  /// names with their CRC-32 (jobs/mine.hpp).
   std::string source;
   std::string image, prev_image;  ///< absolute paths of frame t and t-1 ("" when not recorded)
   /// Homography from frame t-1 to frame t pixels (row-major 3x3), identity when unaligned.
@@ -67,6 +70,19 @@ struct MinedDetection {
 
   bool operator==(const MinedDetection& o) const;
 };
+
+/// The entry of detection `det` on frame `cur` of `flight` (indices into Flight::frames), whose
+/// frame t-1 `prev` is aligned onto it by `prev_to_cur`: both images' absolute paths, so the
+/// crops can be cut again. A false positive; the caller sets the label, class and range of a
+/// true positive.
+MinedDetection mined_detection(const Flight& flight, int prev, int cur, const Detection& det,
+                               const cv::Matx33d& prev_to_cur, std::int64_t step,
+                               const std::string& source);
+
+/// The entries of the bank file `file`: opened (an exclusive flock), copied and closed, so that
+/// `mine` may append while a trainer reads them. An input Error when there is no such file
+/// (opening would create an empty bank).
+std::vector<MinedDetection> read_bank(const std::filesystem::path& file);
 
 /// Marks frame `frame` of `flight_id` as completely mined by `source`.
 struct FrameMark {
@@ -99,7 +115,8 @@ class HardNegativeBank {
   /// disk (fsync) before returning. A duplicate has the same flight and frame as an entry
   /// already in the bank (or earlier in `entries`) and IoU >= 0.5 with its box, boxes under
   /// 100 px^2 grown to 100 px^2 first (centre and aspect kept, as the AOT extended IoU; a box
-  /// with a zero side becomes a 10 x 10 square), whatever its label or source. Returns how many entries were added.
+  /// with a zero side becomes a 10 x 10 square), whatever its label or source. Returns how many
+  /// entries were added.
   std::size_t add(const std::vector<MinedDetection>& entries,
                   const std::vector<FrameMark>& marks = {});
 

@@ -71,6 +71,16 @@ std::filesystem::path sidecar_path(const std::filesystem::path& root,
   return root / "Sidecar" / (flight_id + ".json");
 }
 
+std::filesystem::path sidecar_path(const Flight& flight) {
+  return sidecar_path(flight.image_dir.parent_path().parent_path(), flight.id);
+}
+
+std::optional<FlightTruth> read_flight_truth(const Flight& flight) {
+  const std::filesystem::path file = sidecar_path(flight);
+  if (!std::filesystem::exists(file)) return std::nullopt;
+  return read_sidecar(file);
+}
+
 Json to_json(const FlightTruth& t) {
   Json j;
   j["version"] = FlightTruth::kVersion;

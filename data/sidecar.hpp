@@ -10,6 +10,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -76,6 +77,12 @@ struct FlightTruth {
 
 /// `<root>/Sidecar/<flight_id>.json`.
 std::filesystem::path sidecar_path(const std::filesystem::path& root, const std::string& flight_id);
+/// The sidecar of a flight read from an AOT root (`<root>/Images/<flight_id>/`): beside its
+/// Images folder.
+std::filesystem::path sidecar_path(const Flight& flight);
+/// The flight's sidecar, or nothing when it has none (real data); a sidecar that exists and
+/// does not parse is an input Error naming it.
+std::optional<FlightTruth> read_flight_truth(const Flight& flight);
 
 Json to_json(const FlightTruth& truth);
 /// Strict: missing keys or wrong types are input Errors naming `where` and the JSON path.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <numeric>
 #include <string>
 
@@ -63,10 +64,40 @@ Split split_flights(const Dataset& dataset, const SplitParams& params) {
   return s;
 }
 
+Split held_out_flights(const Dataset& dataset, const SplitParams& params,
+                       const std::string& where) {
+  Split s = split_flights(dataset, params);
+  const std::size_t n = dataset.flights.size();
+  auto problem = [&](const char* what) {
+    char v[32];
+    std::snprintf(v, sizeof v, "%g", params.val_fraction);
+    config_error(where + ": data.val_fraction " + v + " " + what + " of its " + std::to_string(n) +
+                 " flight" + (n == 1 ? "" : "s") +
+                 " (set data.val_fraction 0 to train without validation)");
+  };
+  if (params.val_fraction > 0 && s.val.empty()) problem("holds out no flight");
+  if (params.val_fraction > 0 && s.train.empty() && n > 0) problem("leaves no flight to train on");
+  return s;
+}
+
+Dataset select_split(const Dataset& dataset, const std::string& split, const SplitParams& params,
+                     const std::string& where) {
+  if (split == "all") return dataset;
+  if (split != "train" && split != "val")
+    config_error("split: expected all, train or val, got '" + split + "'");
+  const Split s = held_out_flights(dataset, params, where);
+  return subset(dataset, split == "val" ? s.val : s.train);
+}
+
 Dataset subset(const Dataset& dataset, const std::vector<int>& flights) {
   Dataset out;
   out.roots = dataset.roots;
-  for (int f : all_or(dataset, flights)) out.flights.push_back(dataset.flights[std::size_t(f)]);
+  for (int f : flights) {
+    if (f < 0 || std::size_t(f) >= dataset.flights.size())
+      runtime_error("flight index " + std::to_string(f) + " out of range (dataset has " +
+                    std::to_string(dataset.flights.size()) + " flights)");
+    out.flights.push_back(dataset.flights[std::size_t(f)]);
+  }
   return out;
 }
 

@@ -3,6 +3,7 @@
 // the annotations alone (no image is opened).
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "data/dataset.hpp"
@@ -27,7 +28,19 @@ struct Split {
 /// flight ids, not on their order or on which parts were read.
 Split split_flights(const Dataset& dataset, const SplitParams& params = {});
 
-/// A copy of `dataset` holding only the given flights, in the given order.
+/// The split of a run as every job that reads the run makes it (training, validation, `eval`,
+/// `mine --set split=val`, `track`): split_flights, checked. `params.val_fraction` 0 means no
+/// validation (val is empty). A config Error naming `data.val_fraction`, its value and the
+/// flight count when a val_fraction > 0 holds out no flight (fewer than two flights) or leaves
+/// none to train on. `where` names the data in the message (the dataset root, a bank).
+Split held_out_flights(const Dataset& dataset, const SplitParams& params, const std::string& where);
+
+/// The flights of `split` of a run: "all" (every flight), or the run's "train" or "val" flights
+/// (held_out_flights). A config Error for another name.
+Dataset select_split(const Dataset& dataset, const std::string& split, const SplitParams& params,
+                     const std::string& where);
+
+/// A copy of `dataset` holding exactly the given flights, in the given order (none: no flight).
 Dataset subset(const Dataset& dataset, const std::vector<int>& flights);
 
 /// Consecutive frames of one flight count as neighbours when their `blob.frame` numbers differ

@@ -58,10 +58,9 @@ double operating_threshold(const std::vector<float>& scores, const std::vector<i
 }
 
 Json to_json(const BinaryCounts& c) {
-  auto num = [](double v) { return std::isfinite(v) ? Json(v) : Json(nullptr); };
   return Json{{"threshold", c.threshold},
-              {"precision", num(c.precision())},
-              {"recall", num(c.recall())},
+              {"precision", number_or_null(c.precision())},
+              {"recall", number_or_null(c.recall())},
               {"tp", c.tp},
               {"fp", c.fp},
               {"tn", c.tn},

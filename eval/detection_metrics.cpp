@@ -12,8 +12,6 @@ double ratio(std::int64_t num, std::int64_t den) {
   return den > 0 ? double(num) / double(den) : std::numeric_limits<double>::quiet_NaN();
 }
 
-Json number_or_null(double v) { return std::isnan(v) ? Json(nullptr) : Json(v); }
-
 std::string fixed4_or_dash(double v) {
   if (std::isnan(v)) return "-";
   char b[32];

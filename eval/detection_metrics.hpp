@@ -1,5 +1,5 @@
 #pragma once
-// Frame-level detection metrics (paper Table I: P, R, FPPI; DESIGN.md section 5): detections of
+// Frame-level detection metrics (paper Table I: P, R, FPPI): detections of
 // each frame matched to its objects with the AOT extended IoU (eval/match.hpp), counted over a
 // dataset, and recall by range bin (P(detect) vs range).
 //

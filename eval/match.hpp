@@ -1,7 +1,7 @@
 #pragma once
-// Matching detections to ground truth with the AOT challenge's extended IoU (DESIGN.md section
-// 5, paper IV). The rule is the challenge evaluator's, Amazon's `airborne_metrics` package
-// (airborne-detection-starter-kit, core/metrics/match_groundtruth_results.py):
+// Matching detections to ground truth with the AOT challenge's extended IoU (paper IV). The rule is
+// the challenge evaluator's, Amazon's `airborne_metrics` package (airborne-detection-starter-kit,
+// core/metrics/match_groundtruth_results.py):
 // - `extend_bounding_boxes_based_on_gt_area`: only when the GROUND-TRUTH box has area in
 //   (0, min_area) is anything grown. Then the truth box is grown to exactly min_area, and the
 //   detection box too if its own area is under min_area (less 1e-6); a small detection against

@@ -16,8 +16,6 @@ constexpr std::int64_t kNoTrack = std::numeric_limits<std::int64_t>::min();
 
 double ratio(double num, double den) { return den > 0 ? num / den : kNaN; }
 
-Json number_or_null(double v) { return std::isnan(v) ? Json(nullptr) : Json(v); }
-
 /// One planned-object frame with range <= max_range_m, before encounters are cut.
 struct EncounterRow {
   std::int64_t time_ns;
@@ -127,13 +125,13 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
         ++bin_truth_[std::size_t(b)];
         if (d && d->track_id >= 0) ++bin_tracked_[std::size_t(b)];
         if (d && std::isfinite(d->range_m) && o.range_m > 0)
-          bin_range_errors_[std::size_t(b)].push_back(std::abs(d->range_m - o.range_m) /
-                                                      o.range_m);
+          bin_range_errors_[std::size_t(b)].push_back(std::abs(d->range_m - o.range_m) / o.range_m);
       }
       if (!matched) continue;
       if (std::isfinite(d->angular_rate_deg_s)) {
         const double r = true_rate(i, o);
-        if (std::isfinite(r)) are_sum_ += std::abs(double(d->angular_rate_deg_s) - r), ++are_samples_;
+        if (std::isfinite(r))
+          are_sum_ += std::abs(double(d->angular_rate_deg_s) - r), ++are_samples_;
       }
       const std::int64_t id = track[m.gt_detection[t]];
       auto& seq = paper_track[o.id];
@@ -244,9 +242,8 @@ TrackMetrics TrackMetricsCounter::metrics() const {
              ratio(double(tp_below_), double(truth_below_))};
   m.are_samples = are_samples_;
   m.are_deg_s = ratio(are_sum_, double(are_samples_));
-  if (are_samples_) m.are_truth = are_sidecar_ && are_boxes_ ? "sidecar+boxes"
-                                  : are_sidecar_             ? "sidecar"
-                                                             : "boxes";
+  if (are_samples_)
+    m.are_truth = are_sidecar_ && are_boxes_ ? "sidecar+boxes" : are_sidecar_ ? "sidecar" : "boxes";
   const auto& edges = params_.range_bins_m;
   for (std::size_t b = 0; b + 1 < edges.size(); ++b) {
     RangeTrackBin bin;

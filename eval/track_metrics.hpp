@@ -1,5 +1,5 @@
 #pragma once
-// Tracking metrics (DESIGN.md section 5): the paper's Table I (P, R, FPPI, IDSPI, EDR; paper V)
+// Tracking metrics: the paper's Table I (P, R, FPPI, IDSPI, EDR; paper V)
 // and the AOT challenge's (encounter EDR at 300 m, HFAR, AFDR, FPPI) as Amazon's evaluator
 // computes them (airborne_metrics: calculate_encounters.py, match_groundtruth_results.py,
 // compute_airborne_metrics.py with --use-track-fl-dr).
@@ -37,7 +37,7 @@
 //   both splits' precision, having no object (and so no horizon) of its own. FPPI is not split.
 // - AOT encounters: the evaluator splits on a blob.frame difference < 0 or > max_gap_frames,
 //   or a flight change; it never tests an object change by itself (the sorting by object id
-//   usually produces a negative difference there). Here, as DESIGN.md says, an object change
+//   usually produces a negative difference there). Here, by design, an object change
 //   always splits. Planned objects with a zero-area box stay in the encounters (the evaluator
 //   builds encounters from the truth rows) and are never matched.
 // - P(track) vs range (paper Fig. 4): planned objects with a non-empty box, binned by their

@@ -163,8 +163,8 @@ std::string markdown_report(const std::string& title,
     }
     o << " |\n";
   }
-  o << "\n![P(track) vs range](" << kPTrackPlot << ")\n\n![Range error vs range](" << kRangeErrorPlot
-    << ")\n";
+  o << "\n![P(track) vs range](" << kPTrackPlot << ")\n\n![Range error vs range]("
+    << kRangeErrorPlot << ")\n";
   return o.str();
 }
 

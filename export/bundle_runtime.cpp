@@ -8,8 +8,6 @@
 #include "core/error.hpp"
 #include "export/exporter.hpp"
 #include "export/torchscript.hpp"
-#include "train/classify_job.hpp"
-#include "train/frame_detector.hpp"
 
 namespace airtrack::exporter {
 namespace {
@@ -84,44 +82,8 @@ torch::Tensor BundleModel::classify(const torch::Tensor& x) {
   return run(x, true).at(0);
 }
 
-}  // namespace airtrack::exporter
-
-namespace airtrack::exporter {
-
 bool is_bundle(const std::filesystem::path& dir) {
   return std::filesystem::is_regular_file(dir / "manifest.json");
-}
-
-train::ChainModels load_bundle_chain(const std::filesystem::path& bundle_dir,
-                                     const train::TrackConfig& config, c10::Device device) {
-  const std::vector<std::string> names = bundle_model_names(bundle_dir);
-  auto has = [&](const char* n) { return std::find(names.begin(), names.end(), n) != names.end(); };
-  if (has("secondary"))
-    usage_error((bundle_dir / "manifest.json").string() +
-                ": has a secondary detector; the cascade runs on LibTorch modules only, so run "
-                "it from the run folder (--models RUN --backend libtorch)");
-  const models::Inference inference = models::Inference::resolve(config.inference, device);
-  train::ChainModels m;
-  m.backend = "torchscript";
-  m.inference = inference.describe();
-  auto primary = std::make_shared<BundleModel>(bundle_dir, "primary");
-  primary->to(device);
-  m.detector_config = config::from_json<train::DetectConfig>(
-      primary->entry()["config"], (bundle_dir / "manifest.json").string() + ": primary/config");
-  m.detector = std::make_shared<train::FrameDetector>(
-      [primary](const torch::Tensor& x) { return primary->detect(x); }, config.decode, inference);
-  if (has("classifier")) {
-    auto cls = std::make_shared<BundleModel>(bundle_dir, "classifier");
-    cls->to(device);
-    const auto cc = config::from_json<train::ClassifyConfig>(
-        cls->entry()["config"], (bundle_dir / "manifest.json").string() + ": classifier/config");
-    double threshold = config.classifier_threshold;
-    if (threshold < 0) threshold = cls->entry()["thresholds"].value("operating", cc.validation.threshold);
-    m.classifier = std::make_shared<pipeline::SecondaryFilter>(
-        [cls](const torch::Tensor& x) { return cls->classify(x); }, cc.crops, cc.frames, threshold,
-        inference);
-  }
-  return m;
 }
 
 }  // namespace airtrack::exporter

@@ -1,8 +1,8 @@
 #pragma once
 // Running the TorchScript files of a bundle (export_run_bundle) in place of the LibTorch
-// modules: what a `--backend torchscript` switch of track / eval calls. Each model is loaded
-// with torch::jit::load after its SHA-256 is checked against the manifest, and returns the
-// same output structs as the frontend modules, so callers swap `net->forward(x)` for
+// modules: what `--backend torchscript` of track / eval runs (jobs/chain.hpp load_bundle_chain).
+// Each model is loaded with torch::jit::load after its SHA-256 is checked against the manifest, and
+// returns the same output structs as the frontend modules, so callers swap `net->forward(x)` for
 // `model.detect(x)`. A file is traced at one input shape (the manifest's); another H x W is a
 // runtime Error (the traced slices would be wrong), another batch is allowed for the
 // classifier only.
@@ -16,7 +16,6 @@
 #include "core/config.hpp"
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
-#include "train/track_job.hpp"
 
 namespace airtrack::exporter {
 
@@ -58,13 +57,5 @@ std::vector<std::string> bundle_model_names(const std::filesystem::path& bundle_
 
 /// True when `dir` holds a bundle (a manifest.json), not a run folder.
 bool is_bundle(const std::filesystem::path& dir);
-
-/// The chain's networks from a bundle's TorchScript files (`--backend torchscript` of track and
-/// eval): the primary detector decoded with `config.decode`, and the classifier when the bundle
-/// has one, at config.classifier_threshold or (for -1) the manifest's operating threshold. The
-/// detector run's config comes from the manifest. A usage Error for a bundle with a secondary
-/// detector: the cascade runs on LibTorch modules only, for now.
-train::ChainModels load_bundle_chain(const std::filesystem::path& bundle_dir,
-                                     const train::TrackConfig& config, c10::Device device);
 
 }  // namespace airtrack::exporter

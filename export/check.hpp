@@ -1,5 +1,5 @@
 #pragma once
-// Equivalence of the exported files with LibTorch (issue 8): the eager network, the TorchScript
+// Equivalence of the exported files with LibTorch: the eager network, the TorchScript
 // module and the ONNX file (run by OpenCV DNN) on the same inputs, output by output.
 
 #include <string>

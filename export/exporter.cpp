@@ -18,7 +18,10 @@
 #include "data/cls_crops.hpp"
 #include "data/image.hpp"
 #include "export/onnx.hpp"
-#include "train/trainer.hpp"
+#include "models/checkpoint.hpp"
+#include "recipe/align.hpp"
+#include "recipe/classify.hpp"
+#include "recipe/detect.hpp"
 
 namespace airtrack::exporter {
 namespace {
@@ -79,14 +82,6 @@ std::vector<std::int64_t> shape_of(const torch::Tensor& t) {
   return std::vector<std::int64_t>(t.sizes().begin(), t.sizes().end());
 }
 
-/// A config part (no version field of its own) read strictly from `j`.
-template <class C>
-C read_part(const Json& j, const std::string& source) {
-  C c;
-  config::Reader::read_struct(j, source, "", c);
-  return c;
-}
-
 const Json* find_path(const Json& j, std::initializer_list<const char*> path) {
   const Json* p = &j;
   for (const char* k : path) {
@@ -96,22 +91,26 @@ const Json* find_path(const Json& j, std::initializer_list<const char*> path) {
   return p;
 }
 
-/// The thresholds a runtime needs, from the checkpoint's config and task state.
+/// The thresholds a runtime needs, from the checkpoint's run config and task state (none for a
+/// network built in memory, which has no run).
 Json thresholds_of(const ExportNet& net) {
   Json t = Json::object();
-  const Json& c = net.info.config;
+  if (net.info.kind.empty()) return t;
+  const std::string where = "the " + net.kind + " checkpoint";
   if (net.kind == "flownet") {
-    if (const Json* v = find_path(c, {"confidence_threshold"}))
-      t["confidence"] = *v;  // sigmoid(confidence) a cell needs to enter the affine fit
+    // sigmoid(confidence) a cell needs to enter the affine fit
+    t["confidence"] = recipe::config_of<recipe::AlignConfig>(net.info, where).confidence_threshold;
   } else if (net.kind == "detector") {
-    if (const Json* v = find_path(c, {"validation", "metrics", "score_threshold"}))
-      t["score"] = *v;  // the run's validation threshold on sigmoid(heatmap)
+    // the run's validation threshold on sigmoid(heatmap)
+    t["score"] =
+        recipe::config_of<recipe::DetectConfig>(net.info, where).validation.metrics.score_threshold;
   } else if (net.kind == "classifier") {
     const Json* op = find_path(net.info.task_state, {"operating", "threshold"});
     if (op && op->is_number()) {
       t["operating"] = *op;  // the highest with val recall >= the target
-    } else if (const Json* v = find_path(c, {"validation", "threshold"})) {
-      t["operating"] = *v;
+    } else {
+      t["operating"] =
+          recipe::config_of<recipe::ClassifyConfig>(net.info, where).validation.threshold;
       t["operating_source"] = "validation.threshold (no operating threshold stored)";
     }
   }
@@ -401,8 +400,8 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
   if (fs::is_regular_file(run_dir / "config.resolved.json")) {
     const Json cfg = config::read_json_file(run_dir / "config.resolved.json");
     if (const Json* c = find_path(cfg, {"generate", "camera"})) {
-      camera = read_part<data::CameraConfig>(
-          *c, (run_dir / "config.resolved.json").string() + ": generate.camera");
+      camera = config::section_from_json<data::CameraConfig>(
+          *c, (run_dir / "config.resolved.json").string(), "generate.camera");
       have_camera = true;
     }
   }
@@ -441,11 +440,8 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
           centred(c, bo.crop_size, bo.crop_size));
     }
     if (models.classifier) {
-      const Json cfg = train::read_checkpoint_info(*models.classifier).config;
       const data::ClsCropParams crops =
-          find_path(cfg, {"crops"}) ? read_part<data::ClsCropParams>(
-                                          cfg["crops"], models.classifier->string() + ": crops")
-                                    : data::ClsCropParams{};
+          recipe::read_config<recipe::ClassifyConfig>(*models.classifier).crops;
       cv::Rect window = centred({width / 2.0, height / 2.0}, crops.size, crops.size);
       if (frames && frames->object) {
         const cv::Rect2d r = data::cls_window(*frames->object, crops);

@@ -1,6 +1,6 @@
 #pragma once
 // `airtrack export`: checkpoints -> TorchScript (.pt) + ONNX (.onnx) files proven equal to
-// LibTorch, and the bundle of a whole run with its manifest (issue 8).
+// LibTorch, and the bundle of a whole run with its manifest.
 //
 // Every export is checked before it is kept: the files are written under temporary names
 // (`.<file>.tmp`), the TorchScript file is loaded back with torch::jit::load and the ONNX file

@@ -3,27 +3,15 @@
 #include <torch/torch.h>
 
 #include "core/error.hpp"
+#include "models/checkpoint.hpp"
 #include "models/classifier.hpp"
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
-#include "train/align_job.hpp"
-#include "train/classify_job.hpp"
-#include "train/detect_job.hpp"
+#include "recipe/align.hpp"
+#include "recipe/classify.hpp"
+#include "recipe/detect.hpp"
 
 namespace airtrack::exporter {
-namespace {
-
-int json_int(const Json& j, std::initializer_list<const char*> path, int fallback) {
-  const Json* p = &j;
-  for (const char* k : path) {
-    if (!p->is_object() || !p->contains(k)) return fallback;
-    p = &(*p)[k];
-  }
-  return p->is_number_integer() ? p->get<int>() : fallback;
-}
-
-}  // namespace
-
 ExportNet describe(std::shared_ptr<torch::nn::Module> module, const std::string& kind) {
   ExportNet e;
   e.kind = kind;
@@ -105,23 +93,27 @@ ExportNet describe(std::shared_ptr<torch::nn::Module> module, const std::string&
 ExportNet load_export_net(const std::filesystem::path& checkpoint) {
   if (!std::filesystem::is_regular_file(checkpoint))
     input_error(checkpoint.string() + ": no such checkpoint file");
-  const train::CheckpointInfo info = train::read_checkpoint_info(checkpoint);
+  const models::CheckpointInfo info = models::read_checkpoint_info(checkpoint);
+  const std::string where = checkpoint.string();
   const c10::Device cpu(c10::kCPU);
   ExportNet e;
+  // The default input size is the run's training patch or crop.
   if (info.kind == "align") {
-    e = describe(train::load_flownet(checkpoint, cpu).ptr(), "flownet");
-    const int w = json_int(info.config, {"sample", "patch_width"}, 0);
-    const int h = json_int(info.config, {"sample", "patch_height"}, 0);
-    if (w > 0 && h > 0) e.default_width = w, e.default_height = h;
+    const auto config = recipe::config_of<recipe::AlignConfig>(info, where);
+    e = describe(models::load_flownet(checkpoint, cpu).ptr(), "flownet");
+    e.default_width = config.sample.patch_width;
+    e.default_height = config.sample.patch_height;
   } else if (info.kind == "detect") {
-    e = describe(train::load_detector(checkpoint, cpu).ptr(), "detector");
-    e.default_width = json_int(info.config, {"crops", "width"}, 512);
-    e.default_height = json_int(info.config, {"crops", "height"}, 512);
+    const auto config = recipe::config_of<recipe::DetectConfig>(info, where);
+    e = describe(models::load_detector(checkpoint, cpu).ptr(), "detector");
+    e.default_width = config.crops.width;
+    e.default_height = config.crops.height;
   } else if (info.kind == "classify") {
-    e = describe(train::load_classifier(checkpoint, cpu).ptr(), "classifier");
-    e.default_width = e.default_height = json_int(info.config, {"crops", "size"}, 64);
+    const auto config = recipe::config_of<recipe::ClassifyConfig>(info, where);
+    e = describe(models::load_classifier(checkpoint, cpu).ptr(), "classifier");
+    e.default_width = e.default_height = config.crops.size;
   } else {
-    input_error(checkpoint.string() + ": kind '" + info.kind +
+    input_error(where + ": kind '" + info.kind +
                 "' cannot be exported (expected align, detect or classify)");
   }
   e.info = info;

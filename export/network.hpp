@@ -13,7 +13,7 @@
 
 #include "core/config.hpp"
 #include "export/torchscript.hpp"
-#include "train/trainer.hpp"
+#include "models/checkpoint.hpp"
 
 namespace airtrack::exporter {
 
@@ -38,7 +38,7 @@ struct ExportNet {
   std::int64_t size_multiple = 1;
   /// Input H x W used when none is given: the training patch or crop size of the checkpoint.
   std::int64_t default_height = 0, default_width = 0;
-  train::CheckpointInfo info;  ///< header of the checkpoint it came from
+  models::CheckpointInfo info;  ///< header of the checkpoint it came from
 };
 
 /// Loads a `train align` (FlowNet), `train detect` (Detector) or `train classify`

@@ -1,9 +1,9 @@
 #pragma once
-// ONNX from a traced network (DESIGN.md section 6: LibTorch has no ONNX exporter without
-// Python, so the ModelProto is written here with the onnx library). The writer walks the traced
-// graph node by node and maps each op; what it cannot map is an error naming the op and the
-// module it sits in, never a file that computes something else. Static shapes (the traced
-// input's), opset 11 to 13, weights as initializers.
+// ONNX from a traced network (LibTorch has no ONNX exporter without Python, so the ModelProto is
+// written here with the onnx library). The writer walks the traced graph node by node and maps each
+// op; what it cannot map is an error naming the op and the module it sits in, never a file that
+// computes something else. Static shapes (the traced input's), opset 11 to 13, weights as
+// initializers.
 //
 // Ops mapped (traced aten op -> ONNX):
 //   _convolution / conv2d -> Conv; a batch_norm (eval) right after a conv is folded into the

@@ -1,5 +1,5 @@
 #pragma once
-// TorchScript from the C++ frontend modules (DESIGN.md section 6, "Facts checked"): the
+// TorchScript from the C++ frontend modules: the
 // module's parameters and buffers are mirrored into a torch::jit::Module (the same tensor
 // objects, names with '.' replaced by '_'), the forward is traced on an example input, and the
 // traced graph becomes the jit module's `forward`. The file loads with torch::jit::load (C++)

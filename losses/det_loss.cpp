@@ -16,7 +16,7 @@ torch::Tensor focal_loss(const torch::Tensor& logits, const torch::Tensor& targe
   // which zeroes the gradient of every cell past the clamp: once a warm restart of the learning
   // rate had pushed all logits under log(1e-4), positives included, no gradient was left to
   // bring them back, and the default preset's validation heatmap loss sat at
-  // -log(1e-4) = 9.2085 for good (issue 5 notes). logsigmoid is exact and finite for any logit.
+  // -log(1e-4) = 9.2085 for good. logsigmoid is exact and finite for any logit.
   const torch::Tensor log_p = torch::log_sigmoid(x);
   const torch::Tensor log_1mp = torch::log_sigmoid(-x);
   const torch::Tensor p = torch::sigmoid(x);

@@ -1,5 +1,5 @@
 #pragma once
-// The detector losses of paper III-B (DESIGN.md section 4 "Losses"):
+// The detector losses of paper III-B:
 //   L_total = w1 L_h + w2 L_size + w3 L_off + w4 L_track + w5 L_dist,
 // L_h CenterNet's penalty-reduced focal loss (alpha 2, beta 4) normalised by the positives of the
 // batch, the other four L1 at the objects' centre cells normalised by the masked slots (CenterNet
@@ -12,7 +12,7 @@
 
 namespace airtrack::losses {
 
-/// The weights w1..w5 (paper III-B; defaults of DESIGN.md section 4).
+/// The weights w1..w5 (paper III-B).
 struct DetLossConfig {
   double heatmap = 1, size = 0.1, offset = 1, track = 1, distance = 0.1;
 

@@ -1,5 +1,5 @@
 #pragma once
-// Batch norm that can be folded into the convolution before it, for inference (issue 10).
+// Batch norm that can be folded into the convolution before it, for inference.
 //
 // In eval mode a BatchNorm2d after a bias-free conv is a per-channel affine map of the conv's
 // output, so it can be merged into the conv: W' = W * s, b' = b * s + (beta - mean * s) with

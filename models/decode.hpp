@@ -1,6 +1,6 @@
 #pragma once
-// CenterNet decoding of the detector's maps into detections (paper III-B; DESIGN.md section 4
-// "Decoding"): sigmoid, 3x3 max-pool NMS, top K, threshold.
+// CenterNet decoding of the detector's maps into detections (paper III-B): sigmoid, 3x3 max-pool
+// NMS, top K, threshold.
 //
 // Coordinates: cell (x, y) covers input pixels [8x, 8x + 8) (its top-left corner is at 8x, not
 // its middle 8x + 3.5), matching the CenterNet target rule: an object centred at c (input px)

@@ -1,5 +1,5 @@
 #pragma once
-// The detector of paper section III-B (DESIGN.md section 4 "Detector"): an HRNet backbone on the
+// The detector of paper section III-B: an HRNet backbone on the
 // aligned pair (I_t, warped I_{t-1}) and a CenterNet / CenterTrack head with five maps at output
 // stride 8. The same network serves as the full-frame primary and the crop secondary of the
 // cascade (pipeline/cascade.hpp); they differ only in preset and input size.

@@ -6,7 +6,7 @@
 // Two ways of matching the frames (`matching`):
 // - "stack" (the paper's): the whole ResNet-34 runs on the 2-channel stack and the heads
 //   regress the flow. It has to learn correlation from scratch; on this CPU's budgets it does
-//   not get off the ground (issue 4 notes: at the default preset it stays at identity).
+//   not get off the ground (at the default preset it stays at identity).
 // - "correlation" (ours, the presets'): the ResNet-34's stem and first two stages run on each
 //   frame alone with shared weights (1/8 scale), a local cost volume compares them (cosine of
 //   the features over +-max_displacement cells, as in PWC-Net), a soft-argmax over it gives a
@@ -42,7 +42,7 @@ struct FlowNetOptions {
   /// [0, 1]. "per_sample": each sample's stack standardised by its own mean and std (over both
   /// frames, so their relative brightness is kept), which makes the net invariant to exposure
   /// and haze contrast; a PyTorch probe on generated frames learned translation about twice as
-  /// fast with it (see the issue 4 notes).
+  /// fast with it.
   /// "local": each frame minus its box mean over contrast_window px, over the box std (local
   /// contrast normalisation: invariant to exposure, haze and vignetting).
   std::string input_norm = "fixed";

@@ -1,9 +1,9 @@
 #pragma once
 // HRNet backbone (Wang et al., "Deep High-Resolution Representation Learning for Visual
-// Recognition", TPAMI 2020): the trunk of both cascaded detectors (paper III-B and IV-B; DESIGN.md
-// section 4 "Detector"). Parallel branches at strides 4, 8, 16, 32 are kept through the network
-// and repeatedly fused, so the stride-8 detection head sees high-resolution detail with
-// low-resolution context, which tiny, far-away aircraft need.
+// Recognition", TPAMI 2020): the trunk of both cascaded detectors (paper III-B and IV-B). Parallel
+// branches at strides 4, 8, 16, 32 are kept through the network and repeatedly fused, so the
+// stride-8 detection head sees high-resolution detail with low-resolution context, which tiny,
+// far-away aircraft need.
 //
 // Presets (the official HRNet-Image-Classification configs; `modules`, block, blocks per branch,
 // channels per branch):

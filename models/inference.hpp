@@ -1,5 +1,5 @@
 #pragma once
-// How the chain's networks run at inference (issue 10): the precision (core/precision.hpp,
+// How the chain's networks run at inference: the precision (core/precision.hpp,
 // autocast with fp32 weights) and the memory format (channels-last: NHWC strides, the layout
 // oneDNN's convolutions use without reorders). A forward run through `infer` returns fp32 maps
 // whatever the precision, so decoding, scores and thresholds stay fp32.

@@ -86,12 +86,7 @@ AlignEvalResult evaluate_alignment(const data::Dataset& dataset, const Aligner& 
   for (const data::FramePair& p : pairs) {
     if (bar) bar->advance();
     const data::Flight& fl = dataset.flights[p.flight];
-    if (!truths.count(p.flight)) {
-      const auto file = data::sidecar_path(fl.image_dir.parent_path().parent_path(), fl.id);
-      truths[p.flight] = std::filesystem::exists(file)
-                             ? std::optional<data::FlightTruth>(data::read_sidecar(file))
-                             : std::nullopt;
-    }
+    if (!truths.count(p.flight)) truths[p.flight] = data::read_flight_truth(fl);
     const auto& truth = truths[p.flight];
     const int cur_index = fl.frames[p.cur].index;
     const data::FrameTruth* ft = nullptr;

@@ -1,5 +1,5 @@
 #pragma once
-// `airtrack eval align`: the alignment benchmark of issue 4. For every successive pair with a
+// `airtrack eval align`: the alignment benchmark. For every successive pair with a
 // generator sidecar, the corner error (px) of each method's frame t-1 -> t estimate against the
 // true ground homography, on the four corners of the alignment crop (full-frame pixels), and the
 // time each method takes per pair (images already loaded).

@@ -72,8 +72,8 @@ cv::Mat annotate_frame(const cv::Mat& frame, const std::vector<Detection>& track
     if (insets < params.max_insets) {
       // A zoomed crop of the intruder, zero-padded at the frame edges.
       const int half = params.zoom_px / 2;
-      const cv::Rect want(int(std::lround(d->box.cx())) - half, int(std::lround(d->box.cy())) - half,
-                          params.zoom_px, params.zoom_px);
+      const cv::Rect want(int(std::lround(d->box.cx())) - half,
+                          int(std::lround(d->box.cy())) - half, params.zoom_px, params.zoom_px);
       const cv::Rect have = want & cv::Rect(0, 0, gray.cols, gray.rows);
       cv::Mat crop(params.zoom_px, params.zoom_px, CV_8UC1, cv::Scalar(0));
       if (have.area() > 0) gray(have).copyTo(crop(have - want.tl()));
@@ -87,8 +87,8 @@ cv::Mat annotate_frame(const cv::Mat& frame, const std::vector<Detection>& track
         zoom_bgr.copyTo(out(place));
         cv::rectangle(out, place, kTrack, 2);
         label(out, "#" + std::to_string(d->track_id), {place.x + 4, place.y + 18}, kTrack);
-        cv::line(out, {place.x + place.width / 2, place.y + place.height},
-                 {r.x + r.width / 2, r.y}, kTrack, 1, cv::LINE_AA);
+        cv::line(out, {place.x + place.width / 2, place.y + place.height}, {r.x + r.width / 2, r.y},
+                 kTrack, 1, cv::LINE_AA);
         ++insets;
       }
     }
@@ -107,9 +107,11 @@ cv::Mat annotate_frame(const cv::Mat& frame, const std::vector<Detection>& track
   if (!info.empty()) {
     int width = 0, baseline = 0;
     for (const auto& l : info)
-      width = std::max(width, cv::getTextSize(l, cv::FONT_HERSHEY_SIMPLEX, 0.5, 1, &baseline).width);
+      width =
+          std::max(width, cv::getTextSize(l, cv::FONT_HERSHEY_SIMPLEX, 0.5, 1, &baseline).width);
     const int h = int(info.size()) * line_h + 2 * pad;
-    const cv::Rect box(8, std::max(0, out.rows - h - 36), std::min(width + 2 * pad, out.cols - 8), h);
+    const cv::Rect box(8, std::max(0, out.rows - h - 36), std::min(width + 2 * pad, out.cols - 8),
+                       h);
     cv::Mat roi = out(box & cv::Rect(0, 0, out.cols, out.rows));
     roi *= 0.35;
     for (std::size_t i = 0; i < info.size(); ++i)

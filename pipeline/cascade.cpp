@@ -93,9 +93,9 @@ std::vector<Detection> CascadeDetector::detect(const torch::Tensor& input) {
     batch[k].slice(1, 0, h).slice(2, 0, w).copy_(
         x[0].slice(1, r.y, r.y + h).slice(2, r.x, r.x + w));
   }
-  return map_crop_detections(models::decode(models::infer(inference_, secondary, batch),
-                                            options_.secondary_decode),
-                             crops, frame, options_.merge_iou);
+  return map_crop_detections(
+      models::decode(models::infer(inference_, secondary, batch), options_.secondary_decode), crops,
+      frame, options_.merge_iou);
 }
 
 }  // namespace airtrack::pipeline

@@ -2,7 +2,7 @@
 // Intruder state estimation (paper section III-E): per track a 2-D Kalman filter with a constant
 // acceleration model gives the pixel velocity and acceleration of the box centre, the angular
 // rate r = theta * sqrt(vx^2 + vy^2), the time to the closest point of approach from the growth
-// of the box area, and a smoothed range. DESIGN.md section 4, "Intruder state".
+// of the box area, and a smoothed range.
 //
 // Coordinates: frame pixels, x right, y down; a detection's centre is box.cx(), box.cy()
 // (core/types.hpp). Times are seconds (the frames' timestamps); steps need not be regular.

@@ -2,7 +2,7 @@
 // Offset tracking (paper section III-C, after CenterTrack): the detector predicts for each
 // detection a track offset, its previous centre minus its current centre; the previous centre
 // recovered from it is matched to the last centre of a live track within kappa pixels, and the
-// track's id is propagated. DESIGN.md section 4, "Tracking".
+// track's id is propagated.
 //
 // Coordinates: frame pixels of the current frame t; boxes x_left, y_top, w, h (core/types.hpp);
 // a detection's centre is box.cx(), box.cy(). The detector's track offset is in the aligned

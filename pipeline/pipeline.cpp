@@ -55,15 +55,16 @@ std::vector<Detection> Pipeline::track(OffsetTracker& tracker, IntruderState& st
                                        const std::vector<Detection>& dets,
                                        const cv::Matx33d& prev_to_cur, bool has_pair,
                                        std::vector<IntruderEstimate>& estimates) {
-  std::vector<Detection> tracked = has_pair ? tracker.update(dets, prev_to_cur) : tracker.update({});
+  std::vector<Detection> tracked =
+      has_pair ? tracker.update(dets, prev_to_cur) : tracker.update({});
   estimates = state.update(t_s, tracked);
   std::size_t e = 0;
   for (Detection& d : tracked) {
     if (d.track_id < 0) continue;
     const IntruderEstimate& est = estimates[e++];
     d.range_m = est.range_m;
-    d.angular_rate_deg_s = est.updates >= 2 ? float(est.angular_rate_deg_s)
-                                            : std::numeric_limits<float>::quiet_NaN();
+    d.angular_rate_deg_s =
+        est.updates >= 2 ? float(est.angular_rate_deg_s) : std::numeric_limits<float>::quiet_NaN();
   }
   return tracked;
 }

@@ -49,8 +49,7 @@ SecondaryFilter::SecondaryFilter(LogitsFn logits, data::ClsCropParams crops, int
 }
 
 SecondaryFilter::SecondaryFilter(models::SecondaryClassifier net, data::ClsCropParams crops,
-                                 int frames, double threshold,
-                                 const models::Inference& inference)
+                                 int frames, double threshold, const models::Inference& inference)
     : SecondaryFilter(
           [net](const torch::Tensor& x) mutable {
             net->eval();

@@ -7,7 +7,7 @@
 // without a SecondaryFilter keeps every detection.
 //
 // Coordinates: frame pixels, boxes x_left, y_top, w, h (core/types.hpp). A checkpoint becomes a
-// SecondaryFilter through train::load_secondary_filter (train/classify_job.hpp); this layer
+// SecondaryFilter through jobs::load_secondary_filter (jobs/chain.hpp); this layer
 // does not read checkpoints.
 
 #include <functional>

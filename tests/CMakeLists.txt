@@ -6,7 +6,7 @@ endforeach()
 
 file(GLOB data_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/data/*_test.cpp)
 foreach(t ${data_tests})
-  airtrack_test(${t} DEPS airtrack_data)
+  airtrack_test(${t} DEPS airtrack_synth airtrack_data)
 endforeach()
 
 file(GLOB eval_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/eval/*_test.cpp)
@@ -14,11 +14,16 @@ foreach(t ${eval_tests})
   airtrack_test(${t} DEPS airtrack_eval)
 endforeach()
 
-# Tensor layers: tests/<layer>/*_test.cpp link that layer's library.
-foreach(layer models losses train pipeline export)
+# Tensor layers: tests/<layer>/*_test.cpp link that layer's library. The trainer tests also
+# evaluate the runs they train (jobs/eval_detect.hpp, jobs/eval_classify.hpp).
+foreach(layer models losses pipeline recipe train export jobs)
   file(GLOB layer_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cpp)
+  set(deps airtrack_${layer})
+  if(layer STREQUAL "train")
+    list(APPEND deps airtrack_jobs)
+  endif()
   foreach(t ${layer_tests})
-    airtrack_test(${t} TORCH DEPS airtrack_${layer})
+    airtrack_test(${t} TORCH DEPS ${deps})
   endforeach()
 endforeach()
 
@@ -29,3 +34,6 @@ foreach(t ${app_tests})
   get_filename_component(name ${t} NAME_WE)
   add_dependencies(${name} airtrack)
 endforeach()
+
+# The layers of the README's architecture table hold: no include points up.
+add_test(NAME layers COMMAND ${PROJECT_SOURCE_DIR}/scripts/check-layers)

@@ -6,12 +6,14 @@
 #include <cstring>
 #include <map>
 #include <random>
+#include <sstream>
 #include <vector>
 
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
 #include "core/error.hpp"
+#include "data/frame_cache.hpp"
 #include "data/image.hpp"
 #include "data/sidecar.hpp"
 #include "data/split.hpp"
@@ -60,7 +62,7 @@ AlignBatch to_batch(const std::vector<AlignSample>& samples) {
 /// Frames and pairs of a set of flights, and the sampler drawing from them.
 class AlignSource {
  public:
-  AlignSource(const data::Dataset& dataset, const AlignConfig& config)
+  AlignSource(const data::Dataset& dataset, const recipe::AlignConfig& config)
       : config_(config),
         sampler_(config.sample),
         frames_(dataset, config.reader, config.data.cache_mb) {
@@ -112,9 +114,9 @@ class AlignSource {
   const data::Dataset& dataset() const { return frames_.dataset(); }
 
  private:
-  const AlignConfig& config_;
+  const recipe::AlignConfig& config_;
   data::AlignSampler sampler_;
-  FrameCache frames_;
+  data::FrameCache frames_;
   std::vector<std::pair<int, int>> all_;
   std::vector<data::FramePair> pairs_;
 };
@@ -149,7 +151,7 @@ struct ValSample {
 
 class AlignTask : public Task {
  public:
-  AlignTask(const AlignConfig& config, const data::Dataset& train, const data::Dataset& val,
+  AlignTask(const recipe::AlignConfig& config, const data::Dataset& train, const data::Dataset& val,
             c10::Device device, const DistContext& dist)
       : config_(config),
         train_(train, config),
@@ -243,13 +245,7 @@ class AlignTask : public Task {
       ValSample v{val_.draw(rng, &p), std::nullopt};
       if (v.sample.kind == AlignSample::Kind::kReal) {
         const data::Flight& fl = val_.dataset().flights[p.flight];
-        if (!truths.count(p.flight)) {
-          const auto root = fl.image_dir.parent_path().parent_path();
-          const auto file = data::sidecar_path(root, fl.id);
-          truths[p.flight] = std::filesystem::exists(file)
-                                 ? std::optional<data::FlightTruth>(data::read_sidecar(file))
-                                 : std::nullopt;
-        }
+        if (!truths.count(p.flight)) truths[p.flight] = data::read_flight_truth(fl);
         const auto& truth = truths[p.flight];
         const int prev_index = fl.frames[p.prev].index, cur_index = fl.frames[p.cur].index;
         if (truth && cur_index - prev_index == 1)
@@ -261,7 +257,7 @@ class AlignTask : public Task {
     }
   }
 
-  const AlignConfig& config_;
+  const recipe::AlignConfig& config_;
   AlignSource train_, val_;
   c10::Device device_;
   Shard shard_;  ///< this rank's samples of each batch
@@ -272,48 +268,26 @@ class AlignTask : public Task {
 
 }  // namespace
 
-void validate(const AlignConfig& c) {
-  if (c.model.trunk.blocks.size() != 4)
-    config_error("model.trunk.blocks: FlowNet needs 4 stages (output stride 32), got " +
-                 std::to_string(c.model.trunk.blocks.size()));
-  if (c.model.trunk.widths.size() != c.model.trunk.blocks.size())
-    config_error("model.trunk.widths: expected " + std::to_string(c.model.trunk.blocks.size()) +
-                 " values (one per stage), got " + std::to_string(c.model.trunk.widths.size()));
-  if (c.model.trunk.in_channels != 2)
-    config_error("model.trunk.in_channels: FlowNet takes 2 channels (I_t, I_{t-1}), got " +
-                 std::to_string(c.model.trunk.in_channels));
-  for (const char* k : {"patch_width", "patch_height"}) {
-    const int v = std::string(k) == "patch_width" ? c.sample.patch_width : c.sample.patch_height;
-    if (v % data::kAlignCell)
-      config_error(std::string("sample.") + k + ": expected a multiple of " +
-                   std::to_string(data::kAlignCell) + ", got " + std::to_string(v));
-  }
-}
-
-AlignTrainSummary train_align(const AlignConfig& config, const std::filesystem::path& data_root,
+AlignTrainSummary train_align(const recipe::AlignConfig& config,
+                              const std::filesystem::path& data_root,
                               const std::filesystem::path& out, bool resume, c10::Device device,
                               const std::optional<std::filesystem::path>& init) {
   validate(config);
   const auto t0 = std::chrono::steady_clock::now();
   const std::shared_ptr<DistContext> dist =
       DistContext::from_environment(config.trainer.distributed);
-  const RunData d = open_run(out, resume, bool(init), data_root, config.reader,
-                             config.data.val_fraction, config.seed, dist.get());
+  const RunData d =
+      open_run(out, resume, bool(init), data_root, config.reader, config.split(), dist.get());
   const data::Dataset &train = d.train, &val = d.val;
   spdlog::info("train align: {} train flights ({} frames), {} val flights; device {}",
                train.flights.size(), train.num_frames(), val.flights.size(), device.str());
 
   AlignTask task(config, train, val, device, *dist);
-  Trainer trainer(config.trainer, task, out, "align", AlignConfig::kVersion,
-                  config::to_json(config), dist);
-  if (resume) trainer.resume();
-  if (init) trainer.init_from(*init);
-  trainer.train();
-
+  const TrainOutcome o = run_training(config, task, out, dist, resume, init);
   AlignTrainSummary s;
-  s.steps = trainer.step();
-  s.final_loss = trainer.train_history.empty() ? std::nan("") : trainer.train_history.back().value;
-  s.best_val = trainer.best_metric() < 1e299 ? trainer.best_metric() : std::nan("");
+  s.steps = o.steps;
+  s.final_loss = o.final_loss;
+  s.best_val = o.best_val;
   for (const AlignSource* src : {&task.train_source(), &task.val_source()}) {
     s.synthetic += src->sampler().synthetic_count();
     s.real += src->sampler().real_count();
@@ -323,9 +297,12 @@ AlignTrainSummary train_align(const AlignConfig& config, const std::filesystem::
   return s;
 }
 
-models::FlowNet load_flownet(const std::filesystem::path& checkpoint, c10::Device device,
-                             AlignConfig* config_out) {
-  return load_network<models::FlowNet>(checkpoint, "align", device, config_out);
+std::string format_summary(const AlignTrainSummary& s) {
+  std::ostringstream o;
+  o << "train align: " << s.steps << " steps in " << s.seconds << " s, final loss " << s.final_loss
+    << ", best val loss " << s.best_val << "; pairs: " << s.synthetic << " synthetic, " << s.real
+    << " real, " << s.rejected << " LK rejected";
+  return o.str();
 }
 
 }  // namespace airtrack::train

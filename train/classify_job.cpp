@@ -12,6 +12,7 @@
 #include "core/error.hpp"
 #include "data/split.hpp"
 #include "models/inference.hpp"
+#include "pipeline/secondary_filter.hpp"
 
 namespace airtrack::train {
 
@@ -29,67 +30,22 @@ std::string entry_name(const data::MinedDetection& e) {
   return "entry of flight " + e.flight_id + " frame " + std::to_string(e.frame);
 }
 
-/// A number, or null for NaN / inf (JSON has neither).
-Json num(double v) { return std::isfinite(v) ? Json(v) : Json(nullptr); }
-
-/// Opens the bank (an exclusive flock), copies its entries and closes it, so that `mine` may
-/// append while the classifier trains. A missing file is an input Error (opening would create
-/// an empty bank).
-std::vector<data::MinedDetection> read_bank(const std::filesystem::path& bank) {
-  if (!std::filesystem::is_regular_file(bank))
-    input_error(bank.string() + ": no such detection bank (fill one with `airtrack mine`)");
-  data::HardNegativeBank b(bank);
-  return b.snapshot();
-}
-
 /// P(aircraft) and the mean focal loss of every entry of `source`, in order, in batches of
 /// config.batch_size, without augmentation and gradient (the caller puts `net` in eval mode).
-ClassifyEvalResult evaluate_source(models::SecondaryClassifier& net, ClsSampleSource& source,
-                                   const ClassifyConfig& config, c10::Device device) {
-  ClassifyEvalResult r;
-  r.entries = std::int64_t(source.size());
-  r.positives = std::int64_t(source.positives());
-  r.negatives = std::int64_t(source.negatives());
-  std::set<std::string> flights;
-  for (const data::MinedDetection& e : source.entries()) flights.insert(e.flight_id);
-  r.flights = int(flights.size());
-  r.target_recall = config.validation.target_recall;
-  torch::NoGradGuard no_grad;
-  double loss_sum = 0;
-  std::vector<int> labels;
-  const std::size_t bs = std::size_t(config.batch_size);
-  for (std::size_t i = 0; i < source.size(); i += bs) {
-    const ClsBatch b = source.batch(i, std::min(bs, source.size() - i));
-    const torch::Tensor logits = models::to_float(net->forward(b.input.to(device)));
-    const torch::Tensor target = b.target.to(device);
-    loss_sum += losses::binary_focal_loss(logits, target, config.loss).item<double>() *
-                double(b.entries.size());
-    const torch::Tensor p = torch::sigmoid(logits).to(torch::kCPU).to(torch::kFloat).contiguous();
-    const float* v = p.data_ptr<float>();
-    r.scores.insert(r.scores.end(), v, v + p.numel());
-    for (const std::size_t k : b.entries)
-      labels.push_back(source.entries()[k].label == data::MinedLabel::kTruePositive ? 1 : 0);
-  }
-  r.loss = r.entries > 0 ? loss_sum / double(r.entries) : kNaN;
-  r.at = eval::count_at(r.scores, labels, config.validation.threshold);
-  const double op = eval::operating_threshold(r.scores, labels, r.target_recall);
-  r.operating = std::isnan(op) ? eval::BinaryCounts{op} : eval::count_at(r.scores, labels, op);
-  return r;
-}
 
 /// The operating point of one validation, as stored in a checkpoint's task state.
 Json operating_json(std::int64_t step, const ClassifyEvalResult& r) {
   return Json{{"step", step},
-              {"threshold", num(r.operating.threshold)},
-              {"precision", num(r.operating.precision())},
-              {"recall", num(r.operating.recall())},
+              {"threshold", number_or_null(r.operating.threshold)},
+              {"precision", number_or_null(r.operating.precision())},
+              {"recall", number_or_null(r.operating.recall())},
               {"target_recall", r.target_recall}};
 }
 
 class ClassifyTask : public Task {
  public:
-  ClassifyTask(const ClassifyConfig& config, const BankSplit& split,
-               std::shared_ptr<ImageFileCache> images, const std::filesystem::path& bank,
+  ClassifyTask(const recipe::ClassifyConfig& config, const BankSplit& split,
+               std::shared_ptr<data::ImageFileCache> images, const std::filesystem::path& bank,
                std::size_t bank_entries, c10::Device device, const DistContext& dist)
       : config_(config),
         train_(split.train, config, images, bank.string()),
@@ -141,7 +97,7 @@ class ClassifyTask : public Task {
 
   std::map<std::string, double> evaluate() override {
     if (val_.size() == 0) return {};
-    const ClassifyEvalResult r = evaluate_source(model_, val_, config_, device_);
+    const ClassifyEvalResult r = evaluate_entries(model_, val_, config_, device_);
     operating_ = operating_json(current_step_, r);
     return {{"loss", r.loss},
             {"threshold", r.at.threshold},
@@ -163,7 +119,7 @@ class ClassifyTask : public Task {
   ClsSampleSource& val() { return val_; }
 
  private:
-  const ClassifyConfig& config_;
+  const recipe::ClassifyConfig& config_;
   ClsSampleSource train_, val_;
   std::filesystem::path bank_;
   std::size_t bank_entries_;
@@ -195,20 +151,6 @@ class OperatingPointHook : public HookBase {
 
 }  // namespace
 
-void validate(const ClassifyConfig& c) {
-  if (c.frames != 1 && c.frames != 2)
-    config_error("frames: expected 1 (I_t) or 2 (I_t, aligned I_{t-1}), got " +
-                 std::to_string(c.frames));
-  if (c.model.trunk.in_channels != c.frames)
-    config_error(std::string("model.trunk.in_channels: must equal frames (") +
-                 (c.frames == 2 ? "2 channels: I_t, aligned I_{t-1}" : "1 channel: I_t") +
-                 "), got " + std::to_string(c.model.trunk.in_channels));
-  if (c.model.trunk.blocks.empty() || c.model.trunk.blocks.size() != c.model.trunk.widths.size())
-    config_error("model.trunk: blocks and widths must have one entry per stage, got " +
-                 std::to_string(c.model.trunk.blocks.size()) + " and " +
-                 std::to_string(c.model.trunk.widths.size()));
-}
-
 int batch_positives(int batch_size, double positive_fraction) {
   return int(std::lround(double(batch_size) * positive_fraction));
 }
@@ -223,7 +165,7 @@ BankSplit split_bank(const std::vector<data::MinedDetection>& entries, double va
   if (val_flights) {
     held.insert(val_flights->begin(), val_flights->end());
   } else {
-    // data::split_flights' rule, on flights that are only ids: the same per-flight keys as the
+    // data::held_out_flights on flights that are only ids: the same per-flight keys as the
     // detector's split.
     data::Dataset d;
     for (const std::string& id : ids) {
@@ -234,7 +176,8 @@ BankSplit split_bank(const std::vector<data::MinedDetection>& entries, double va
     data::SplitParams sp;
     sp.val_fraction = val_fraction;
     sp.seed = std::uint64_t(seed);
-    for (const int f : data::split_flights(d, sp).val) held.insert(d.flights[std::size_t(f)].id);
+    for (const int f : data::held_out_flights(d, sp, "detection bank").val)
+      held.insert(d.flights[std::size_t(f)].id);
   }
   BankSplit s;
   for (const std::string& id : ids)
@@ -248,8 +191,8 @@ BankSplit split_bank(const std::vector<data::MinedDetection>& entries, double va
 // ---- ClsSampleSource ---------------------------------------------------------------------
 
 ClsSampleSource::ClsSampleSource(std::vector<data::MinedDetection> entries,
-                                 const ClassifyConfig& config,
-                                 std::shared_ptr<ImageFileCache> images, std::string bank)
+                                 const recipe::ClassifyConfig& config,
+                                 std::shared_ptr<data::ImageFileCache> images, std::string bank)
     : entries_(std::move(entries)),
       config_(config),
       images_(std::move(images)),
@@ -335,13 +278,47 @@ Json to_json(const ClassifyEvalResult& r) {
               {"positives", r.positives},
               {"negatives", r.negatives},
               {"flights", r.flights},
-              {"loss", num(r.loss)},
+              {"loss", number_or_null(r.loss)},
               {"at_threshold", eval::to_json(r.at)},
               {"target_recall", r.target_recall},
               {"operating", eval::to_json(r.operating)}};
 }
 
-ClassifyTrainSummary train_classify(const ClassifyConfig& config, const std::filesystem::path& bank,
+ClassifyEvalResult evaluate_entries(models::SecondaryClassifier& net, ClsSampleSource& source,
+                                    const recipe::ClassifyConfig& config, c10::Device device) {
+  ClassifyEvalResult r;
+  r.entries = std::int64_t(source.size());
+  r.positives = std::int64_t(source.positives());
+  r.negatives = std::int64_t(source.negatives());
+  std::set<std::string> flights;
+  for (const data::MinedDetection& e : source.entries()) flights.insert(e.flight_id);
+  r.flights = int(flights.size());
+  r.target_recall = config.validation.target_recall;
+  torch::NoGradGuard no_grad;
+  double loss_sum = 0;
+  std::vector<int> labels;
+  const std::size_t bs = std::size_t(config.batch_size);
+  for (std::size_t i = 0; i < source.size(); i += bs) {
+    const ClsBatch b = source.batch(i, std::min(bs, source.size() - i));
+    const torch::Tensor logits = models::to_float(net->forward(b.input.to(device)));
+    const torch::Tensor target = b.target.to(device);
+    loss_sum += losses::binary_focal_loss(logits, target, config.loss).item<double>() *
+                double(b.entries.size());
+    const torch::Tensor p = torch::sigmoid(logits).to(torch::kCPU).to(torch::kFloat).contiguous();
+    const float* v = p.data_ptr<float>();
+    r.scores.insert(r.scores.end(), v, v + p.numel());
+    for (const std::size_t k : b.entries)
+      labels.push_back(source.entries()[k].label == data::MinedLabel::kTruePositive ? 1 : 0);
+  }
+  r.loss = r.entries > 0 ? loss_sum / double(r.entries) : kNaN;
+  r.at = eval::count_at(r.scores, labels, config.validation.threshold);
+  const double op = eval::operating_threshold(r.scores, labels, r.target_recall);
+  r.operating = std::isnan(op) ? eval::BinaryCounts{op} : eval::count_at(r.scores, labels, op);
+  return r;
+}
+
+ClassifyTrainSummary train_classify(const recipe::ClassifyConfig& config,
+                                    const std::filesystem::path& bank,
                                     const std::filesystem::path& out, bool resume,
                                     const std::optional<std::filesystem::path>& init,
                                     c10::Device device) {
@@ -350,12 +327,12 @@ ClassifyTrainSummary train_classify(const ClassifyConfig& config, const std::fil
   const std::shared_ptr<DistContext> dist =
       DistContext::from_environment(config.trainer.distributed);
   check_run_folder(out, resume, bool(init), dist.get());
-  std::vector<data::MinedDetection> entries = read_bank(bank);
+  std::vector<data::MinedDetection> entries = data::read_bank(bank);
   // A resumed run sees the bank its checkpoint saw: the first `bank_entries` (the bank is
   // append-only; `mine` may have added more since) and the same held-out flights.
   std::optional<std::vector<std::string>> val_flights;
   if (resume) {
-    const Json s = read_checkpoint_info(last_checkpoint(out)).task_state;
+    const Json s = models::read_checkpoint_info(models::last_checkpoint(out)).task_state;
     const std::size_t n = s.value("bank_entries", entries.size());
     if (entries.size() < n)
       input_error(bank.string() + ": holds " + std::to_string(entries.size()) +
@@ -371,7 +348,7 @@ ClassifyTrainSummary train_classify(const ClassifyConfig& config, const std::fil
   const BankSplit split = split_bank(entries, config.data.val_fraction, config.data.min_score,
                                      config.seed, val_flights);
   entries.clear();
-  auto images = std::make_shared<ImageFileCache>(config.data.cache_mb, bank.string());
+  auto images = std::make_shared<data::ImageFileCache>(config.data.cache_mb, bank.string());
   // Everything that can fail on the data fails before the run folder is made.
   std::size_t train_pos = 0, train_neg = 0;
   {
@@ -394,92 +371,31 @@ ClassifyTrainSummary train_classify(const ClassifyConfig& config, const std::fil
   if (split.val.empty())
     spdlog::warn(
         "train classify: no held-out flights (data.val_fraction {}, {} flights): no "
-        "validation, no best.pt, and the filter threshold falls back to validation.threshold",
+        "validation, best.pt is the last checkpoint, and the filter threshold falls back to "
+        "validation.threshold",
         config.data.val_fraction, split.train_flights.size());
 
   ClassifyTask task(config, split, images, bank, bank_entries, device, *dist);
-  Trainer trainer(config.trainer, task, out, "classify", ClassifyConfig::kVersion,
-                  config::to_json(config), dist);
-  trainer.register_hook(std::make_unique<OperatingPointHook>(task));
-  if (resume) trainer.resume();
-  if (init) trainer.init_from(*init);
-  trainer.train();
-
+  std::vector<std::unique_ptr<HookBase>> hooks;
+  hooks.push_back(std::make_unique<OperatingPointHook>(task));
+  const TrainOutcome o = run_training(config, task, out, dist, resume, init, std::move(hooks));
   ClassifyTrainSummary s;
-  s.steps = trainer.step();
-  s.final_loss = trainer.train_history.empty() ? kNaN : trainer.train_history.back().value;
-  s.best_val = trainer.best_metric() < 1e299 ? trainer.best_metric() : kNaN;
+  s.steps = o.steps;
+  s.final_loss = o.final_loss;
+  s.best_val = o.best_val;
   s.train_entries = std::int64_t(split.train.size());
   s.train_positives = std::int64_t(train_pos);
   s.train_negatives = std::int64_t(train_neg);
   s.train_flights = int(split.train_flights.size());
   s.val_flights = int(split.val_flights.size());
   if (!split.val.empty()) {
-    const auto best = best_checkpoint(out);
-    models::SecondaryClassifier net = load_classifier(
-        std::filesystem::exists(best) ? best : last_checkpoint(out), device, nullptr);
-    s.val = evaluate_source(net, task.val(), config, device);
+    const auto best = models::best_checkpoint(out);
+    models::SecondaryClassifier net = models::load_classifier(
+        std::filesystem::exists(best) ? best : models::last_checkpoint(out), device);
+    s.val = evaluate_entries(net, task.val(), config, device);
   }
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return s;
-}
-
-models::SecondaryClassifier load_classifier(const std::filesystem::path& checkpoint,
-                                            c10::Device device, ClassifyConfig* config_out) {
-  return load_network<models::SecondaryClassifier>(checkpoint, "classify", device, config_out);
-}
-
-ClassifyEvalResult evaluate_classifier(const std::filesystem::path& checkpoint,
-                                       const std::filesystem::path& bank, const std::string& split,
-                                       c10::Device device) {
-  if (split != "val" && split != "all") usage_error("--split: expected val or all, got " + split);
-  ClassifyConfig config;
-  models::SecondaryClassifier net = load_classifier(checkpoint, device, &config);
-  const Json state = read_checkpoint_info(checkpoint).task_state;
-  const std::vector<data::MinedDetection> entries = read_bank(bank);
-  std::vector<data::MinedDetection> chosen;
-  if (split == "all") {
-    for (const data::MinedDetection& e : entries)
-      if (double(e.score) >= config.data.min_score) chosen.push_back(e);
-  } else {
-    if (!state.contains("val_flights"))
-      runtime_error(checkpoint.string() + ": the checkpoint records no held-out flights");
-    const auto held = state["val_flights"].get<std::vector<std::string>>();
-    if (held.empty())
-      usage_error(checkpoint.string() + ": the run held out no flights (data.val_fraction " +
-                  std::to_string(config.data.val_fraction) + "); use split all");
-    chosen = split_bank(entries, 0, config.data.min_score, config.seed, held).val;
-  }
-  auto images = std::make_shared<ImageFileCache>(config.data.cache_mb, bank.string());
-  ClsSampleSource source(std::move(chosen), config, images, bank.string());
-  source.check_images();
-  return evaluate_source(net, source, config, device);
-}
-
-pipeline::SecondaryFilter load_secondary_filter(const std::filesystem::path& checkpoint,
-                                                const models::Inference& inference,
-                                                double threshold_override) {
-  ClassifyConfig config;
-  models::SecondaryClassifier net = load_classifier(checkpoint, inference.device, &config);
-  double threshold = config.validation.threshold;
-  if (threshold_override >= 0) {
-    threshold = threshold_override;
-  } else {
-    const CheckpointInfo info = read_checkpoint_info(checkpoint);
-    const Json& op = info.task_state.contains("operating") ? info.task_state["operating"] : Json();
-    if (op.is_object() && op.contains("threshold") && op["threshold"].is_number()) {
-      threshold = op["threshold"].get<double>();
-      if (op.value("step", std::int64_t(-1)) != info.step)
-        spdlog::warn("{}: its operating threshold {} is from the validation at step {}, not {}",
-                     checkpoint.string(), threshold, op.value("step", std::int64_t(-1)), info.step);
-    } else {
-      spdlog::warn(
-          "{}: no operating threshold stored (no validation); using validation.threshold {}",
-          checkpoint.string(), threshold);
-    }
-  }
-  return pipeline::SecondaryFilter(std::move(net), config.crops, config.frames, threshold,
-                                   inference);
 }
 
 std::string format_summary(const ClassifyTrainSummary& s) {

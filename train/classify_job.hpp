@@ -52,92 +52,16 @@
 
 #include "core/config.hpp"
 #include "data/cls_crops.hpp"
+#include "data/frame_cache.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "eval/classification_metrics.hpp"
 #include "losses/cls_loss.hpp"
 #include "models/classifier.hpp"
-#include "pipeline/secondary_filter.hpp"
+#include "recipe/classify.hpp"
 #include "train/loader.hpp"
 #include "train/trainer.hpp"
 
 namespace airtrack::train {
-
-struct ClassifyDataConfig {
-  double val_fraction = 0.2;  ///< share of the bank's flights held out (whole flights)
-  double min_score = 0;       ///< entries whose detector score is below this are ignored
-  /// Share of each training batch drawn from true positives (the rest: false positives).
-  double positive_fraction = 0.5;
-  int cache_mb = 2048;       ///< decoded frames kept in memory; 0 = none
-  int loader_threads = 1;    ///< threads preparing batches while the network trains
-  int prefetch_batches = 4;  ///< batches prepared ahead of the step
-
-  template <class V>
-  void fields(V& v) {
-    v("val_fraction", val_fraction, config::in_range(0.0, 0.9));
-    v("min_score", min_score, config::in_range(0.0, 1.0));
-    v("positive_fraction", positive_fraction, config::in_range(0.0, 1.0));
-    v("cache_mb", cache_mb, config::in_range(0, 1 << 20));
-    v("loader_threads", loader_threads, config::in_range(1, 64));
-    v("prefetch_batches", prefetch_batches, config::in_range(1, 1024));
-  }
-};
-
-struct ClassifyValConfig {
-  double target_recall = 0.98;  ///< the operating threshold keeps this share of the aircraft
-  double threshold = 0.5;       ///< P and R are also reported here (and the fallback threshold)
-
-  template <class V>
-  void fields(V& v) {
-    v("target_recall", target_recall, config::in_range(1e-6, 1.0));
-    v("threshold", threshold, config::in_range(0.0, 1.0));
-  }
-};
-
-struct ClassifyConfig {
-  static models::ClassifierOptions balanced_model() {
-    models::ClassifierOptions o;
-    o.prior = 0.5;
-    return o;
-  }
-
-  static constexpr int kVersion = 1;
-  int version = kVersion;
-  std::int64_t seed = 0;  ///< flight split, batch sampling, augmentation and weight init
-  int batch_size = 64;
-  ClassifyDataConfig data;
-  /// Channels: 1 = crop of I_t; 2 = plus the same window of I_{t-1} aligned onto I_t. Must equal
-  /// model.trunk.in_channels.
-  int frames = 2;
-  data::ClsCropParams crops;
-  data::ClsAugmentParams augment;
-  /// ResNet-18 on the pair. The prior 0.5 and the loss's alpha 0.5 match balanced batches
-  /// (positive_fraction 0.5): RetinaNet's 0.1 / 0.25 assume mostly negatives, and would only
-  /// bias the probabilities towards "false positive" here (configs/classify/paper.json keeps
-  /// the paper's FP-heavy batches with RetinaNet's values).
-  models::ClassifierOptions model = balanced_model();
-  losses::ClsLossConfig loss{/*alpha=*/0.5, /*gamma=*/2.0};
-  ClassifyValConfig validation;
-  TrainerConfig trainer;
-
-  template <class V>
-  void fields(V& v) {
-    v("version", version);
-    v("seed", seed, config::at_least<std::int64_t>(0));
-    v("batch_size", batch_size, config::in_range(1, 4096));
-    v("data", data);
-    v("frames", frames, config::in_range(1, 2));
-    v("crops", crops);
-    v("augment", augment);
-    v("model", model);
-    v("loss", loss);
-    v("validation", validation);
-    v("trainer", trainer);
-  }
-};
-
-/// Cross-field checks (frames vs model.trunk.in_channels, the trunk's stages); a config Error
-/// naming the field.
-void validate(const ClassifyConfig& config);
 
 /// True positives in a training batch: round(batch_size * positive_fraction), halves away from
 /// zero (8 x 0.5 -> 4, 5 x 0.5 -> 3, 3 x 0.1 -> 0).
@@ -171,8 +95,8 @@ class ClsSampleSource {
  public:
   /// `bank` names the bank in error messages: an input Error when an entry has no image path
   /// (or no prev_image with frames == 2). `config` must outlive the source.
-  ClsSampleSource(std::vector<data::MinedDetection> entries, const ClassifyConfig& config,
-                  std::shared_ptr<ImageFileCache> images, std::string bank);
+  ClsSampleSource(std::vector<data::MinedDetection> entries, const recipe::ClassifyConfig& config,
+                  std::shared_ptr<data::ImageFileCache> images, std::string bank);
 
   /// The training batch of `step`, a pure function of (seed, step): batch_positives(...) true
   /// positives first, then false positives, each drawn uniformly with replacement, jittered
@@ -196,8 +120,8 @@ class ClsSampleSource {
   ClsBatch collate(const std::vector<std::size_t>& indices, std::mt19937_64* rng);
 
   std::vector<data::MinedDetection> entries_;
-  const ClassifyConfig& config_;
-  std::shared_ptr<ImageFileCache> images_;
+  const recipe::ClassifyConfig& config_;
+  std::shared_ptr<data::ImageFileCache> images_;
   std::string bank_;
   std::vector<std::size_t> positive_, negative_;  ///< indices of true / false positives
 };
@@ -214,6 +138,12 @@ struct ClassifyEvalResult {
 };
 
 Json to_json(const ClassifyEvalResult& r);
+
+/// The classifier's validation: P(aircraft) and the mean focal loss of every entry of `source`,
+/// in order, in batches of config.batch_size, without augmentation and gradient (the caller
+/// puts `net` in eval mode); P and R at validation.threshold and at the operating threshold.
+ClassifyEvalResult evaluate_entries(models::SecondaryClassifier& net, ClsSampleSource& source,
+                                    const recipe::ClassifyConfig& config, c10::Device device);
 
 struct ClassifyTrainSummary {
   std::int64_t steps = 0;
@@ -236,30 +166,10 @@ std::string format_summary(const ClassifyTrainSummary& s);
 /// is made when the bank or its images are unusable); `init` starts from another classify
 /// checkpoint's weights. An input Error when the bank is missing, an image is missing or
 /// unreadable (naming it and the bank), or the train split lacks true or false positives.
-ClassifyTrainSummary train_classify(const ClassifyConfig& config, const std::filesystem::path& bank,
+ClassifyTrainSummary train_classify(const recipe::ClassifyConfig& config,
+                                    const std::filesystem::path& bank,
                                     const std::filesystem::path& out, bool resume,
                                     const std::optional<std::filesystem::path>& init = std::nullopt,
                                     c10::Device device = c10::Device(c10::kCPU));
-
-/// A SecondaryClassifier from a `train classify` checkpoint (weights, eval mode, on `device`);
-/// its config is returned through `config` when not null.
-models::SecondaryClassifier load_classifier(const std::filesystem::path& checkpoint,
-                                            c10::Device device, ClassifyConfig* config = nullptr);
-
-/// The classifier of `checkpoint` on the entries of `bank` (scoring >= the run's min_score):
-/// split "val" = the flights the run held out (from the checkpoint, whatever the bank holds
-/// now), "all" = every entry. A usage Error for another split, or "val" of a run that held out
-/// nothing.
-ClassifyEvalResult evaluate_classifier(const std::filesystem::path& checkpoint,
-                                       const std::filesystem::path& bank, const std::string& split,
-                                       c10::Device device = c10::Device(c10::kCPU));
-
-/// The chain's filter from a checkpoint: its config's crops and frames, and threshold =
-/// `threshold_override` when >= 0, else the operating threshold stored with the checkpoint
-/// (its validation's), else the config's validation.threshold (with a warning). The network
-/// runs under `inference` (device, precision, memory format).
-pipeline::SecondaryFilter load_secondary_filter(const std::filesystem::path& checkpoint,
-                                                const models::Inference& inference = {},
-                                                double threshold_override = -1);
 
 }  // namespace airtrack::train

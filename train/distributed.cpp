@@ -134,7 +134,7 @@ bool loopback(const std::string& host) {
 
 }  // namespace
 
-DistContext::DistContext(const DistEnv& env, const DistributedConfig& config)
+DistContext::DistContext(const DistEnv& env, const recipe::DistributedConfig& config)
     : env_(env), config_(config), group_(std::make_unique<Group>()) {
   const auto timeout = std::chrono::milliseconds(std::int64_t(config.timeout_s * 1000.0 + 0.5));
 #ifndef USE_C10D_NCCL
@@ -189,7 +189,8 @@ DistContext::DistContext(const DistEnv& env, const DistributedConfig& config)
   }
 }
 
-std::shared_ptr<DistContext> DistContext::from_environment(const DistributedConfig& config) {
+std::shared_ptr<DistContext> DistContext::from_environment(
+    const recipe::DistributedConfig& config) {
   const DistEnv env = DistEnv::from_environment();
   if (env.world_size == 1) return std::make_shared<DistContext>();
   // A peer that dies mid-collective leaves its sockets closed; a write to one raises SIGPIPE,

@@ -1,5 +1,5 @@
 #pragma once
-// Data-parallel training over PyTorch's own distributed engine, c10d (issue 9): one process per
+// Data-parallel training over PyTorch's own distributed engine, c10d: one process per
 // rank, each with a replica of the model; rank 0's parameters and buffers are broadcast at the
 // start, every step's gradients are averaged by all-reduce in flat buckets (as torch's
 // DistributedDataParallel does), and the floating buffers (BatchNorm statistics) follow rank 0
@@ -33,26 +33,9 @@
 #include <torch/types.h>
 
 #include "core/config.hpp"
+#include "recipe/trainer.hpp"
 
 namespace airtrack::train {
-
-/// The `trainer.distributed` config section. Without launcher variables it is not used.
-struct DistributedConfig {
-  std::string backend = "gloo";  ///< "gloo" (CPU) or "nccl" (CUDA builds of LibTorch)
-  double timeout_s = 300;        ///< longest wait of a collective or of the rendezvous
-  double bucket_mb = 25;         ///< gradients are all-reduced in flat buckets of this size
-  /// Launch a bucket's all-reduce from the backward hooks as soon as its gradients are ready
-  /// (overlapping communication with the rest of backward), instead of after backward.
-  bool overlap = true;
-
-  template <class V>
-  void fields(V& v) {
-    v("backend", backend, config::one_of({"gloo", "nccl"}));
-    v("timeout_s", timeout_s, config::in_range(1.0, 86400.0));
-    v("bucket_mb", bucket_mb, config::in_range(0.001, 4096.0));
-    v("overlap", overlap);
-  }
-};
 
 /// Where this process stands in a job, as its launcher says.
 struct DistEnv {
@@ -104,14 +87,14 @@ class DistContext {
   /// Joins the job of `env` (world_size > 1): the store at env.master_addr:master_port (rank 0
   /// hosts it), then the process group. A runtime Error after config.timeout_s when the other
   /// ranks do not come; a config Error for `nccl` without a CUDA build of LibTorch.
-  DistContext(const DistEnv& env, const DistributedConfig& config);
+  DistContext(const DistEnv& env, const recipe::DistributedConfig& config);
   ~DistContext();
   DistContext(const DistContext&) = delete;
   DistContext& operator=(const DistContext&) = delete;
 
   /// The context of this process: joins the job that the environment describes (DistEnv), or
   /// the single process when there is none. Logs the rank on joining.
-  static std::shared_ptr<DistContext> from_environment(const DistributedConfig& config);
+  static std::shared_ptr<DistContext> from_environment(const recipe::DistributedConfig& config);
 
   int rank() const { return env_.rank; }
   int world_size() const { return env_.world_size; }
@@ -121,7 +104,7 @@ class DistContext {
   /// More than one rank (c10d in use).
   bool active() const { return env_.world_size > 1; }
   const DistEnv& env() const { return env_; }
-  const DistributedConfig& config() const { return config_; }
+  const recipe::DistributedConfig& config() const { return config_; }
 
   /// Parameters and buffers of `module` take rank 0's values (in place).
   void broadcast(torch::nn::Module& module, bool parameters = true, bool buffers = true);
@@ -150,7 +133,7 @@ class DistContext {
  private:
   struct Group;
   DistEnv env_;
-  DistributedConfig config_;
+  recipe::DistributedConfig config_;
   std::unique_ptr<Group> group_;
 };
 

@@ -26,6 +26,7 @@
 #include "data/aot.hpp"
 #include "data/dataset.hpp"
 #include "data/image.hpp"
+#include "data/split.hpp"
 
 namespace airtrack::train {
 
@@ -41,10 +42,12 @@ struct RunData {
 /// the folder (so a bad --data leaves nothing behind), makes it, adds `log.txt`, and splits the
 /// flights. `init` and `resume` exclude each other (a usage Error). With `dist`, rank 0 alone
 /// checks that a new `out` is empty and makes the folder and its log; every rank reads the data
-/// and they meet at a barrier before going on.
+/// and they meet at a barrier before going on. The split is data::held_out_flights (a config
+/// Error, before anything is made, for a val_fraction that holds out no flight); with
+/// val_fraction 0, `val` is empty and the run does not validate.
 RunData open_run(const std::filesystem::path& out, bool resume, bool init,
                  const std::filesystem::path& data_root, const data::ReaderConfig& reader,
-                 double val_fraction, std::int64_t seed, DistContext* dist = nullptr);
+                 const data::SplitParams& split, DistContext* dist = nullptr);
 
 /// The checks of open_run on the run folder alone, for jobs whose data is not an AOT dataset
 /// (`train classify` reads a bank): `init` and `resume` exclude each other, `resume` needs
@@ -58,50 +61,6 @@ void make_run_folder(const std::filesystem::path& out, bool resume, DistContext*
 
 /// A generator seeded by (seed, step, stream): the randomness of one step's batch.
 std::mt19937_64 step_rng(std::int64_t seed, std::int64_t step, std::int64_t stream);
-
-/// Decoded frames of one dataset kept in memory up to a byte budget (PNG decoding of full frames
-/// otherwise dominates small steps). Thread-safe; the returned Mats are shared and read-only.
-/// [n, 2, H, W] float in [0, 1] from n pairs (I_t, aligned I_{t-1}) of CV_8UC1 images of one
-/// size, written by OpenCV straight into the tensor's memory. No ATen operator runs here: in a
-/// loader thread, ATen's intra-op parallelism would start a second OpenMP team that fights the
-/// training step for the cores.
-torch::Tensor pair_tensor(const std::vector<std::pair<cv::Mat, cv::Mat>>& pairs);
-
-class FrameCache {
- public:
-  FrameCache(const data::Dataset& dataset, const data::ReaderConfig& reader, int budget_mb);
-  /// Frame `frame` of flight `flight` (indices into the dataset), CV_8UC1; empty when the
-  /// reader's missing-image policy skipped it.
-  cv::Mat load(int flight, int frame);
-  const data::Dataset& dataset() const { return dataset_; }
-
- private:
-  const data::Dataset& dataset_;
-  data::ImageLoader loader_;
-  std::size_t budget_;
-  std::mutex mutex_;
-  std::map<std::int64_t, cv::Mat> cache_;
-  std::size_t bytes_ = 0;
-};
-
-/// Decoded grey images by file path (data named by path, e.g. the frames of bank entries), kept in
-/// memory up to a byte budget; once full, further images are decoded on every load. Thread-safe;
-/// the returned Mats are shared and read-only.
-class ImageFileCache {
- public:
-  /// `owner` names what refers to the files in error messages (e.g. the bank file).
-  ImageFileCache(int budget_mb, std::string owner);
-  /// The image at `path` as CV_8UC1 (cv::imread grayscale); an input Error naming the path and
-  /// the owner when it is missing or unreadable.
-  cv::Mat load(const std::string& path);
-
- private:
-  std::string owner_;
-  std::size_t budget_;
-  std::mutex mutex_;
-  std::map<std::string, cv::Mat> cache_;
-  std::size_t bytes_ = 0;
-};
 
 /// Worker threads preparing the batches of steps first, first + 1, ..., end - 1 in order; thread
 /// k of n prepares the steps with step % n == k, at most `ahead` steps before the consumer. An

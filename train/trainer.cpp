@@ -19,22 +19,28 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "core/plot.hpp"
 #include "core/precision.hpp"
 #include "core/progress.hpp"
 #include "models/inference.hpp"
 
 namespace airtrack::train {
 
+using models::best_checkpoint;
+using models::CheckpointInfo;
+using models::last_checkpoint;
+using models::load_checkpoint_file;
+using models::read_checkpoint_info;
+using models::save_checkpoint_file;
+
 namespace {
 
-constexpr const char* kFormat = "airtrack-checkpoint";
-constexpr std::int64_t kFormatVersion = 1;
 constexpr const char* kMetricsFile = "metrics.jsonl";
 
 }  // namespace
 
-double scheduled_lr(const OptimizerConfig& o, const ScheduleConfig& s, std::int64_t step,
-                    std::int64_t total_steps) {
+double scheduled_lr(const recipe::OptimizerConfig& o, const recipe::ScheduleConfig& s,
+                    std::int64_t step, std::int64_t total_steps) {
   if (step < s.warmup_steps) return o.lr * double(step + 1) / double(s.warmup_steps);
   std::int64_t t = step - s.warmup_steps;
   double cycle = double(
@@ -70,128 +76,6 @@ bool LossScaler::unscale(const std::vector<torch::Tensor>& params) {
     good_steps_ = 0;
   }
   return finite;
-}
-
-// ---- Checkpoints -------------------------------------------------------------------------
-
-void save_checkpoint(std::ostream& out, torch::nn::Module& model,
-                     torch::optim::Optimizer* optimizer, const CheckpointInfo& info) {
-  torch::serialize::OutputArchive a;
-  a.write("format", c10::IValue(std::string(kFormat)));
-  a.write("format_version", c10::IValue(kFormatVersion));
-  a.write("kind", c10::IValue(info.kind));
-  a.write("config_version", c10::IValue(std::int64_t(info.config_version)));
-  a.write("config", c10::IValue(info.config.dump()));
-  a.write("step", c10::IValue(info.step));
-  a.write("best_metric", c10::IValue(info.best_metric));
-  a.write("task_state", c10::IValue(info.task_state.dump()));
-  if (info.loss_scale > 0) a.write("loss_scale", c10::IValue(info.loss_scale));
-  a.write("rng", at::detail::getDefaultCPUGenerator().get_state());
-  torch::serialize::OutputArchive m;
-  model.save(m);
-  a.write("model", m);
-  if (optimizer) {
-    torch::serialize::OutputArchive o;
-    optimizer->save(o);
-    a.write("optimizer", o);
-  }
-  a.save_to(out);
-}
-
-namespace {
-
-CheckpointInfo read_info(torch::serialize::InputArchive& a, const std::string& where) {
-  c10::IValue v;
-  if (!a.try_read("format", v) || !v.isString() || v.toStringRef() != kFormat)
-    runtime_error(where + ": not an airtrack checkpoint");
-  CheckpointInfo info;
-  try {
-    a.read("kind", v);
-    info.kind = v.toStringRef();
-    a.read("config_version", v);
-    info.config_version = int(v.toInt());
-    a.read("config", v);
-    info.config = Json::parse(v.toStringRef());
-    a.read("step", v);
-    info.step = v.toInt();
-    a.read("best_metric", v);
-    info.best_metric = v.toDouble();
-    a.read("task_state", v);
-    info.task_state = Json::parse(v.toStringRef());
-    if (a.try_read("loss_scale", v)) info.loss_scale = v.toDouble();
-  } catch (const c10::Error& e) {
-    runtime_error(where + ": damaged checkpoint header: " + e.what_without_backtrace());
-  }
-  return info;
-}
-
-c10::Device device_of(torch::nn::Module& model) {
-  const auto p = model.parameters();
-  return p.empty() ? c10::Device(torch::kCPU) : p.front().device();
-}
-
-}  // namespace
-
-CheckpointInfo load_checkpoint(std::istream& in, torch::nn::Module& model,
-                               torch::optim::Optimizer* optimizer, const std::string& where) {
-  torch::serialize::InputArchive a;
-  try {
-    a.load_from(in, device_of(model));
-  } catch (const c10::Error& e) {
-    runtime_error(where + ": cannot read checkpoint: " + e.what_without_backtrace());
-  }
-  CheckpointInfo info = read_info(a, where);
-  try {
-    if (optimizer) {  // a full restore (resume) also brings back the RNG stream
-      torch::Tensor rng;
-      a.read("rng", rng);
-      at::Generator gen = at::detail::getDefaultCPUGenerator();  // shares the global state
-      gen.set_state(rng);
-    }
-    torch::serialize::InputArchive m;
-    a.read("model", m);
-    model.load(m);
-    if (optimizer) {
-      torch::serialize::InputArchive o;
-      a.read("optimizer", o);
-      optimizer->load(o);
-    }
-  } catch (const c10::Error& e) {
-    runtime_error(where + ": checkpoint does not fit this model: " + e.what_without_backtrace());
-  }
-  return info;
-}
-
-void save_checkpoint_file(const std::filesystem::path& file, torch::nn::Module& model,
-                          torch::optim::Optimizer* optimizer, const CheckpointInfo& info) {
-  std::stringstream s;
-  save_checkpoint(s, model, optimizer, info);
-  write_file_atomic(file, s.str());
-}
-
-CheckpointInfo load_checkpoint_file(const std::filesystem::path& file, torch::nn::Module& model,
-                                    torch::optim::Optimizer* optimizer) {
-  std::istringstream s(read_file(file));
-  return load_checkpoint(s, model, optimizer, file.string());
-}
-
-CheckpointInfo read_checkpoint_info(const std::filesystem::path& file) {
-  std::istringstream s(read_file(file));
-  torch::serialize::InputArchive a;
-  try {
-    a.load_from(s, c10::Device(torch::kCPU));
-  } catch (const c10::Error& e) {
-    runtime_error(file.string() + ": cannot read checkpoint: " + e.what_without_backtrace());
-  }
-  return read_info(a, file.string());
-}
-
-std::filesystem::path last_checkpoint(const std::filesystem::path& run_dir) {
-  return run_dir / "checkpoints" / "last.pt";
-}
-
-std::filesystem::path best_checkpoint(const std::filesystem::path& run_dir) {
-  return run_dir / "checkpoints" / "best.pt";
 }
 
 namespace {
@@ -237,51 +121,18 @@ std::string first_difference(const Json& a, const Json& b, const std::vector<std
 
 std::string plot_loss_png(const std::vector<MetricPoint>& train,
                           const std::vector<MetricPoint>& val, const std::string& title) {
-  const int W = 800, H = 500, left = 70, right = 20, top = 40, bottom = 50;
-  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
-  std::int64_t max_step = 1;
-  double lo = 1e300, hi = -1e300;
-  for (const auto* series : {&train, &val})
-    for (const MetricPoint& p : *series) {
-      if (!(p.value > 0) || !std::isfinite(p.value)) continue;
-      max_step = std::max(max_step, p.step);
-      lo = std::min(lo, std::log10(p.value));
-      hi = std::max(hi, std::log10(p.value));
-    }
-  if (lo > hi) lo = -1, hi = 1;
-  lo = std::floor(lo), hi = std::max(std::ceil(hi), lo + 1);
-  auto px = [&](std::int64_t step, double value) {
-    const double x = left + double(step) / double(max_step) * (W - left - right);
-    const double y = top + (hi - std::log10(value)) / (hi - lo) * (H - top - bottom);
-    return cv::Point(int(std::lround(x)), int(std::lround(y)));
-  };
-  const cv::Scalar grey(200, 200, 200), black(0, 0, 0);
-  for (double d = lo; d <= hi + 1e-9; d += 1) {
-    const int y = px(0, std::pow(10.0, d)).y;
-    cv::line(img, {left, y}, {W - right, y}, grey, 1);
-    cv::putText(img, "1e" + std::to_string(int(d)), {5, y + 5}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
-                black, 1, cv::LINE_AA);
-  }
-  cv::rectangle(img, {left, top}, {W - right, H - bottom}, black, 1);
-  cv::putText(img, "0", {left - 5, H - bottom + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1,
-              cv::LINE_AA);
-  cv::putText(img, std::to_string(max_step) + " steps", {W - right - 90, H - bottom + 20},
-              cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
-  cv::putText(img, title, {left, 25}, cv::FONT_HERSHEY_SIMPLEX, 0.6, black, 1, cv::LINE_AA);
-  const cv::Scalar blue(200, 80, 0), red(0, 0, 220);
-  std::vector<cv::Point> line;
-  for (const MetricPoint& p : train)
-    if (p.value > 0 && std::isfinite(p.value)) line.push_back(px(p.step, p.value));
-  if (line.size() >= 2) cv::polylines(img, line, false, blue, 2, cv::LINE_AA);
-  for (const MetricPoint& p : val)
-    if (p.value > 0 && std::isfinite(p.value)) cv::circle(img, px(p.step, p.value), 4, red, -1);
-  cv::putText(img, "train loss", {W - 200, top + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, blue, 1,
-              cv::LINE_AA);
-  cv::putText(img, "val loss", {W - 200, top + 40}, cv::FONT_HERSHEY_SIMPLEX, 0.5, red, 1,
-              cv::LINE_AA);
-  std::vector<uchar> png;
-  cv::imencode(".png", img, png);
-  return std::string(png.begin(), png.end());
+  plot::Chart chart;
+  chart.title = title;
+  chart.x_label = "step";
+  chart.y_label = "loss";
+  chart.log_y = true;
+  chart.x_min = 0;
+  plot::Series t{"train loss", {}, {200, 80, 0}, true, false};
+  for (const MetricPoint& p : train) t.points.emplace_back(double(p.step), p.value);
+  plot::Series v{"val loss", {}, {0, 0, 220}, false, true};
+  for (const MetricPoint& p : val) v.points.emplace_back(double(p.step), p.value);
+  chart.series = {t, v};
+  return plot::render_png(chart);
 }
 
 // ---- Hooks -------------------------------------------------------------------------------
@@ -400,7 +251,10 @@ class EvalCheckpointHook : public HookBase {
     // The task reduced what it sharded; the mean over the ranks makes every rank agree on the
     // values (and so on best.pt) whatever the task did.
     metrics = t.dist().mean(metrics);
-    if (metrics.empty()) return;
+    if (metrics.empty()) {  // no validation data (data.val_fraction 0): best.pt = the last weights
+      t.save(true);
+      return;
+    }
     t.last_val_metrics = metrics;
     const auto it = metrics.find(t.task().best_metric());
     const bool best = it != metrics.end() && t.offer_best(it->second);
@@ -437,8 +291,9 @@ class LossPlotHook : public HookBase {
 
 // ---- Trainer -----------------------------------------------------------------------------
 
-Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir, std::string kind,
-                 int config_version, Json resolved, std::shared_ptr<DistContext> dist)
+Trainer::Trainer(recipe::TrainerConfig config, Task& task, std::filesystem::path run_dir,
+                 std::string kind, int config_version, Json resolved,
+                 std::shared_ptr<DistContext> dist)
     : config_(std::move(config)),
       task_(task),
       run_dir_(std::move(run_dir)),
@@ -453,10 +308,10 @@ Trainer::Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir
   if (precision_ == Precision::kFp16) scaler_ = std::make_unique<LossScaler>();
   spdlog::info("trainer: {} forward{} on {}{}", precision_name(precision_),
                config_.channels_last ? ", channels-last" : "", device_.str(),
-               config_.precision != "auto" ? ""
+               config_.precision != "auto"      ? ""
                : precision_ == Precision::kBf16 ? " (auto: this CPU has native bf16)"
                                                 : " (auto: fp32 on this device)");
-  const OptimizerConfig& o = config_.optimizer;
+  const recipe::OptimizerConfig& o = config_.optimizer;
   if (o.type == "adam")
     optimizer_ = std::make_unique<torch::optim::Adam>(
         task_.model()->parameters(), torch::optim::AdamOptions(o.lr).weight_decay(o.weight_decay));
@@ -479,6 +334,15 @@ Trainer::~Trainer() = default;
 
 double Trainer::allreduce_ms() const { return reducer_ ? reducer_->last_finish_ms() : 0.0; }
 
+TrainOutcome Trainer::outcome() const {
+  TrainOutcome o;
+  o.steps = step_;
+  o.final_loss = train_history.empty() ? std::nan("") : train_history.back().value;
+  o.best_val = best_metric_ < 1e299 ? best_metric_ : std::nan("");
+  o.last_val = last_val_metrics;
+  return o;
+}
+
 void Trainer::register_hook(std::unique_ptr<HookBase> hook) { hooks_.push_back(std::move(hook)); }
 
 void Trainer::set_lr(double lr) {
@@ -494,8 +358,13 @@ bool Trainer::offer_best(double value) {
 
 void Trainer::save(bool best) {
   if (!is_main()) return;
-  CheckpointInfo info{kind_, config_version_, resolved_, step_,
-                      best_metric_, task_.state(), scaler_ ? scaler_->scale() : 0.0};
+  CheckpointInfo info{kind_,
+                      config_version_,
+                      resolved_,
+                      step_,
+                      best_metric_,
+                      task_.state(),
+                      scaler_ ? scaler_->scale() : 0.0};
   std::filesystem::create_directories(run_dir_ / "checkpoints");
   save_checkpoint_file(last_checkpoint(run_dir_), *task_.model(), optimizer_.get(), info);
   if (best) save_checkpoint_file(best_checkpoint(run_dir_), *task_.model(), optimizer_.get(), info);
@@ -510,9 +379,8 @@ void Trainer::resume() {
                  std::to_string(header.config_version) + ", this run is '" + kind_ + "' version " +
                  std::to_string(config_version_));
   // Continuing with another config would not be the same run; only its length may change.
-  const std::string diff =
-      first_difference(header.config, resolved_,
-                       {"trainer.steps", "trainer.progress", "trainer.distributed"});
+  const std::string diff = first_difference(
+      header.config, resolved_, {"trainer.steps", "trainer.progress", "trainer.distributed"});
   if (!diff.empty())
     config_error("--resume: " + diff + " differs from the run's config.resolved.json (" +
                  file.string() + "); resume with the same config, or start a new run with --init");

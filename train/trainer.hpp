@@ -5,21 +5,20 @@
 //
 // A run folder holds: `config.resolved.json`, `metrics.jsonl` (one JSON object per line: train
 // lines every `log_every` steps, val lines after every epoch), `loss.png`, `checkpoints/last.pt`
-// and `checkpoints/best.pt` (lowest validation metric), `log.txt` (written by the command). The
+// and `checkpoints/best.pt` (lowest validation metric; without validation data, e.g.
+// `data.val_fraction` 0, the last checkpoint), `log.txt` (written by the command). The
 // same layout for the alignment, detector and classifier runs.
 //
-// A checkpoint is one file (a torch::serialize archive): format tag, the job's kind and config
-// version, its resolved config JSON, the step, the best metric so far, the task's own state (e.g.
-// the hard-negative bank position), torch's CPU RNG state, the model's parameters and buffers
-// (keys = registered names) and the optimizer state. Written atomically, so a crash never leaves
-// a torn checkpoint; `resume` restores all of it and continues at the next step with the same
-// data stream (jobs draw each step's batch from a generator seeded by the step).
+// Checkpoints are models/checkpoint.hpp's format; `resume` restores all of one and continues at
+// the next step with the same data stream (jobs draw each step's batch from a generator seeded
+// by the step).
 
 #include <cstdint>
 #include <filesystem>
 #include <iosfwd>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -30,82 +29,16 @@
 #include "core/config.hpp"
 #include "core/error.hpp"
 #include "core/precision.hpp"
+#include "models/checkpoint.hpp"
+#include "recipe/trainer.hpp"
 #include "train/distributed.hpp"
 
 namespace airtrack::train {
 
-/// SGD with momentum (paper: all networks), or Adam (betas 0.9, 0.999) where SGD is slow to
-/// start (the alignment regression; see issue 4's notes).
-struct OptimizerConfig {
-  std::string type = "sgd";  ///< "sgd" or "adam"
-  double lr = 0.01;          ///< peak learning rate
-  double momentum = 0.9;     ///< SGD only
-  double weight_decay = 1e-4;
-  bool nesterov = false;
-  double grad_clip_norm = 0;  ///< clip the global gradient norm to this; 0 = off
-
-  template <class V>
-  void fields(V& v) {
-    v("type", type, config::one_of({"sgd", "adam"}));
-    v("lr", lr, config::in_range(0.0, 100.0));
-    v("momentum", momentum, config::in_range(0.0, 0.9999));
-    v("weight_decay", weight_decay, config::in_range(0.0, 1.0));
-    v("nesterov", nesterov);
-    v("grad_clip_norm", grad_clip_norm, config::in_range(0.0, 1e9));
-  }
-};
-
-/// Cosine annealing with warm restarts (SGDR, Loshchilov & Hutter 2017), after a linear warmup.
-/// Cycle k lasts cycle_steps * cycle_mult^k steps and anneals lr -> min_lr_factor * lr.
-struct ScheduleConfig {
-  std::int64_t warmup_steps = 0;
-  std::int64_t cycle_steps = 0;  ///< first cycle; 0 = one cycle over the whole run
-  double cycle_mult = 2.0;
-  double min_lr_factor = 0.01;
-
-  template <class V>
-  void fields(V& v) {
-    v("warmup_steps", warmup_steps, config::at_least<std::int64_t>(0));
-    v("cycle_steps", cycle_steps, config::at_least<std::int64_t>(0));
-    v("cycle_mult", cycle_mult, config::in_range(1.0, 100.0));
-    v("min_lr_factor", min_lr_factor, config::in_range(0.0, 1.0));
-  }
-};
-
 /// The learning rate of step `step` (0-based) of a `total_steps` run.
-double scheduled_lr(const OptimizerConfig& optimizer, const ScheduleConfig& schedule,
-                    std::int64_t step, std::int64_t total_steps);
-
-struct TrainerConfig {
-  std::int64_t steps = 1000;           ///< total optimizer steps
-  std::int64_t steps_per_epoch = 100;  ///< validation, checkpoint and plot after every epoch
-  std::int64_t log_every = 10;         ///< a metrics.jsonl train line every this many steps
-  bool progress = true;                ///< progress bar
-  /// Forward precision (core/precision.hpp): auto (bf16 on a CPU with native bf16, else fp32),
-  /// fp32, bf16, fp16 (CUDA). Mixed precision is autocast over the forward and the losses (the
-  /// jobs compute them in fp32); weights, gradients and the optimizer stay fp32.
-  std::string precision = "auto";
-  /// The model's 4-D weights in channels-last memory (the convolutions then produce and take
-  /// NHWC activations, the layout oneDNN's bf16 kernels want).
-  bool channels_last = true;
-  OptimizerConfig optimizer;
-  ScheduleConfig schedule;
-  /// Used only when a launcher (torchrun, srun) starts several ranks (train/distributed.hpp).
-  DistributedConfig distributed;
-
-  template <class V>
-  void fields(V& v) {
-    v("steps", steps, config::at_least<std::int64_t>(1));
-    v("steps_per_epoch", steps_per_epoch, config::at_least<std::int64_t>(1));
-    v("log_every", log_every, config::at_least<std::int64_t>(1));
-    v("progress", progress);
-    v("precision", precision, config::one_of({"auto", "fp32", "bf16", "fp16"}));
-    v("channels_last", channels_last);
-    v("optimizer", optimizer);
-    v("schedule", schedule);
-    v("distributed", distributed);
-  }
-};
+double scheduled_lr(const recipe::OptimizerConfig& optimizer,
+                    const recipe::ScheduleConfig& schedule, std::int64_t step,
+                    std::int64_t total_steps);
 
 /// What a job gives the trainer: the model, each step's losses, and validation.
 class Task {
@@ -132,17 +65,6 @@ class Task {
   virtual void restore(const Json& state) {}
 };
 
-/// What a checkpoint says about itself.
-struct CheckpointInfo {
-  std::string kind;  ///< "align", "detect", "classify"
-  int config_version = 0;
-  Json config;                       ///< the resolved config of the run that wrote it
-  std::int64_t step = 0;             ///< optimizer steps completed
-  double best_metric = 1e300;        ///< best validation metric so far
-  Json task_state = Json::object();  ///< Task::state() at the step
-  double loss_scale = 0;             ///< fp16 training's loss scale (0: no loss scaling)
-};
-
 /// Dynamic loss scaling for fp16 training, the scheme of torch.cuda.amp.GradScaler: the loss is
 /// multiplied by scale() before backward so that small fp16 gradients do not flush to zero;
 /// unscale() divides the gradients back and checks them. An inf or NaN gradient means the scale
@@ -164,49 +86,12 @@ class LossScaler {
   std::int64_t growth_interval_, good_steps_ = 0;
 };
 
-/// Writes a checkpoint to `out` (binary). `optimizer` may be null (weights only).
-void save_checkpoint(std::ostream& out, torch::nn::Module& model,
-                     torch::optim::Optimizer* optimizer, const CheckpointInfo& info);
-/// Reads one into `model` (and `optimizer` when not null). A runtime Error naming `where` when
-/// it is not an airtrack checkpoint or a key is missing.
-CheckpointInfo load_checkpoint(std::istream& in, torch::nn::Module& model,
-                               torch::optim::Optimizer* optimizer, const std::string& where);
-/// The atomic file variants (core/fs.hpp write_file_atomic).
-void save_checkpoint_file(const std::filesystem::path& file, torch::nn::Module& model,
-                          torch::optim::Optimizer* optimizer, const CheckpointInfo& info);
-CheckpointInfo load_checkpoint_file(const std::filesystem::path& file, torch::nn::Module& model,
-                                    torch::optim::Optimizer* optimizer = nullptr);
-/// Only the header (kind, version, config, step), without a model: to build the model first.
-CheckpointInfo read_checkpoint_info(const std::filesystem::path& file);
-
-/// The network of a `kind` checkpoint: built from its resolved config's `model` (Config is the
-/// job's config type), its weights loaded, in eval mode, on `device`; the config is returned
-/// through `config_out` when not null. A usage Error for a checkpoint of another kind.
-template <class Net, class Config>
-Net load_network(const std::filesystem::path& checkpoint, const std::string& kind,
-                 c10::Device device, Config* config_out) {
-  const CheckpointInfo info = read_checkpoint_info(checkpoint);
-  if (info.kind != kind)
-    usage_error(checkpoint.string() + ": a '" + info.kind + "' checkpoint, expected '" + kind +
-                "'");
-  const Config config = config::from_json<Config>(info.config, checkpoint.string());
-  Net net(config.model);
-  net->to(device);
-  load_checkpoint_file(checkpoint, *net, nullptr);
-  net->eval();
-  if (config_out) *config_out = config;
-  return net;
-}
-
-/// The checkpoint files of a run folder.
-std::filesystem::path last_checkpoint(const std::filesystem::path& run_dir);
-std::filesystem::path best_checkpoint(const std::filesystem::path& run_dir);
-
 /// The first key path where two resolved configs differ ("model.trunk.blocks"), ignoring the
 /// top-level keys in `ignore`; empty when they agree.
 std::string first_difference(const Json& a, const Json& b, const std::vector<std::string>& ignore);
 
 class Trainer;
+struct TrainOutcome;
 
 /// A hook runs around the loop (detectron2's HookBase). The trainer's state is read through the
 /// Trainer reference.
@@ -237,7 +122,7 @@ class Trainer {
   /// ranks, and only rank 0 writes the run folder (resolved config, metrics.jsonl, loss.png,
   /// checkpoints). The task draws its rank's shard of each step's batch and reduces its own
   /// validation metrics; every rank runs every hook, so collectives stay in step.
-  Trainer(TrainerConfig config, Task& task, std::filesystem::path run_dir, std::string kind,
+  Trainer(recipe::TrainerConfig config, Task& task, std::filesystem::path run_dir, std::string kind,
           int config_version, Json resolved, std::shared_ptr<DistContext> dist = nullptr);
   ~Trainer();
 
@@ -259,7 +144,7 @@ class Trainer {
   // State for hooks.
   std::int64_t step() const { return step_; }  ///< steps completed
   std::int64_t total_steps() const { return config_.steps; }
-  const TrainerConfig& config() const { return config_; }
+  const recipe::TrainerConfig& config() const { return config_; }
   Precision precision() const { return precision_; }
   c10::Device device() const { return device_; }
   Task& task() { return task_; }
@@ -285,9 +170,11 @@ class Trainer {
   std::vector<MetricPoint> train_history, val_history;
   /// The metrics of the last validation (empty before the first).
   std::map<std::string, double> last_val_metrics;
+  /// Steps, last logged loss, best and last validation so far.
+  TrainOutcome outcome() const;
 
  private:
-  TrainerConfig config_;
+  recipe::TrainerConfig config_;
   Task& task_;
   std::filesystem::path run_dir_;
   std::string kind_;
@@ -305,6 +192,31 @@ class Trainer {
   std::shared_ptr<DistContext> dist_;
   std::unique_ptr<GradientReducer> reducer_;
 };
+
+/// What a training run ends with, for the jobs' summaries.
+struct TrainOutcome {
+  std::int64_t steps = 0;
+  double final_loss = 0;  ///< last logged training loss (NaN before the first log line)
+  double best_val = 0;    ///< best validation metric (NaN without validation)
+  std::map<std::string, double> last_val;  ///< the last validation's metrics
+};
+
+/// The common body of `train align|detect|classify`: a Trainer over `task` into `out` (the
+/// checkpoints carry `Config::kKind`, `Config::kVersion` and `config` resolved), `hooks` added
+/// to the default ones, `--resume` or `--init`, then every step.
+template <class Config>
+TrainOutcome run_training(const Config& config, Task& task, const std::filesystem::path& out,
+                          std::shared_ptr<DistContext> dist, bool resume,
+                          const std::optional<std::filesystem::path>& init,
+                          std::vector<std::unique_ptr<HookBase>> hooks = {}) {
+  Trainer trainer(config.trainer, task, out, Config::kKind, Config::kVersion,
+                  config::to_json(config), std::move(dist));
+  for (auto& h : hooks) trainer.register_hook(std::move(h));
+  if (resume) trainer.resume();
+  if (init) trainer.init_from(*init);
+  trainer.train();
+  return trainer.outcome();
+}
 
 /// Draws the loss curves (train line, val points; log y axis) as a PNG, via OpenCV.
 std::string plot_loss_png(const std::vector<MetricPoint>& train,

@@ -63,14 +63,19 @@ int run(int argc, char** argv) {
   app.add_option("--threads", rt.threads, "intra-op threads (0 = all hardware threads)")
       ->capture_default_str();
   app.add_option("--device", rt.device, "cpu, cuda or cuda:N")->capture_default_str();
-  app.add_option("--seed", rt.seed, "random seed")->capture_default_str();
+  app.add_option("--seed", rt.seed,
+                 "random seed; on `train align|detect|classify` it replaces the config's seed")
+      ->each([&rt](const std::string&) { rt.seed_given = true; })
+      ->capture_default_str();
   app.add_option("--log-level", rt.log_level, "trace, debug, info, warn, error or off")
       ->capture_default_str();
 
   add_generate_command(app);
   add_data_commands(app);
   add_train_commands(app);
-  add_pipeline_commands(app);
+  add_mine_command(app);
+  add_track_command(app);
+  add_eval_commands(app);
   add_export_command(app);
   add_config_commands(app);
   add_demo_command(app);

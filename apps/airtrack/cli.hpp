@@ -41,7 +41,9 @@ void add_generate_command(CLI::App& app);
 void add_data_commands(CLI::App& app);
 void add_config_commands(CLI::App& app);
 void add_train_commands(CLI::App& app);
-void add_pipeline_commands(CLI::App& app);
+void add_mine_command(CLI::App& app);
+void add_track_command(CLI::App& app);
+void add_eval_commands(CLI::App& app);
 void add_export_command(CLI::App& app);
 void add_demo_command(CLI::App& app);
 

@@ -3,13 +3,13 @@
 
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
-#include "data/generator.hpp"
-#include "train/align_job.hpp"
-#include "train/classify_job.hpp"
-#include "train/detect_job.hpp"
-#include "train/mine_job.hpp"
-#include "train/track_job.hpp"
-#include "workflow/demo.hpp"
+#include "data/synth/generator.hpp"
+#include "jobs/demo.hpp"
+#include "jobs/mine.hpp"
+#include "jobs/track.hpp"
+#include "recipe/align.hpp"
+#include "recipe/classify.hpp"
+#include "recipe/detect.hpp"
 
 namespace airtrack::cli {
 namespace {
@@ -32,13 +32,13 @@ Kind kind(std::string name, std::string about) {
 // Every config the command reads; `config show` and the tests walk this list.
 std::vector<Kind> kinds() {
   return {
-      kind<data::GenerateConfig>("generate", "airtrack generate"),
-      kind<workflow::DemoConfig>("demo", "airtrack demo"),
-      kind<train::MineConfig>("mine", "airtrack mine"),
-      kind<train::AlignConfig>("align", "airtrack train align"),
-      kind<train::DetectConfig>("detect", "airtrack train detect"),
-      kind<train::ClassifyConfig>("classify", "airtrack train classify"),
-      kind<train::TrackConfig>("track", "airtrack track, eval results"),
+      kind<data::synth::GenerateConfig>("generate", "airtrack generate"),
+      kind<jobs::DemoConfig>("demo", "airtrack demo"),
+      kind<jobs::MineConfig>("mine", "airtrack mine"),
+      kind<recipe::AlignConfig>("align", "airtrack train align"),
+      kind<recipe::DetectConfig>("detect", "airtrack train detect"),
+      kind<recipe::ClassifyConfig>("classify", "airtrack train classify"),
+      kind<jobs::TrackConfig>("track", "airtrack track, eval results"),
   };
 }
 

@@ -1,6 +1,6 @@
 // `airtrack demo`: the whole chain on its embedded default dataset.
 #include "apps/airtrack/cli.hpp"
-#include "workflow/demo.hpp"
+#include "jobs/demo.hpp"
 
 namespace airtrack::cli {
 
@@ -17,8 +17,8 @@ void add_demo_command(CLI::App& app) {
   cmd->add_option("--out", args->out, "output folder")->capture_default_str();
   cmd->add_flag("--overwrite", args->overwrite, "reuse a non-empty output folder");
   on_run(*cmd, [args] {
-    workflow::run_demo(args->config.load<workflow::DemoConfig>(), args->out, args->overwrite,
-                       runtime_options().seed, parse_device(runtime_options().device));
+    jobs::run_demo(args->config.load<jobs::DemoConfig>(), args->out, args->overwrite,
+                   runtime_options().seed, parse_device(runtime_options().device));
     return 0;
   });
 }

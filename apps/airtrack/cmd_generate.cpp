@@ -4,7 +4,7 @@
 
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
-#include "data/generator.hpp"
+#include "data/synth/generator.hpp"
 
 namespace airtrack::cli {
 
@@ -17,10 +17,10 @@ void add_generate_command(CLI::App& app) {
   cmd->add_option("--out", *out, "output folder (the AOT part root)")->required();
   cmd->add_flag("--overwrite", *overwrite, "write into an existing non-empty folder");
   on_run(*cmd, [args, out, overwrite]() {
-    auto config = args->load<data::GenerateConfig>();
+    auto config = args->load<data::synth::GenerateConfig>();
     // A config seed of -1 defers to the global --seed; the resolved config records the value.
     if (config.seed < 0) config.seed = std::int64_t(runtime_options().seed & INT64_MAX);
-    const data::GenerateSummary s = data::generate_dataset(config, *out, *overwrite);
+    const data::synth::GenerateSummary s = data::synth::generate_dataset(config, *out, *overwrite);
     std::cout << "generate: " << s.flights << " flights, " << s.frames << " frames ("
               << s.empty_frames << " without objects), " << s.objects << " boxes (" << s.aircraft
               << " aircraft) in " << s.seconds << " s -> " << s.groundtruth.string() << "\n";

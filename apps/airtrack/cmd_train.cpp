@@ -2,14 +2,31 @@
 #include <cstdio>
 #include <iostream>
 
+#include <spdlog/spdlog.h>
+
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
+#include "recipe/align.hpp"
+#include "recipe/classify.hpp"
+#include "recipe/detect.hpp"
 #include "train/align_job.hpp"
 #include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
 
 namespace airtrack::cli {
 namespace {
+
+/// The config of `cmd`, its seed replaced by a global --seed (logged).
+template <class Config>
+Config load_config(const ConfigArgs& args) {
+  auto config = args.load<Config>();
+  const RuntimeOptions& rt = runtime_options();
+  if (rt.seed_given) {
+    spdlog::info("--seed {} replaces the config's seed {}", rt.seed, config.seed);
+    config.seed = std::int64_t(rt.seed & INT64_MAX);
+  }
+  return config;
+}
 
 struct TrainArgs {
   ConfigArgs config;
@@ -48,13 +65,10 @@ void add_align_trainer(CLI::App& train) {
       add_train_args(train, "align", "train the ResNet-34 frame-alignment network (paper III-A)",
                      "configs/align/{smoke,default,paper}.json", *args);
   on_run(*cmd, [args]() {
-    const auto config = args->config.load<train::AlignConfig>();
+    const auto config = load_config<recipe::AlignConfig>(args->config);
     const auto s = train::train_align(config, args->data, args->out, args->resume,
                                       parse_device(runtime_options().device), args->init_path());
-    std::cout << "train align: " << s.steps << " steps in " << s.seconds << " s, final loss "
-              << s.final_loss << ", best val loss " << s.best_val << "; pairs: " << s.synthetic
-              << " synthetic, " << s.real << " real, " << s.rejected << " LK rejected -> "
-              << args->out << "\n";
+    std::cout << format_summary(s) << " -> " << args->out << "\n";
     return 0;
   });
 }
@@ -74,14 +88,15 @@ void add_detect_trainer(CLI::App& train) {
       ->excludes("--resume");
   cmd->get_option("--out")->required(false);
   on_run(*cmd, [args, loader_steps]() {
-    const auto config = args->config.load<train::DetectConfig>();
+    const auto config = load_config<recipe::DetectConfig>(args->config);
     if (*loader_steps > 0) {
       const train::LoaderProbe p = train::probe_detect_loader(
           config, args->data, *loader_steps, false, parse_device(runtime_options().device));
-      std::printf("train detect --loader-only: %lld batches of %d in %.2f s: %.2f samples/s "
-                  "(%d loader threads, %d batches ahead)\n",
-                  static_cast<long long>(p.steps), config.batch_size, p.seconds, p.samples_per_s,
-                  config.data.loader_threads, config.data.prefetch_batches);
+      std::printf(
+          "train detect --loader-only: %lld batches of %d in %.2f s: %.2f samples/s "
+          "(%d loader threads, %d batches ahead)\n",
+          static_cast<long long>(p.steps), config.batch_size, p.seconds, p.samples_per_s,
+          config.data.loader_threads, config.data.prefetch_batches);
       return 0;
     }
     if (args->out.empty()) usage_error("--out is required");
@@ -89,13 +104,7 @@ void add_detect_trainer(CLI::App& train) {
         config, args->data, args->out, args->resume, args->init_path(),
         parse_device(runtime_options().device),
         args->bank.empty() ? std::nullopt : std::optional<std::filesystem::path>(args->bank));
-    std::cout << "train detect: " << s.steps << " steps in " << s.seconds << " s, final loss "
-              << s.final_loss << ", best val loss " << s.best_val << ", " << s.bank_size
-              << " hard negatives banked";
-    if (s.mined_size) std::cout << " (+" << s.mined_size << " from --bank)";
-    for (const char* k : {"precision", "recall", "fppi"})
-      if (s.last_val.contains(k)) std::cout << ", val " << k << " " << s.last_val[k].dump();
-    std::cout << " -> " << args->out << "\n";
+    std::cout << format_summary(s) << " -> " << args->out << "\n";
     return 0;
   });
 }
@@ -106,11 +115,10 @@ void add_classify_trainer(CLI::App& train) {
       train, "classify", "train the ResNet-18 secondary classifier on a mined bank (paper III-D)",
       "configs/classify/{smoke,default,paper}.json", *args, /*bank=*/true);
   on_run(*cmd, [args]() {
-    const auto config = args->config.load<train::ClassifyConfig>();
+    const auto config = load_config<recipe::ClassifyConfig>(args->config);
     const auto s = train::train_classify(config, args->bank, args->out, args->resume,
                                          args->init_path(), parse_device(runtime_options().device));
-    std::cout << train::format_summary(s);
-    std::cout << " -> " << args->out << "\n";
+    std::cout << format_summary(s) << " -> " << args->out << "\n";
     return 0;
   });
 }

@@ -1,6 +1,5 @@
 #!/usr/bin/env python3
-"""Python baseline of the detector training throughput benchmark (paper III-B, DESIGN.md
-section 4 "Detector"): the same network as models/detector.hpp, HRNet-W18-small-v2 plus the
+"""Python baseline of the detector training throughput benchmark (paper III-B): the same network as models/detector.hpp, HRNet-W18-small-v2 plus the
 five-map CenterNet / CenterTrack head, trained with the losses of losses/det_loss.hpp, fed by a
 torch DataLoader that reads real PNG frames of an AOT-layout folder.
 

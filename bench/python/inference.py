@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Python baseline of the inference benchmark (issue 10, bench/inference.sh): one forward of the
+"""Python baseline of the inference benchmark (bench/inference.sh): one forward of the
 primary detector (HRNet-W18-small-v2 + five heads, bench/python/detector_train.py) on a full
 2448x2048 frame pair, or of the ResNet-18 secondary classifier (bench/python/pipeline.py) on a
 batch of 64x64 crops, in PyTorch for Python: eval(), inference_mode, random weights and inputs,

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Python baseline of the onboard-chain speed benchmark (issue 7, paper III and Fig. 2): the chain
+"""Python baseline of the onboard-chain speed benchmark (paper III and Fig. 2): the chain
 of `airtrack track` (train/track_job.cpp, pipeline/pipeline.cpp) in PyTorch for Python with
 OpenCV and numpy, on the frames of an AOT-layout folder, each stage timed as the C++ times it:
 

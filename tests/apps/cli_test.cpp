@@ -54,10 +54,9 @@ TEST_F(Cli, HelpListsEverySubcommand) {
 }
 
 TEST_F(Cli, EverySubcommandHasHelp) {
-  for (const char* sub :
-       {"generate", "data", "data stats", "train", "train align", "train detect", "train classify",
-        "mine", "export", "track", "eval", "eval align", "eval detect", "eval results", "config",
-        "config show", "demo"}) {
+  for (const char* sub : {"generate", "data", "data stats", "train", "train align", "train detect",
+                          "train classify", "mine", "export", "track", "eval", "eval align",
+                          "eval detect", "eval results", "config", "config show", "demo"}) {
     const Result r = run(std::string(sub) + " --help");
     EXPECT_EQ(r.code, 0) << sub;
     EXPECT_NE(r.out.find("Usage: airtrack " + std::string(sub)), std::string::npos) << sub;
@@ -126,6 +125,23 @@ TEST_F(Cli, GenerateWritesResolvedConfigWithOverridesAndStatsReadsItBack) {
   const Result again = run("generate --config configs/generate/smoke.json --out " + out.string());
   EXPECT_EQ(again.code, 2);
   EXPECT_NE(again.err.find("--overwrite"), std::string::npos) << again.err;
+}
+
+TEST_F(Cli, AValFractionThatHoldsOutNoFlightIsAConfigError) {
+  const fs::path data = dir_ / "one";
+  ASSERT_EQ(run("generate --config configs/generate/smoke.json --out " + data.string() +
+                " --set flights=1 --set frames_per_flight=3")
+                .code,
+            0);
+  const fs::path out = dir_ / "det";
+  const Result r = run("train detect --config configs/detect/smoke.json --data " + data.string() +
+                       " --out " + out.string() + " --set data.val_fraction=0.2");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("data.val_fraction 0.2 holds out no flight of its 1 flight"),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(fs::exists(out));  // refused before the run folder is made
 }
 
 TEST_F(Cli, RuntimeFailuresExitOne) {

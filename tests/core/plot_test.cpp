@@ -47,7 +47,8 @@ TEST(Plot, LogAxisAndNonFiniteValues) {
   const cv::Mat img = render(c);
   // (1, 0.1) would be x = 80 + 350 = 430, y = 40 + 200 = 240: no point drawn there.
   EXPECT_FALSE(near_color(img.at<cv::Vec3b>(240, 430), s.color));
-  // (2, 1.0): x = 780 is the frame's edge, so its dot (radius 4) is clipped to the plot: (41, 778) is inside it.
+  // (2, 1.0): x = 780 is the frame's edge, so its dot (radius 4) is clipped to the plot: (41, 778)
+  // is inside it.
   EXPECT_TRUE(near_color(img.at<cv::Vec3b>(41, 778), s.color));
   const std::string png = render_png(c);
   const cv::Mat back = cv::imdecode(std::vector<uchar>(png.begin(), png.end()), cv::IMREAD_COLOR);

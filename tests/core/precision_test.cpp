@@ -5,8 +5,8 @@
 #include <fstream>
 #include <string>
 
-#include <gtest/gtest.h>
 #include <ATen/autocast_mode.h>
+#include <gtest/gtest.h>
 #include <torch/torch.h>
 
 #include "core/error.hpp"

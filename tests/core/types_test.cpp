@@ -57,9 +57,8 @@ TEST(Detection, ResultsFileUsesBoxCentre) {
   const Detection known = detection_from_json(to_json(d), "r");
   EXPECT_FLOAT_EQ(known.range_m, 850.f);
   EXPECT_FLOAT_EQ(known.angular_rate_deg_s, 0.25f);
-  EXPECT_THROW(detection_from_json(Json{{"x", 1}, {"y", 1}, {"w", 1}, {"h", 1}, {"s", 1},
-                                        {"range_m", "far"}},
-                                   "r"),
+  EXPECT_THROW(detection_from_json(
+                   Json{{"x", 1}, {"y", 1}, {"w", 1}, {"h", 1}, {"s", 1}, {"range_m", "far"}}, "r"),
                Error);
 }
 

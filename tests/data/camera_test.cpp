@@ -4,11 +4,13 @@
 #include <gtest/gtest.h>
 
 #include "data/camera.hpp"
-#include "data/render_objects.hpp"
-#include "data/render_scene.hpp"
+#include "data/synth/render_objects.hpp"
+#include "data/synth/render_scene.hpp"
 
 namespace airtrack::data {
 namespace {
+
+using namespace airtrack::data::synth;  // the renderer under test
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
 

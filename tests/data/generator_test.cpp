@@ -11,10 +11,10 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "data/aot_writer.hpp"
-#include "data/generator.hpp"
 #include "data/sidecar.hpp"
+#include "data/synth/generator.hpp"
 
-namespace airtrack::data {
+namespace airtrack::data::synth {
 namespace {
 
 namespace fs = std::filesystem;
@@ -271,4 +271,4 @@ TEST(Generator, SidecarHomographyAlignsRenderedPixels) {
 }
 
 }  // namespace
-}  // namespace airtrack::data
+}  // namespace airtrack::data::synth

@@ -6,6 +6,8 @@
 
 #include <gtest/gtest.h>
 
+#include "core/error.hpp"
+
 namespace airtrack::data {
 namespace {
 
@@ -67,6 +69,46 @@ TEST(Split, SubsetCopiesTheFlights) {
   ASSERT_EQ(s.flights.size(), 2u);
   EXPECT_EQ(s.flights[0].id, "flight3");
   EXPECT_EQ(s.flights[1].id, "flight1");
+}
+
+TEST(Split, SubsetOfAnEmptyListIsEmpty) {
+  const Dataset d = flights(3);
+  EXPECT_TRUE(subset(d, {}).flights.empty());
+  EXPECT_THROW(subset(d, {3}), Error);
+}
+
+TEST(Split, HeldOutFlightsRefusesAFractionThatHoldsOutNothing) {
+  // One flight and val_fraction 0.2: nothing to validate on is a config error naming the key,
+  // its value and the flight count, never the train flight validated on itself.
+  try {
+    held_out_flights(flights(1), {0.2, 0}, "/data/one");
+    FAIL() << "expected a config error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kConfig);
+    EXPECT_EQ(std::string(e.what()),
+              "/data/one: data.val_fraction 0.2 holds out no flight of its 1 flight (set "
+              "data.val_fraction 0 to train without validation)");
+  }
+  // val_fraction 0: no validation, every flight trains.
+  const Split none = held_out_flights(flights(3), {0.0, 0}, "d");
+  EXPECT_TRUE(none.val.empty());
+  EXPECT_EQ(none.train.size(), 3u);
+  // Otherwise it is split_flights.
+  const Split s = held_out_flights(flights(10), {0.2, 5}, "d");
+  EXPECT_EQ(s.val, split_flights(flights(10), {0.2, 5}).val);
+  EXPECT_EQ(s.val.size(), 2u);
+}
+
+TEST(Split, SelectSplitByName) {
+  const Dataset d = flights(4);
+  const SplitParams p{0.5, 3};
+  const Split s = split_flights(d, p);
+  EXPECT_EQ(select_split(d, "all", p, "d").flights.size(), 4u);
+  ASSERT_EQ(select_split(d, "val", p, "d").flights.size(), 2u);
+  EXPECT_EQ(select_split(d, "val", p, "d").flights[0].id, d.flights[std::size_t(s.val[0])].id);
+  EXPECT_EQ(select_split(d, "train", p, "d").flights[1].id, d.flights[std::size_t(s.train[1])].id);
+  EXPECT_THROW(select_split(d, "test", p, "d"), Error);
+  EXPECT_THROW(select_split(flights(1), "val", {0.2, 0}, "d"), Error);
 }
 
 // A 10 fps flight with frames 0, 1, 2, 3, 5, 6, then frame 7 recorded 10 s later (a restart).

@@ -1,4 +1,4 @@
-// Frame-level P, R, FPPI and recall by range (DESIGN.md section 5) over three hand-checked
+// Frame-level P, R, FPPI and recall by range over three hand-checked
 // frames, threshold sweeps, and the JSON / text forms.
 #include "eval/detection_metrics.hpp"
 

@@ -1,4 +1,4 @@
-// The AOT extended IoU and greedy frame matching (DESIGN.md section 5), on hand-computed boxes.
+// The AOT extended IoU and greedy frame matching, on hand-computed boxes.
 #include "eval/match.hpp"
 
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// Tracking metrics (DESIGN.md section 5): the paper's P, R, FPPI, IDSPI, EDR and the AOT
+// Tracking metrics: the paper's P, R, FPPI, IDSPI, EDR and the AOT
 // evaluator's encounters, EDR at 300 m, HFAR, AFDR, on hand-made flights whose numbers are
 // worked out in the comments. Frames are at 10 Hz (time = blob.frame x 100 ms), boxes 10x10
 // (area 100: not grown by the extended IoU) unless said otherwise.

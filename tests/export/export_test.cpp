@@ -341,32 +341,33 @@ TEST_F(ExportTest, ParseSize) {
 
 /// A `train classify` checkpoint of the tiny classifier with operating threshold 0.37.
 fs::path write_classifier_checkpoint(const fs::path& file, int crop_size) {
-  train::ClassifyConfig cc;
+  recipe::ClassifyConfig cc;
   cc.model = tiny_classifier();
   cc.crops.size = crop_size;
   torch::manual_seed(4);
   models::SecondaryClassifier net(cc.model);
   randomise_batch_norms(*net);
   fs::create_directories(file.parent_path());
-  train::save_checkpoint_file(
+  models::save_checkpoint_file(
       file, *net, nullptr,
-      train::CheckpointInfo{"classify", train::ClassifyConfig::kVersion, config::to_json(cc), 30,
-                            0.2, Json{{"operating", {{"threshold", 0.37}, {"step", 30}}}}});
+      models::CheckpointInfo{"classify", recipe::ClassifyConfig::kVersion, config::to_json(cc), 30,
+                             0.2, Json{{"operating", {{"threshold", 0.37}, {"step", 30}}}}});
   return file;
 }
 
 /// A `train align` checkpoint of the tiny FlowNet (64x64 training patches).
 fs::path write_flownet_checkpoint(const fs::path& file) {
-  train::AlignConfig ac;
+  recipe::AlignConfig ac;
   ac.model = tiny_flownet();
   ac.sample.patch_width = ac.sample.patch_height = 64;
   torch::manual_seed(7);
   models::FlowNet net(ac.model);
   randomise_batch_norms(*net);
   fs::create_directories(file.parent_path());
-  train::save_checkpoint_file(file, *net, nullptr,
-                              train::CheckpointInfo{"align", train::AlignConfig::kVersion,
-                                                    config::to_json(ac), 20, 1.0, Json::object()});
+  models::save_checkpoint_file(
+      file, *net, nullptr,
+      models::CheckpointInfo{"align", recipe::AlignConfig::kVersion, config::to_json(ac), 20, 1.0,
+                             Json::object()});
   return file;
 }
 
@@ -465,16 +466,16 @@ fs::path write_run(const fs::path& run) {
       Json{{"generate", {{"camera", {{"width", 96}, {"height", 64}, {"hfov_deg", 37.0}}}}}});
   write_flownet_checkpoint(run / "align" / "checkpoints" / "last.pt");
   {
-    train::DetectConfig dc;
+    recipe::DetectConfig dc;
     dc.model = tiny_detector();
     torch::manual_seed(8);
     models::Detector net(dc.model);
     randomise_batch_norms(*net);
     fs::create_directories(run / "detect" / "checkpoints");
-    train::save_checkpoint_file(
+    models::save_checkpoint_file(
         run / "detect" / "checkpoints" / "best.pt", *net, nullptr,
-        train::CheckpointInfo{"detect", train::DetectConfig::kVersion, config::to_json(dc), 300,
-                              1.0, Json::object()});
+        models::CheckpointInfo{"detect", recipe::DetectConfig::kVersion, config::to_json(dc), 300,
+                               1.0, Json::object()});
   }
   write_classifier_checkpoint(run / "classify" / "checkpoints" / "best.pt", 32);
   return run;
@@ -532,13 +533,13 @@ TEST_F(ExportTest, RunBundleExportsEveryModelWithItsManifest) {
   torch::NoGradGuard g;
   BundleModel primary(bundle, "primary");
   models::Detector det =
-      train::load_detector(run / "detect" / "checkpoints" / "best.pt", c10::Device(c10::kCPU));
+      models::load_detector(run / "detect" / "checkpoints" / "best.pt", c10::Device(c10::kCPU));
   const torch::Tensor x = torch::rand({1, 2, 64, 96});
   EXPECT_LE(max_diff(primary.detect(x).heatmap, det->forward(x).heatmap), 1e-6);
   EXPECT_LE(max_diff(primary.detect(x).log_distance, det->forward(x).log_distance), 1e-6);
   BundleModel cls(bundle, "classifier");
   models::SecondaryClassifier sc =
-      train::load_classifier(run / "classify" / "checkpoints" / "best.pt", c10::Device(c10::kCPU));
+      models::load_classifier(run / "classify" / "checkpoints" / "best.pt", c10::Device(c10::kCPU));
   const torch::Tensor crops = torch::rand({5, 2, 32, 32});  // another batch than the file's 3
   EXPECT_LE(max_diff(cls.classify(crops), sc->forward(crops)), 1e-6);
   EXPECT_THROW(primary.detect(torch::rand({1, 2, 64, 64})), Error);  // traced at 64x96

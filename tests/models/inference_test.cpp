@@ -33,7 +33,8 @@ void check_settings(Make make, const torch::Tensor& x, double bf16_tolerance) {
     torch::manual_seed(3);
     auto net = make();
     prepare(*net, inference);
-    return maps(infer(inference, [&](const torch::Tensor& in) { return net->forward(in); }, x));
+    return maps(infer(
+        inference, [&](const torch::Tensor& in) { return net->forward(in); }, x));
   };
   const auto ref = run(Inference(torch::kCPU, Precision::kFp32, false));
   const auto cl = run(Inference(torch::kCPU, Precision::kFp32, true));
@@ -125,8 +126,8 @@ TEST(Inference, SettingsResolveAndDescribeThemselves) {
   // A device alone is the plain forward: fp32, NCHW.
   const Inference plain = c10::Device(c10::kCPU);
   EXPECT_EQ(plain.describe(), "fp32, NCHW, BN folded on cpu");
-  EXPECT_TRUE(prepare_input(torch::rand({1, 2, 8, 8}), i)
-                  .is_contiguous(at::MemoryFormat::ChannelsLast));
+  EXPECT_TRUE(
+      prepare_input(torch::rand({1, 2, 8, 8}), i).is_contiguous(at::MemoryFormat::ChannelsLast));
 }
 
 }  // namespace

@@ -9,7 +9,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include "data/generator.hpp"
+#include "data/synth/generator.hpp"
 
 namespace airtrack::train {
 namespace {
@@ -23,8 +23,8 @@ int count_lines(const fs::path& file, const std::string& needle) {
   return n;
 }
 
-AlignConfig tiny_config() {
-  AlignConfig c;
+recipe::AlignConfig tiny_config() {
+  recipe::AlignConfig c;
   c.batch_size = 2;
   c.data.val_fraction = 0.5;
   c.data.val_samples = 4;
@@ -47,15 +47,15 @@ TEST(AlignJob, TrainsWritesRunFolderAndResumes) {
   const fs::path root =
       fs::temp_directory_path() / ("airtrack_align_job_test_" + std::to_string(::getpid()));
   fs::remove_all(root);
-  data::GenerateConfig g;
+  data::synth::GenerateConfig g;
   g.seed = 3;
   g.flights = 2;
   g.frames_per_flight = 4;
   g.camera.width = 320, g.camera.height = 256;
   g.output.threads = 1;
-  data::generate_dataset(g, root / "data", false);
+  data::synth::generate_dataset(g, root / "data", false);
 
-  AlignConfig c = tiny_config();
+  recipe::AlignConfig c = tiny_config();
   c.trainer.steps = 2;
   const AlignTrainSummary first = train_align(c, root / "data", root / "run", false);
   EXPECT_EQ(first.steps, 2);
@@ -73,8 +73,8 @@ TEST(AlignJob, TrainsWritesRunFolderAndResumes) {
   EXPECT_EQ(count_lines(root / "run" / "metrics.jsonl", "\"val\""), 2);
   EXPECT_EQ(count_lines(root / "run" / "metrics.jsonl", "fit_failed"), 2);  // val lines
 
-  AlignConfig back;
-  models::FlowNet net = load_flownet(last_checkpoint(root / "run"), torch::kCPU, &back);
+  const auto back = recipe::read_config<recipe::AlignConfig>(models::last_checkpoint(root / "run"));
+  models::FlowNet net = models::load_flownet(models::last_checkpoint(root / "run"), torch::kCPU);
   EXPECT_EQ(back.model.trunk.widths, c.model.trunk.widths);
   torch::NoGradGuard g2;
   EXPECT_EQ(net->forward(torch::rand({1, 2, 64, 96})).flow.sizes(),

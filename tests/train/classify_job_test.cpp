@@ -19,6 +19,9 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "jobs/chain.hpp"
+#include "jobs/eval_classify.hpp"
+#include "pipeline/secondary_filter.hpp"
 #include "tests/train/fixtures.hpp"
 
 namespace airtrack::train {
@@ -33,11 +36,11 @@ using testing::read_lines;
 std::string flight_id(int f) { return "flight" + std::to_string(f); }
 
 /// The smoke preset, found from the working directory (ctest runs in the source root) or above.
-ClassifyConfig smoke_config() {
+recipe::ClassifyConfig smoke_config() {
   for (fs::path d = fs::current_path(); !d.empty(); d = d.parent_path()) {
     const fs::path f = d / "configs" / "classify" / "smoke.json";
     if (fs::exists(f)) {
-      ClassifyConfig c = config::load<ClassifyConfig>(f, {});
+      recipe::ClassifyConfig c = config::load<recipe::ClassifyConfig>(f, {});
       c.trainer.progress = false;
       return c;
     }
@@ -103,7 +106,7 @@ fs::path ClassifyJob::root_;
 std::vector<data::MinedDetection> ClassifyJob::entries_;
 
 TEST(ClassifyConfig, FramesMustMatchTheTrunkChannels) {
-  ClassifyConfig c;
+  recipe::ClassifyConfig c;
   EXPECT_NO_THROW(validate(c));  // frames 2, in_channels 2
   c.model.trunk.in_channels = 1;
   try {
@@ -124,7 +127,7 @@ TEST(ClassifyConfig, FramesMustMatchTheTrunkChannels) {
       if (d == d.parent_path()) break;
     }
     ASSERT_FALSE(f.empty());
-    EXPECT_NO_THROW(validate(config::load<ClassifyConfig>(f, {}))) << name;
+    EXPECT_NO_THROW(validate(config::load<recipe::ClassifyConfig>(f, {}))) << name;
   }
 }
 
@@ -169,10 +172,10 @@ TEST_F(ClassifyJob, SplitHoldsOutWholeFlights) {
 }
 
 TEST_F(ClassifyJob, BatchesHoldThePositiveShareAndArePureFunctionsOfTheStep) {
-  ClassifyConfig c = smoke_config();
+  recipe::ClassifyConfig c = smoke_config();
   c.batch_size = 8;
   c.data.positive_fraction = 0.5;
-  auto images = std::make_shared<ImageFileCache>(16, bank_file().string());
+  auto images = std::make_shared<data::ImageFileCache>(16, bank_file().string());
   ClsSampleSource source(entries_, c, images, bank_file().string());
   EXPECT_EQ(source.positives(), 20u);
   EXPECT_EQ(source.negatives(), 20u);
@@ -239,7 +242,7 @@ TEST_F(ClassifyJob, MissingImageIsAnInputErrorNamingPathAndBank) {
   EXPECT_THROW(train_classify(smoke_config(), root_ / "no.bank", out, false), Error);
   EXPECT_FALSE(fs::exists(root_ / "no.bank"));
   // frames 2 with a one-channel trunk: a config error.
-  ClassifyConfig c = smoke_config();
+  recipe::ClassifyConfig c = smoke_config();
   c.model.trunk.in_channels = 1;
   try {
     train_classify(c, bank_file(), out, false);
@@ -250,7 +253,7 @@ TEST_F(ClassifyJob, MissingImageIsAnInputErrorNamingPathAndBank) {
 }
 
 TEST_F(ClassifyJob, SmokeTrainingLowersTheLossAndStoresTheOperatingThreshold) {
-  ClassifyConfig c = smoke_config();
+  recipe::ClassifyConfig c = smoke_config();
   // The preset's one cosine cycle over the run, fixed, so that a half run (below) sees the
   // same learning rates.
   c.trainer.schedule.cycle_steps = c.trainer.steps;
@@ -296,33 +299,36 @@ TEST_F(ClassifyJob, SmokeTrainingLowersTheLossAndStoresTheOperatingThreshold) {
   EXPECT_NEAR(s.val.loss, s.best_val, 1e-6);  // the summary evaluates best.pt
 
   // The checkpoints carry the operating threshold of their own step's validation.
-  for (const fs::path& ckpt : {best_checkpoint(out), last_checkpoint(out)}) {
-    const CheckpointInfo info = read_checkpoint_info(ckpt);
+  for (const fs::path& ckpt : {models::best_checkpoint(out), models::last_checkpoint(out)}) {
+    const models::CheckpointInfo info = models::read_checkpoint_info(ckpt);
     EXPECT_EQ(info.task_state["operating"]["step"], info.step) << ckpt;
     EXPECT_EQ(info.task_state["bank_entries"], 40);
     EXPECT_EQ(info.task_state["val_flights"].size(), 2u);
   }
-  EXPECT_EQ(read_checkpoint_info(last_checkpoint(out)).step, 30);
-  const double stored =
-      read_checkpoint_info(best_checkpoint(out)).task_state["operating"]["threshold"];
+  EXPECT_EQ(models::read_checkpoint_info(models::last_checkpoint(out)).step, 30);
+  const double stored = models::read_checkpoint_info(models::best_checkpoint(out))
+                            .task_state["operating"]["threshold"];
   EXPECT_NEAR(stored, s.val.operating.threshold, 1e-6);
-  pipeline::SecondaryFilter filter = load_secondary_filter(best_checkpoint(out));
+  pipeline::SecondaryFilter filter = jobs::load_secondary_filter(models::best_checkpoint(out));
   EXPECT_NEAR(filter.threshold(), stored, 1e-6);
   EXPECT_EQ(filter.frames(), 2);
   EXPECT_EQ(filter.crops().size, 32);
-  EXPECT_EQ(load_secondary_filter(best_checkpoint(out), {}, 0.25).threshold(), 0.25);
+  EXPECT_EQ(jobs::load_secondary_filter(models::best_checkpoint(out), {}, 0.25).threshold(), 0.25);
 
   // evaluate_classifier: the held-out flights again, and everything.
-  const ClassifyEvalResult e = evaluate_classifier(best_checkpoint(out), bank_file(), "val");
+  const ClassifyEvalResult e =
+      jobs::evaluate_classifier(models::best_checkpoint(out), bank_file(), "val");
   EXPECT_EQ(e.entries, 20);
   EXPECT_EQ(e.at.tp, s.val.at.tp);
   EXPECT_EQ(e.at.fp, s.val.at.fp);
   EXPECT_NEAR(e.operating.threshold, s.val.operating.threshold, 1e-6);
-  EXPECT_EQ(evaluate_classifier(best_checkpoint(out), bank_file(), "all").entries, 40);
-  EXPECT_THROW(evaluate_classifier(best_checkpoint(out), bank_file(), "train"), Error);
+  EXPECT_EQ(jobs::evaluate_classifier(models::best_checkpoint(out), bank_file(), "all").entries,
+            40);
+  EXPECT_THROW(jobs::evaluate_classifier(models::best_checkpoint(out), bank_file(), "train"),
+               Error);
 
   // Half the run, then a resume: the same losses; a resume with another config is refused.
-  ClassifyConfig half = c;
+  recipe::ClassifyConfig half = c;
   half.trainer.steps = 15;
   train_classify(half, bank_file(), root_ / "resumed", false);
   train_classify(c, bank_file(), root_ / "resumed", true);
@@ -330,34 +336,35 @@ TEST_F(ClassifyJob, SmokeTrainingLowersTheLossAndStoresTheOperatingThreshold) {
   ASSERT_EQ(resumed.size(), train_lines.size());
   for (std::size_t i = 0; i < resumed.size(); ++i)
     EXPECT_DOUBLE_EQ(resumed[i]["loss"].get<double>(), train_lines[i]["loss"].get<double>()) << i;
-  ClassifyConfig other = c;
+  recipe::ClassifyConfig other = c;
   other.loss.gamma = 1.0;
   EXPECT_THROW(train_classify(other, bank_file(), root_ / "resumed", true), Error);
   // --init: a new run from the weights.
-  ClassifyConfig more = c;
+  recipe::ClassifyConfig more = c;
   more.trainer.steps = 2;
-  EXPECT_EQ(train_classify(more, bank_file(), root_ / "init", false, last_checkpoint(out)).steps,
-            2);
+  EXPECT_EQ(
+      train_classify(more, bank_file(), root_ / "init", false, models::last_checkpoint(out)).steps,
+      2);
 }
 
 TEST_F(ClassifyJob, EvaluateClassifierOnAKnownNetwork) {
   // fc weights 0, bias +5 / -5: every crop scores sigmoid(+-5), whatever it shows.
-  ClassifyConfig c = smoke_config();
+  recipe::ClassifyConfig c = smoke_config();
   const std::vector<std::string> held = {"flight0", "flight2"};
   auto write = [&](double bias, const fs::path& file) {
     models::SecondaryClassifier net(c.model);
     torch::NoGradGuard no_grad;
     net->fc->weight.zero_();
     net->fc->bias.fill_(bias);
-    CheckpointInfo info{"classify", ClassifyConfig::kVersion,   config::to_json(c), 0,
-                        1e300,      Json{{"val_flights", held}}};
-    save_checkpoint_file(file, *net, nullptr, info);
+    models::CheckpointInfo info{"classify", recipe::ClassifyConfig::kVersion, config::to_json(c), 0,
+                                1e300,      Json{{"val_flights", held}}};
+    models::save_checkpoint_file(file, *net, nullptr, info);
   };
   write(5.0, root_ / "plus.pt");
   write(-5.0, root_ / "minus.pt");
   const float p5 = 1.f / (1.f + std::exp(-5.f));
 
-  const ClassifyEvalResult plus = evaluate_classifier(root_ / "plus.pt", bank_file(), "val");
+  const ClassifyEvalResult plus = jobs::evaluate_classifier(root_ / "plus.pt", bank_file(), "val");
   EXPECT_EQ(plus.entries, 20);  // 2 flights x 5 frames x 2
   EXPECT_EQ(plus.flights, 2);
   EXPECT_EQ(plus.positives, 10);
@@ -374,7 +381,8 @@ TEST_F(ClassifyJob, EvaluateClassifierOnAKnownNetwork) {
       0.5 * (-0.5 * std::pow(1 - p, 2) * std::log(p) - 0.5 * p * p * std::log(1 - p));
   EXPECT_NEAR(plus.loss, expected, 1e-5);
 
-  const ClassifyEvalResult minus = evaluate_classifier(root_ / "minus.pt", bank_file(), "val");
+  const ClassifyEvalResult minus =
+      jobs::evaluate_classifier(root_ / "minus.pt", bank_file(), "val");
   EXPECT_EQ(minus.at.tp, 0);
   EXPECT_EQ(minus.at.fn, 10);
   EXPECT_EQ(minus.at.tn, 10);
@@ -385,8 +393,8 @@ TEST_F(ClassifyJob, EvaluateClassifierOnAKnownNetwork) {
   EXPECT_TRUE(to_json(minus)["at_threshold"]["precision"].is_null());
 
   // No stored operating threshold: the filter falls back to validation.threshold.
-  EXPECT_EQ(load_secondary_filter(root_ / "plus.pt").threshold(), c.validation.threshold);
-  EXPECT_EQ(evaluate_classifier(root_ / "plus.pt", bank_file(), "all").entries, 40);
+  EXPECT_EQ(jobs::load_secondary_filter(root_ / "plus.pt").threshold(), c.validation.threshold);
+  EXPECT_EQ(jobs::evaluate_classifier(root_ / "plus.pt", bank_file(), "all").entries, 40);
 }
 
 }  // namespace

@@ -10,12 +10,13 @@
 #include <torch/torch.h>
 
 #include "core/error.hpp"
-#include "data/generator.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "data/split.hpp"
+#include "data/synth/generator.hpp"
+#include "jobs/eval_detect.hpp"
+#include "pipeline/frame_detector.hpp"
 #include "tests/train/fixtures.hpp"
 #include "train/classify_job.hpp"
-#include "train/frame_detector.hpp"
 
 namespace airtrack::train {
 namespace {
@@ -29,19 +30,19 @@ class DetectJob : public ::testing::Test {
   static void SetUpTestSuite() {
     root_ = fs::temp_directory_path() / ("airtrack_detect_job_test_" + std::to_string(::getpid()));
     fs::remove_all(root_);
-    data::GenerateConfig g;
+    data::synth::GenerateConfig g;
     g.seed = 5;
     g.flights = 2;
     g.frames_per_flight = 6;
     g.camera.width = 256, g.camera.height = 192;
     g.intruders.min_per_flight = 2, g.intruders.max_per_flight = 2;
     g.output.threads = 1;
-    data::generate_dataset(g, root_ / "data", false);
+    data::synth::generate_dataset(g, root_ / "data", false);
   }
   static void TearDownTestSuite() { fs::remove_all(root_); }
 
-  static DetectConfig tiny() {
-    DetectConfig c;
+  static recipe::DetectConfig tiny() {
+    recipe::DetectConfig c;
     c.batch_size = 4;
     c.data.val_fraction = 0.5;
     c.data.val_crops = 2;
@@ -70,7 +71,7 @@ class DetectJob : public ::testing::Test {
 fs::path DetectJob::root_;
 
 TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
-  const DetectConfig c = tiny();
+  const recipe::DetectConfig c = tiny();
   const DetectTrainSummary s = train_detect(c, root_ / "data", root_ / "straight", false);
   EXPECT_EQ(s.steps, 6);
   for (const char* f : {"config.resolved.json", "metrics.jsonl", "loss.png", "checkpoints/last.pt",
@@ -87,7 +88,7 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
   EXPECT_EQ(val_lines[0]["val_frames"], 2);
 
   // Half the run, then a new process resumes it: the next steps' losses are identical.
-  DetectConfig half = c;
+  recipe::DetectConfig half = c;
   half.trainer.steps = 3;
   train_detect(half, root_ / "data", root_ / "resumed", false);
   train_detect(c, root_ / "data", root_ / "resumed", true);
@@ -98,20 +99,20 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
         << "step " << i + 1;
 
   // A resume with another config is refused; --init starts a new run from the weights.
-  DetectConfig other = c;
+  recipe::DetectConfig other = c;
   other.loss.size = 0.5;
   EXPECT_THROW(train_detect(other, root_ / "data", root_ / "resumed", true), Error);
-  DetectConfig more = c;
+  recipe::DetectConfig more = c;
   more.trainer.steps = 2;
   const auto init = train_detect(more, root_ / "data", root_ / "init", false,
-                                 last_checkpoint(root_ / "straight"));
+                                 models::last_checkpoint(root_ / "straight"));
   EXPECT_EQ(init.steps, 2);
 
   // eval detect on the run's held-out flight: every (t-1, t) pair of its 6 frames is a frame.
-  DetectEvalOptions eo;
+  jobs::DetectEvalOptions eo;
   eo.max_frames = 0;
-  const DetectEvalResult e =
-      evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo);
+  const jobs::DetectEvalResult e =
+      jobs::evaluate_detector(models::last_checkpoint(root_ / "straight"), root_ / "data", eo);
   EXPECT_EQ(e.flights, 1);
   EXPECT_EQ(e.metrics.frames, 5);
   EXPECT_EQ(e.metrics.score_threshold, 0.3);  // the config's validation threshold
@@ -133,8 +134,8 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
     return (root_ / name).string();
   };
   eo.classifier = classifier(5.0, "keep.pt");
-  const DetectEvalResult keep =
-      evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo);
+  const jobs::DetectEvalResult keep =
+      jobs::evaluate_detector(models::last_checkpoint(root_ / "straight"), root_ / "data", eo);
   ASSERT_TRUE(keep.has_sc);
   EXPECT_EQ(keep.classifier_threshold, 0.5);
   ASSERT_EQ(keep.sc_on_sweep.size(), keep.sweep.size());
@@ -144,26 +145,29 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
   }
   EXPECT_EQ(to_json(keep)["sc_on"]["sweep"].size(), 9u);
   eo.classifier = classifier(-5.0, "reject.pt");
-  const DetectEvalResult reject =
-      evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo);
+  const jobs::DetectEvalResult reject =
+      jobs::evaluate_detector(models::last_checkpoint(root_ / "straight"), root_ / "data", eo);
   EXPECT_GT(reject.sweep.front().detections, 0);
   EXPECT_EQ(reject.sc_on_sweep.front().detections, 0);
   EXPECT_EQ(reject.sc_on.true_positives, 0);
   EXPECT_EQ(reject.sc_on.truth, reject.metrics.truth);
-  EXPECT_NE(format_sweep(reject.sweep, reject.sc_on_sweep).find("SC on"), std::string::npos);
+  EXPECT_NE(jobs::format_sweep(reject.sweep, reject.sc_on_sweep).find("SC on"), std::string::npos);
   eo.classifier.clear();
   eo.split = "all";
-  EXPECT_EQ(evaluate_detector(last_checkpoint(root_ / "straight"), root_ / "data", eo).flights, 2);
+  EXPECT_EQ(jobs::evaluate_detector(models::last_checkpoint(root_ / "straight"), root_ / "data", eo)
+                .flights,
+            2);
 
-  DetectConfig back;
-  models::Detector net = load_detector(last_checkpoint(root_ / "straight"), torch::kCPU, &back);
+  const fs::path last = models::last_checkpoint(root_ / "straight");
+  const auto back = recipe::read_config<recipe::DetectConfig>(last);
+  models::Detector net = models::load_detector(last, torch::kCPU);
   EXPECT_EQ(back.model.backbone.preset, "tiny");
   const models::DetectorOutput out = net->forward(torch::rand({1, 2, 64, 96}));
   EXPECT_EQ(out.heatmap.sizes(), (std::vector<std::int64_t>{1, 1, 8, 12}));
 }
 
 TEST_F(DetectJob, SmokeTrainingLowersTheLoss) {
-  DetectConfig c = tiny();
+  recipe::DetectConfig c = tiny();
   c.crops.width = 96, c.crops.height = 96;
   c.crops.random = 0.25, c.crops.hard_negative = 0.25, c.crops.positive = 0.5;
   c.data.val_crops = 0, c.data.val_frames = 0;
@@ -182,7 +186,7 @@ TEST_F(DetectJob, SmokeTrainingLowersTheLoss) {
 }
 
 TEST_F(DetectJob, AMinedBanksFalsePositivesJoinTheHardNegatives) {
-  DetectConfig c = tiny();
+  recipe::DetectConfig c = tiny();
   c.trainer.steps = 3;
   const data::Dataset ds = data::read_aot(root_ / "data");
   data::SplitParams sp;
@@ -227,7 +231,7 @@ TEST_F(DetectJob, AMinedBanksFalsePositivesJoinTheHardNegatives) {
 TEST_F(DetectJob, LoaderBatchesDoNotDependOnTheNumberOfWorkers) {
   // Each step's batch is a function of (seed, step): 1 worker and 3 workers racing each other
   // hand the trainer the same inputs and targets, in step order.
-  DetectConfig c = tiny();
+  recipe::DetectConfig c = tiny();
   c.crops.random = 0.5, c.crops.hard_negative = 0, c.crops.positive = 0.5;
   c.data.loader_threads = 1;
   const LoaderProbe one = probe_detect_loader(c, root_ / "data", 5, true);
@@ -251,7 +255,7 @@ TEST_F(DetectJob, LoaderBatchesDoNotDependOnTheNumberOfWorkers) {
 }
 
 TEST_F(DetectJob, ATrainingLogsTheShareOfTimeSpentWaitingForData) {
-  DetectConfig c = tiny();
+  recipe::DetectConfig c = tiny();
   c.data.val_crops = 0, c.data.val_frames = 0;
   c.trainer.steps = 4;
   c.trainer.log_every = 2;
@@ -270,10 +274,10 @@ TEST_F(DetectJob, ATrainingLogsTheShareOfTimeSpentWaitingForData) {
 TEST_F(DetectJob, SplitSeedHoldsOutTheSameFlightsWhateverTheRunSeed) {
   const data::Dataset all = data::read_aot(root_ / "data", tiny().reader);
   auto val_flight = [&](std::int64_t seed, std::int64_t split_seed) {
-    DetectConfig c = tiny();
+    recipe::DetectConfig c = tiny();
     c.seed = seed;
     c.data.split_seed = split_seed;
-    const data::Dataset v = select_split(all, "val", c);
+    const data::Dataset v = data::select_split(all, "val", c.split(), "test");
     EXPECT_EQ(v.flights.size(), 1u);
     return v.flights.at(0).id;
   };
@@ -286,7 +290,7 @@ TEST_F(DetectJob, SplitSeedHoldsOutTheSameFlightsWhateverTheRunSeed) {
 }
 
 TEST_F(DetectJob, ValidateRejectsInconsistentConfigs) {
-  DetectConfig c = tiny();
+  recipe::DetectConfig c = tiny();
   c.alignment.mode = "flownet";  // without a checkpoint
   EXPECT_THROW(validate(c), Error);
   c = tiny();

@@ -72,8 +72,8 @@ class ToyTask : public Task {
   torch::nn::Sequential net_{nullptr};
 };
 
-TrainerConfig toy_config(std::int64_t steps, const DistributedConfig& d = {}) {
-  TrainerConfig c;
+recipe::TrainerConfig toy_config(std::int64_t steps, const recipe::DistributedConfig& d = {}) {
+  recipe::TrainerConfig c;
   c.steps = steps;
   c.steps_per_epoch = 2;
   c.log_every = 1;
@@ -115,7 +115,7 @@ int worker_main(const fs::path& dir) {
   try {
     torch::set_num_threads(1);
     const Json j = Json::parse(read_file(dir / "worker.json"));
-    DistributedConfig d;
+    recipe::DistributedConfig d;
     d.timeout_s = j.at("timeout_s").get<double>();
     d.overlap = j.at("overlap").get<bool>();
     d.bucket_mb = j.at("bucket_mb").get<double>();
@@ -381,11 +381,11 @@ TEST(DistributedConfig, StrictWithDefaults) {
   // Every preset parses, with the defaults where it says nothing.
   for (const char* f : {"configs/detect/smoke.json", "configs/detect/default.json",
                         "configs/detect/paper_primary.json"}) {
-    const DetectConfig c = config::load<DetectConfig>(fs::path(f));
+    const recipe::DetectConfig c = config::load<recipe::DetectConfig>(fs::path(f));
     EXPECT_EQ(c.trainer.distributed.backend, "gloo") << f;
     EXPECT_EQ(c.trainer.distributed.bucket_mb, 25) << f;
   }
-  const DetectConfig d = config::from_json<DetectConfig>(
+  const recipe::DetectConfig d = config::from_json<recipe::DetectConfig>(
       Json{{"trainer",
             {{"distributed", {{"backend", "nccl"}, {"timeout_s", 30}, {"overlap", false}}}}}},
       "t");
@@ -393,12 +393,13 @@ TEST(DistributedConfig, StrictWithDefaults) {
   EXPECT_EQ(d.trainer.distributed.timeout_s, 30);
   EXPECT_FALSE(d.trainer.distributed.overlap);
   for (const Json& bad : {Json{{"backend", "mpi"}}, Json{{"buckets", 1}}})
-    EXPECT_THROW(config::from_json<DetectConfig>(Json{{"trainer", {{"distributed", bad}}}}, "t"),
-                 Error);
+    EXPECT_THROW(
+        config::from_json<recipe::DetectConfig>(Json{{"trainer", {{"distributed", bad}}}}, "t"),
+        Error);
 }
 
 TEST(DistContext, NcclNeedsACudaBuild) {
-  DistributedConfig c;
+  recipe::DistributedConfig c;
   c.backend = "nccl";
   DistEnv e;
   e.world_size = 2;
@@ -451,9 +452,9 @@ TEST_F(Distributed, AKilledRankMakesTheOtherFail) {
   EXPECT_LE(seconds, 10 + 5);
   EXPECT_NE(log_of(dir_, 0).find("distributed: rank 0 of 2"), std::string::npos) << log_of(dir_, 0);
   // The checkpoint of the last epoch is intact.
-  const fs::path last = last_checkpoint(dir_ / "run");
+  const fs::path last = models::last_checkpoint(dir_ / "run");
   if (fs::exists(last)) {
-    EXPECT_EQ(read_checkpoint_info(last).kind, "toy");
+    EXPECT_EQ(models::read_checkpoint_info(last).kind, "toy");
   }
 }
 
@@ -513,13 +514,13 @@ TEST_F(Distributed, TorchrunTrainsTheDetectorOnTwoRanks) {
     EXPECT_EQ(metrics.find(key, at + 1), std::string::npos) << key << " twice";
   }
   EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 6 + 2);
-  EXPECT_EQ(read_checkpoint_info(last_checkpoint(run)).step, 6);
+  EXPECT_EQ(models::read_checkpoint_info(models::last_checkpoint(run)).step, 6);
   EXPECT_TRUE(fs::exists(run / "hard_negatives.bank"));
   EXPECT_TRUE(fs::exists(run / "config.resolved.json"));
   EXPECT_TRUE(fs::exists(run / "loss.png"));
   // --resume on both ranks continues the run.
   ASSERT_EQ(shell(torchrun(9, "--resume")), 0) << read_file(dir_ / "torchrun.log");
-  EXPECT_EQ(read_checkpoint_info(last_checkpoint(run)).step, 9);
+  EXPECT_EQ(models::read_checkpoint_info(models::last_checkpoint(run)).step, 9);
 }
 
 }  // namespace

@@ -10,7 +10,7 @@
 #include <torch/torch.h>
 
 #include "core/config.hpp"
-#include "data/generator.hpp"
+#include "data/synth/generator.hpp"
 #include "models/classifier.hpp"
 #include "train/classify_job.hpp"
 #include "train/detect_job.hpp"
@@ -31,21 +31,21 @@ inline std::vector<Json> read_lines(const std::filesystem::path& file, const std
 
 /// 2 flights x 4 frames of 256x192, two intruders each (generator seed 11), into `dir`.
 inline void generate_tiny_flights(const std::filesystem::path& dir) {
-  data::GenerateConfig g;
+  data::synth::GenerateConfig g;
   g.seed = 11;
   g.flights = 2;
   g.frames_per_flight = 4;
   g.camera.width = 256, g.camera.height = 192;
   g.intruders.min_per_flight = 2, g.intruders.max_per_flight = 2;
   g.output.threads = 1;
-  data::generate_dataset(g, dir, false);
+  data::synth::generate_dataset(g, dir, false);
 }
 
 /// A tiny detector trained for two steps into `out`: its outputs are arbitrary but
 /// deterministic, and with decode threshold 0 every frame with a pair yields exactly top_k peaks.
 inline void train_two_step_detector(const std::filesystem::path& data,
                                     const std::filesystem::path& out) {
-  DetectConfig c;
+  recipe::DetectConfig c;
   c.batch_size = 2;
   c.data.val_fraction = 0.5;
   c.data.val_crops = 0;
@@ -63,7 +63,7 @@ inline void train_two_step_detector(const std::filesystem::path& data,
 /// A `train classify` checkpoint of a tiny classifier whose every crop scores sigmoid(bias)
 /// (fc weights 0); no stored operating threshold, so filters use validation.threshold 0.5.
 inline void write_constant_classifier(const std::filesystem::path& file, double bias) {
-  ClassifyConfig cc;
+  recipe::ClassifyConfig cc;
   cc.model.trunk.blocks = {1, 1, 1, 1};
   cc.model.trunk.widths = {4, 4, 4, 4};
   cc.model.trunk.stem_channels = 4;
@@ -71,9 +71,10 @@ inline void write_constant_classifier(const std::filesystem::path& file, double 
   torch::NoGradGuard no_grad;
   cls->fc->weight.zero_();
   cls->fc->bias.fill_(bias);
-  save_checkpoint_file(file, *cls, nullptr,
-                       CheckpointInfo{"classify", ClassifyConfig::kVersion, config::to_json(cc), 0,
-                                      1e300, Json::object()});
+  models::save_checkpoint_file(
+      file, *cls, nullptr,
+      models::CheckpointInfo{"classify", recipe::ClassifyConfig::kVersion, config::to_json(cc), 0,
+                             1e300, Json::object()});
 }
 
 }  // namespace airtrack::train::testing

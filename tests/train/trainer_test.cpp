@@ -64,8 +64,8 @@ class ToyTask : public Task {
   }
 };
 
-TrainerConfig toy_config(std::int64_t steps) {
-  TrainerConfig c;
+recipe::TrainerConfig toy_config(std::int64_t steps) {
+  recipe::TrainerConfig c;
   c.steps = steps;
   c.steps_per_epoch = 3;
   c.log_every = 1;
@@ -83,9 +83,9 @@ int count_lines(const fs::path& file, const std::string& needle) {
 }
 
 TEST(Schedule, CosineWithWarmRestartsAndWarmup) {
-  OptimizerConfig o;
+  recipe::OptimizerConfig o;
   o.lr = 1.0;
-  ScheduleConfig s;
+  recipe::ScheduleConfig s;
   s.cycle_steps = 10, s.cycle_mult = 2, s.min_lr_factor = 0;
   EXPECT_NEAR(scheduled_lr(o, s, 0, 100), 1.0, 1e-12);
   EXPECT_NEAR(scheduled_lr(o, s, 5, 100), 0.5, 1e-12);   // half way down the first cycle
@@ -146,13 +146,13 @@ TEST(Checkpoint, StringstreamRoundTripGivesIdenticalOutputs) {
     a->forward(x).flow.pow(2).mean().backward();
     opt.step();
   }
-  CheckpointInfo info{"align", 1, Json{{"k", 3}}, 2, 0.5};
+  models::CheckpointInfo info{"align", 1, Json{{"k", 3}}, 2, 0.5};
   std::stringstream s;
-  save_checkpoint(s, *a, &opt, info);
+  models::save_checkpoint(s, *a, &opt, info);
   torch::manual_seed(2);
   models::FlowNet b(o);
   torch::optim::SGD opt_b(b->parameters(), torch::optim::SGDOptions(0.01).momentum(0.9));
-  const CheckpointInfo back = load_checkpoint(s, *b, &opt_b, "test");
+  const models::CheckpointInfo back = models::load_checkpoint(s, *b, &opt_b, "test");
   EXPECT_EQ(back.kind, "align");
   EXPECT_EQ(back.step, 2);
   EXPECT_EQ(back.config["k"], 3);
@@ -162,7 +162,7 @@ TEST(Checkpoint, StringstreamRoundTripGivesIdenticalOutputs) {
   EXPECT_TRUE(torch::equal(a->forward(x).flow, b->forward(x).flow));
   EXPECT_TRUE(torch::equal(a->forward(x).confidence, b->forward(x).confidence));
   std::stringstream junk("not a checkpoint");
-  EXPECT_THROW(load_checkpoint(junk, *b, nullptr, "junk"), Error);
+  EXPECT_THROW(models::load_checkpoint(junk, *b, nullptr, "junk"), Error);
 }
 
 TEST(Trainer, WritesRunFolderAndResumeContinuesExactly) {
@@ -179,7 +179,7 @@ TEST(Trainer, WritesRunFolderAndResumeContinuesExactly) {
   EXPECT_EQ(count_lines(straight / "metrics.jsonl", "\"train\""), 6);
   EXPECT_EQ(count_lines(straight / "metrics.jsonl", "\"val\""), 2);  // epochs end at 3 and 6
   EXPECT_FALSE(cv::imread((straight / "loss.png").string()).empty());
-  EXPECT_EQ(read_checkpoint_info(last_checkpoint(straight)).step, 6);
+  EXPECT_EQ(models::read_checkpoint_info(models::last_checkpoint(straight)).step, 6);
 
   ToyTask tb;
   {
@@ -249,12 +249,12 @@ TEST(Trainer, InitFromLoadsWeightsOnlyAndChecksTheKind) {
   }
   ToyTask tb;
   Trainer t(toy_config(3), tb, dst, "toy", 1, Json::object());
-  t.init_from(last_checkpoint(src));
+  t.init_from(models::last_checkpoint(src));
   EXPECT_EQ(t.step(), 0);  // a new run
   EXPECT_TRUE(torch::equal(ta.model_->weight, tb.model_->weight));
   ToyTask tc;
   Trainer other(toy_config(3), tc, dst, "detect", 1, Json::object());
-  EXPECT_THROW(other.init_from(last_checkpoint(src)), Error);
+  EXPECT_THROW(other.init_from(models::last_checkpoint(src)), Error);
   fs::remove_all(src);
   fs::remove_all(dst);
 }
@@ -285,7 +285,7 @@ TEST(Trainer, NanLossStopsAndKeepsTheLastGoodCheckpoint) {
     EXPECT_NE(what.find("(step 3)"), std::string::npos) << what;
   }
   EXPECT_EQ(t.step(), 4);
-  const CheckpointInfo info = read_checkpoint_info(last_checkpoint(dir));
+  const models::CheckpointInfo info = models::read_checkpoint_info(models::last_checkpoint(dir));
   EXPECT_EQ(info.step, 3);  // the epoch-end checkpoint before the bad step
   EXPECT_EQ(info.task_state["seen"], 7);
   NanTask tb;
@@ -300,7 +300,7 @@ TEST(Trainer, AdamOptimizerLowersTheToyLoss) {
   ToyTask ta;
   // Adam moves each weight by about lr a step; (1, -2, 3) is ~3 away from the init, so 60 steps
   // of one cosine cycle from 0.2 (mean lr ~0.1) reach it.
-  TrainerConfig c = toy_config(60);
+  recipe::TrainerConfig c = toy_config(60);
   c.schedule.cycle_steps = 0;
   c.optimizer.type = "adam";
   c.optimizer.lr = 0.2;
@@ -338,36 +338,36 @@ TEST(FlowNetSmoke, FewStepsOnCpuLowerTheLoss) {
   const torch::Tensor x = torch::stack(in), tf = torch::stack(fl), tv = torch::stack(va);
   // Both matchings: the paper's stack and the presets' correlation (smoke preset's shape).
   for (const std::string matching : {"stack", "correlation"}) {
-  models::FlowNetOptions o;
-  o.trunk.blocks = {1, 1, 1, 1};
-  o.trunk.widths = {8, 16, 16, 32};
-  o.trunk.stem_channels = 8;
-  o.head_channels = 16;
-  o.flow_scale = 4;
-  o.matching = matching;
-  if (matching == "correlation") {
-    o.input_norm = "local";
-    o.contrast_window = 15;
-    o.max_displacement = 2;
-    o.feature_channels = 16;
-  }
-  torch::manual_seed(0);
-  models::FlowNet net(o);
-  torch::optim::SGD opt(net->parameters(), torch::optim::SGDOptions(0.02).momentum(0.9));
-  auto loss = [&] {
-    const models::FlowNetOutput out = net->forward(x);
-    return losses::flow_loss(out.flow, out.confidence, tf, tv).total;
-  };
-  const double first = loss().item<double>();
-  for (int i = 0; i < 15; ++i) {
-    opt.zero_grad();
-    const torch::Tensor l = loss();
-    l.backward();
-    torch::nn::utils::clip_grad_norm_(net->parameters(), 10.0);
-    opt.step();
-  }
-  const double last = loss().item<double>();
-  EXPECT_LT(last, 0.7 * first) << matching << ": first " << first << " last " << last;
+    models::FlowNetOptions o;
+    o.trunk.blocks = {1, 1, 1, 1};
+    o.trunk.widths = {8, 16, 16, 32};
+    o.trunk.stem_channels = 8;
+    o.head_channels = 16;
+    o.flow_scale = 4;
+    o.matching = matching;
+    if (matching == "correlation") {
+      o.input_norm = "local";
+      o.contrast_window = 15;
+      o.max_displacement = 2;
+      o.feature_channels = 16;
+    }
+    torch::manual_seed(0);
+    models::FlowNet net(o);
+    torch::optim::SGD opt(net->parameters(), torch::optim::SGDOptions(0.02).momentum(0.9));
+    auto loss = [&] {
+      const models::FlowNetOutput out = net->forward(x);
+      return losses::flow_loss(out.flow, out.confidence, tf, tv).total;
+    };
+    const double first = loss().item<double>();
+    for (int i = 0; i < 15; ++i) {
+      opt.zero_grad();
+      const torch::Tensor l = loss();
+      l.backward();
+      torch::nn::utils::clip_grad_norm_(net->parameters(), 10.0);
+      opt.step();
+    }
+    const double last = loss().item<double>();
+    EXPECT_LT(last, 0.7 * first) << matching << ": first " << first << " last " << last;
   }
 }
 

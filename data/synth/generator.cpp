@@ -1,0 +1,709 @@
+#include "data/synth/generator.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <exception>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include <spdlog/spdlog.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "core/progress.hpp"
+#include "core/runtime.hpp"
+#include "data/aot_writer.hpp"
+#include "data/sidecar.hpp"
+#include "data/synth/render_objects.hpp"
+#include "data/synth/render_scene.hpp"
+
+namespace airtrack::data::synth {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+
+std::uint64_t splitmix(std::uint64_t x) {
+  x += 0x9e3779b97f4a7c15ull;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
+  return x ^ (x >> 31);
+}
+std::uint64_t mix(std::uint64_t a, std::uint64_t b) { return splitmix(a ^ splitmix(b + 0x51ull)); }
+
+/// xoshiro256**: our own generator and distributions, so a seed gives the same data with any
+/// standard library.
+class Rng {
+ public:
+  explicit Rng(std::uint64_t seed) {
+    for (auto& w : s_) w = seed = splitmix(seed);
+  }
+  std::uint64_t next() {
+    const std::uint64_t r = rotl(s_[1] * 5, 7) * 9, t = s_[1] << 17;
+    s_[2] ^= s_[0], s_[3] ^= s_[1], s_[1] ^= s_[2], s_[0] ^= s_[3], s_[2] ^= t;
+    s_[3] = rotl(s_[3], 45);
+    return r;
+  }
+  double uniform() { return (next() >> 11) * (1.0 / 9007199254740992.0); }
+  double uniform(double a, double b) { return a + (b - a) * uniform(); }
+  double log_uniform(double a, double b) { return a * std::pow(b / a, uniform()); }
+  bool chance(double p) { return uniform() < p; }
+  int integer(int lo, int hi) { return lo + int(next() % std::uint64_t(hi - lo + 1)); }
+  double normal() {
+    const double u1 = std::max(uniform(), 1e-300), u2 = uniform();
+    return std::sqrt(-2 * std::log(u1)) * std::cos(2 * kPi * u2);
+  }
+  int poisson(double mean) {
+    const double l = std::exp(-mean);
+    int k = 0;
+    for (double p = uniform(); p > l; p *= uniform()) ++k;
+    return k;
+  }
+  cv::Vec3d unit_vector() {
+    const double z = uniform(-1, 1), a = uniform(0, 2 * kPi), r = std::sqrt(1 - z * z);
+    return {r * std::cos(a), r * std::sin(a), z};
+  }
+
+ private:
+  static std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
+  std::uint64_t s_[4];
+};
+
+// ---- Flight plans: everything random is drawn here, before any pixel -------------------------
+
+struct ObjectPlan {
+  std::string id;
+  ObjectClass cls = ObjectClass::kOther;
+  bool planned = false;
+  double size_m = 1;
+  cv::Vec3d p0;       ///< position relative to the ownship at t = 0, world
+  cv::Vec3d v_rel;    ///< velocity relative to the ownship, world
+  cv::Vec3d v_world;  ///< absolute velocity (sets the heading)
+  double heading = 0, bank = 0;
+  double contrast = -0.2;  ///< intrinsic contrast c0 against the airlight
+  double flap_hz = 0, flap_phase = 0;
+};
+
+struct Attitude {
+  double yaw, pitch, roll;
+};
+
+struct Segment {
+  int begin = 0, end = 0;  ///< frames [begin, end)
+  Pose pose;               ///< reference camera pose
+  cv::Matx33d K;           ///< reference intrinsics (principal point shifted)
+  cv::Size size;
+};
+
+struct FlightPlan {
+  std::string id;
+  std::uint64_t seed = 0;
+  std::int64_t t0_ns = 0;
+  SceneParams scene;
+  SensorModel sensor;
+  cv::Vec3d C0, v_own;
+  double yaw0 = 0, pitch0 = 0;
+  double amp[3] = {0, 0, 0}, omega[3] = {0, 0, 0}, phase[3] = {0, 0, 0};
+  std::vector<Attitude> jitter;  ///< per frame
+  std::vector<Pose> poses;       ///< per frame, jitter included
+  std::vector<ObjectPlan> objects;
+  std::vector<Segment> segments;
+
+  cv::Vec3d centre(double t) const { return C0 + v_own * t; }
+  Attitude smooth(double t) const {
+    return {yaw0 + amp[0] * std::sin(omega[0] * t + phase[0]),
+            pitch0 + amp[1] * std::sin(omega[1] * t + phase[1]),
+            amp[2] * std::sin(omega[2] * t + phase[2])};
+  }
+  /// The camera pose at time t with frame k's vibration (sub-frame times for motion blur).
+  Pose pose_at(double t, int k) const {
+    const Attitude a = smooth(t), j = jitter[k];
+    return Pose::from_attitude(a.yaw + j.yaw, a.pitch + j.pitch, a.roll + j.roll, centre(t));
+  }
+  cv::Vec3d object_position(const ObjectPlan& o, double t) const {
+    return centre(t) + o.p0 + o.v_rel * t;
+  }
+};
+
+std::string hex_id(Rng& rng) {
+  static const char* digits = "0123456789abcdef";
+  std::string s;
+  for (int w = 0; w < 2; ++w) {
+    std::uint64_t x = rng.next();
+    for (int i = 0; i < 16; ++i, x >>= 4) s += digits[x & 15];
+  }
+  return s;
+}
+
+SceneParams plan_scene(const GenerateConfig& c, Rng& rng, const PinholeCamera& cam) {
+  SceneParams s;
+  const SceneConfig& sc = c.scene;
+  const double total = sc.good_weight + sc.medium_weight + sc.poor_weight;
+  const double u = rng.uniform() * total;
+  s.visibility = u < sc.good_weight                      ? Visibility::kGood
+                 : u < sc.good_weight + sc.medium_weight ? Visibility::kMedium
+                                                         : Visibility::kPoor;
+  s.ifov_rad = std::atan(1.0 / cam.fx());
+  switch (s.visibility) {
+    case Visibility::kGood:
+      s.visibility_m = rng.uniform(15000, 40000);
+      s.horizon_level = rng.uniform(195, 230);
+      s.zenith_level = s.horizon_level - rng.uniform(40, 90);
+      s.cloud_cover = rng.uniform(0, sc.cloud_cover_max);
+      s.sun_strength = rng.uniform(0, 40);
+      break;
+    case Visibility::kMedium:
+      s.visibility_m = rng.uniform(6000, 15000);
+      s.horizon_level = rng.uniform(200, 235);
+      s.zenith_level = s.horizon_level - rng.uniform(20, 50);
+      s.cloud_cover = rng.uniform(0, sc.cloud_cover_max);
+      s.sun_strength = rng.uniform(0, 25);
+      break;
+    case Visibility::kPoor:
+      s.visibility_m = rng.uniform(2500, 6000);
+      s.horizon_level = rng.uniform(205, 235);
+      s.zenith_level = s.horizon_level - rng.uniform(5, 20);
+      s.cloud_cover = std::max(sc.cloud_cover_max, rng.uniform(0.5, 0.9));
+      s.sun_strength = rng.uniform(0, 10);
+      break;
+  }
+  const double az = rng.uniform(0, 2 * kPi), el = rng.uniform(5, 60) * kDeg;
+  s.sun_dir = {std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), -std::sin(el)};
+  s.cloud_altitude_m = rng.uniform(500, 3000);
+  s.cloud_scale_m = rng.uniform(800, 3000);
+  s.cloud_level = rng.uniform(225, 250);
+  s.cloud_shade = rng.uniform(150, 210);
+  s.cloud_softness = rng.uniform(0.05, 0.2);
+  s.ground_level = rng.uniform(80, 140);
+  s.field_contrast = rng.uniform(10, 35);
+  s.field_size_m = rng.uniform(120, 450);
+  s.field_angle = rng.uniform(0, kPi);
+  s.road_probability = rng.uniform(0.05, 0.25);
+  s.road_level = rng.uniform(60, 190);
+  s.road_width_m = rng.uniform(5, 12);
+  s.forest_cover = rng.uniform(0, 0.5);
+  s.clutter_density = std::min(1.0, sc.clutter_density * rng.uniform(0.5, 1.5));
+  s.seed = std::uint32_t(rng.next());
+  return s;
+}
+
+ObjectClass pick_class(const IntrudersConfig& c, Rng& rng) {
+  const double total = c.airplane_weight + c.helicopter_weight + c.drone_weight;
+  const double u = rng.uniform() * total;
+  if (u < c.airplane_weight) return ObjectClass::kAirplane;
+  if (u < c.airplane_weight + c.helicopter_weight) return ObjectClass::kHelicopter;
+  return ObjectClass::kDrone;
+}
+
+// An intruder appears at a random pixel and range at time t_s (above or below the horizon as
+// drawn), then flies a straight line. Aircraft aim at a point at the drawn miss distance from
+// the ownship: under 150 m is a collision or near-collision course (paper section IV-A: 55 %).
+bool plan_intruder(const GenerateConfig& c, const FlightPlan& f, const PinholeCamera& cam,
+                   ObjectClass cls, Rng& rng, ObjectPlan& o) {
+  const IntrudersConfig& ic = c.intruders;
+  const double T = c.frames_per_flight / c.fps;
+  bool below = rng.chance(ic.below_horizon_fraction);
+  const bool collision = rng.chance(ic.collision_fraction);
+  for (int attempt = 0; attempt < 400; ++attempt) {
+    if (attempt == 200) below = !below;  // e.g. no ground in view: take the other side
+    const double ts = rng.uniform(0, 0.6 * T);
+    const int k = std::min(c.frames_per_flight - 1, int(ts * c.fps));
+    const Pose& pose = f.poses[k];
+    const cv::Point2d px(rng.uniform(0.1, 0.9) * cam.width(), rng.uniform(0.1, 0.9) * cam.height());
+    const cv::Vec3d d = pose.R_wc * cam.ray(px);
+    const double el = std::asin(-d[2]);
+    if (below ? el > -0.3 * kDeg : el < 0.3 * kDeg) continue;
+    const double r = cls == ObjectClass::kDrone
+                         ? rng.uniform(ic.drone_min_range_m, ic.drone_max_range_m)
+                         : rng.log_uniform(ic.min_range_m, ic.max_range_m);
+    const cv::Vec3d ps = d * r;
+    cv::Vec3d v_rel;
+    if (cls == ObjectClass::kDrone) {
+      const double a = rng.uniform(0, 2 * kPi), sp = rng.uniform(0, 15);
+      o.v_world = {sp * std::cos(a), sp * std::sin(a), rng.uniform(-1, 1)};
+      v_rel = o.v_world - f.v_own;
+    } else {
+      const double miss = collision ? rng.uniform(0, 150) : rng.uniform(300, 1500);
+      cv::Vec3d e = rng.unit_vector();
+      e -= d * e.dot(d);
+      e = cv::normalize(e) * miss;
+      const double closing = rng.uniform(ic.min_closing_mps, ic.max_closing_mps) *
+                             (cls == ObjectClass::kHelicopter ? 0.6 : 1.0);
+      v_rel = (e - ps) * (closing / cv::norm(e - ps));
+      o.v_world = f.v_own + v_rel;
+      const double speed = cv::norm(o.v_world);
+      const double lo = cls == ObjectClass::kAirplane ? 20 : 0;
+      const double hi = cls == ObjectClass::kAirplane ? 110 : 80;
+      if (speed < lo || speed > hi || std::abs(o.v_world[2]) > 12) continue;
+    }
+    o.v_rel = v_rel;
+    o.p0 = ps - v_rel * ts;
+    // Stay above the ground over the whole flight (altitude is linear in time).
+    const double a0 = -(f.centre(0)[2] + o.p0[2]);
+    const double a1 = -(f.centre(T)[2] + o.p0[2] + v_rel[2] * T);
+    if (std::min(a0, a1) < 40) continue;
+    return true;
+  }
+  return false;
+}
+
+FlightPlan plan_flight(const GenerateConfig& c, std::uint64_t seed, int index,
+                       const PinholeCamera& cam) {
+  Rng rng(mix(seed, std::uint64_t(index)));
+  FlightPlan f;
+  f.seed = mix(seed, 0x1000000ull + std::uint64_t(index));
+  f.id = hex_id(rng);
+  f.t0_ns = 1500000000000000000ll + std::int64_t(rng.uniform(0, 2e8)) * 1000000000ll;
+  f.scene = plan_scene(c, rng, cam);
+  const OwnshipConfig& oc = c.ownship;
+  const double speed = rng.uniform(oc.speed_min_mps, oc.speed_max_mps);
+  const double alt = rng.uniform(oc.altitude_min_m, oc.altitude_max_m);
+  f.yaw0 = rng.uniform(0, 2 * kPi);
+  f.pitch0 = rng.uniform(oc.pitch_min_deg, oc.pitch_max_deg) * kDeg;
+  f.C0 = {rng.uniform(-5000, 5000), rng.uniform(-5000, 5000), -alt};
+  f.v_own = {speed * std::cos(f.yaw0), speed * std::sin(f.yaw0), 0};
+  const double amps[3] = {oc.yaw_amplitude_deg, oc.pitch_amplitude_deg, oc.roll_amplitude_deg};
+  for (int i = 0; i < 3; ++i) {
+    f.amp[i] = amps[i] * kDeg * rng.uniform(0.5, 1.0);
+    f.omega[i] = 2 * kPi / rng.uniform(oc.period_min_s, oc.period_max_s);
+    f.phase[i] = rng.uniform(0, 2 * kPi);
+  }
+  const int n = c.frames_per_flight;
+  for (int k = 0; k < n; ++k) {
+    const double j = oc.jitter_deg * kDeg;
+    f.jitter.push_back({j * rng.normal(), j * rng.normal(), j * rng.normal()});
+  }
+  for (int k = 0; k < n; ++k) f.poses.push_back(f.pose_at(k / c.fps, k));
+
+  // Sensor, fixed per flight.
+  f.sensor.read_sigma = rng.uniform(c.noise.read_sigma_min, c.noise.read_sigma_max);
+  f.sensor.shot_gain = c.noise.shot_gain;
+  f.sensor.vignetting = c.noise.vignetting;
+  const int hot =
+      int(std::lround(c.distractors.hot_pixels_per_mp * cam.width() * cam.height() / 1e6));
+  for (int i = 0; i < hot; ++i)
+    f.sensor.hot_pixels.push_back({rng.integer(0, cam.width() - 1),
+                                   rng.integer(0, cam.height() - 1),
+                                   std::uint8_t(rng.integer(120, 255))});
+
+  // Intruders, numbered per class.
+  std::map<ObjectClass, int> counts;
+  const int count = rng.integer(c.intruders.min_per_flight, c.intruders.max_per_flight);
+  for (int i = 0; i < count; ++i) {
+    ObjectPlan o;
+    o.cls = pick_class(c.intruders, rng);
+    if (!plan_intruder(c, f, cam, o.cls, rng, o)) continue;
+    o.id = std::string(class_name(o.cls)) + std::to_string(++counts[o.cls]);
+    o.planned = o.cls != ObjectClass::kDrone || c.intruders.drones_planned;
+    o.size_m = o.cls == ObjectClass::kAirplane     ? rng.uniform(9, 18)
+               : o.cls == ObjectClass::kHelicopter ? rng.uniform(8, 14)
+                                                   : rng.uniform(0.4, 1.5);
+    o.heading = rng.uniform(0, 2 * kPi);
+    o.bank = rng.uniform(-15, 15) * kDeg;
+    const double mag = rng.uniform(c.intruders.min_contrast, c.intruders.max_contrast);
+    o.contrast = rng.chance(0.75) ? -mag : 0.6 * mag;
+    f.objects.push_back(o);
+  }
+  // Birds: slow, near, flapping; they cross the view quickly as the ownship flies past.
+  const DistractorsConfig& dc = c.distractors;
+  const int birds = rng.poisson(dc.birds_per_flight);
+  for (int i = 0; i < birds; ++i) {
+    ObjectPlan o;
+    o.cls = ObjectClass::kBird;
+    const double ts = rng.uniform(0, n / c.fps);
+    const int k = std::min(n - 1, int(ts * c.fps));
+    const cv::Point2d px(rng.uniform(0.05, 0.95) * cam.width(),
+                         rng.uniform(0.05, 0.95) * cam.height());
+    const cv::Vec3d d = f.poses[k].R_wc * cam.ray(px);
+    const double r = rng.uniform(dc.bird_min_range_m, dc.bird_max_range_m);
+    const double a = rng.uniform(0, 2 * kPi), sp = rng.uniform(5, 15);
+    o.v_world = {sp * std::cos(a), sp * std::sin(a), rng.uniform(-1, 1)};
+    o.v_rel = o.v_world - f.v_own;
+    o.p0 = d * r - o.v_rel * ts;
+    o.size_m = rng.uniform(dc.bird_min_span_m, dc.bird_max_span_m);
+    o.contrast = -rng.uniform(0.3, 0.6);
+    o.flap_hz = rng.uniform(2, 6);
+    o.flap_phase = rng.uniform(0, 2 * kPi);
+    o.bank = rng.uniform(-20, 20) * kDeg;
+    if (-(f.centre(ts)[2] + d[2] * r) < 5) continue;
+    o.id = "Bird" + std::to_string(++counts[o.cls]);
+    f.objects.push_back(o);
+  }
+  return f;
+}
+
+// ---- Segments and their reference canvases ---------------------------------------------------
+
+/// Frame pixels -> reference-camera pixels (reference K with the principal point unshifted); the
+/// bounding box over the sky mapping and the ground mapping of every frame of [b, e).
+cv::Rect2d segment_extent(const FlightPlan& f, const PinholeCamera& cam, int b, int e,
+                          const Pose& ref) {
+  const cv::Matx33d K = cam.K();
+  double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
+  auto add = [&](const cv::Point2d& p) {
+    x0 = std::min(x0, p.x), y0 = std::min(y0, p.y), x1 = std::max(x1, p.x), y1 = std::max(y1, p.y);
+  };
+  constexpr int kGrid = 12;
+  for (int k = b; k < e; ++k) {
+    const Pose& p = f.poses[k];
+    const cv::Matx33d Hs = rotation_homography(K, p, K, ref);
+    const cv::Matx33d Hg = ground_homography(K, p, K, ref);
+    const cv::Vec3d hor = horizon_line(K, p);
+    for (int i = 0; i <= kGrid; ++i)
+      for (int j = 0; j <= kGrid; ++j) {
+        const cv::Point2d q((cam.width() - 1) * i / double(kGrid),
+                            (cam.height() - 1) * j / double(kGrid));
+        add(apply_homography(Hs, q));
+        // Ground points within ~60 px of the horizon are so far that both mappings agree.
+        if (hor.dot(cv::Vec3d(q.x, q.y, 1)) > 2.0) add(apply_homography(Hg, q));
+      }
+  }
+  return {x0 - 4, y0 - 4, x1 - x0 + 8, y1 - y0 + 8};
+}
+
+void plan_segments(const GenerateConfig& c, const PinholeCamera& cam, FlightPlan& f) {
+  // A segment spans 30 % of the nearest visible ground distance of travel; its reference is
+  // the middle frame's view, so no frame magnifies (or shrinks) the ground by more than ~15 %,
+  // which keeps the ground sharp and unaliased.
+  const double alt = -f.C0[2];
+  double down = 0;
+  for (const Pose& p : f.poses)
+    for (double u : {0.0, double(cam.width() - 1)}) {
+      const cv::Vec3d d = p.R_wc * cam.ray({u, double(cam.height() - 1)});
+      down = std::max(down, d[2]);
+    }
+  const double nearest = down > 1e-3 ? alt / down : 1e9;
+  const double step = cv::norm(f.v_own) / c.fps;
+  const int by_travel = step > 0 ? int(0.3 * nearest / step) : c.frames_per_flight;
+  const int len = std::clamp(by_travel, 1, c.scene.max_segment_frames);
+  const double max_area = 4.0 * cam.width() * cam.height();
+  std::vector<std::pair<int, int>> todo;
+  for (int b = 0; b < c.frames_per_flight; b += len)
+    todo.emplace_back(b, std::min(c.frames_per_flight, b + len));
+  while (!todo.empty()) {
+    const auto [b, e] = todo.front();
+    todo.erase(todo.begin());
+    Segment s;
+    s.begin = b, s.end = e;
+    s.pose = f.poses[(b + e - 1) / 2];
+    const cv::Rect2d r = segment_extent(f, cam, b, e, s.pose);
+    if (r.area() > max_area && e - b > 1) {  // too much rotation for one canvas: split
+      const int m = (b + e) / 2;
+      todo.insert(todo.begin(), {{b, m}, {m, e}});
+      continue;
+    }
+    const double x0 = std::floor(r.x), y0 = std::floor(r.y);
+    s.K = cv::Matx33d(cam.fx(), 0, cam.cx() - x0, 0, cam.fx(), cam.cy() - y0, 0, 0, 1);
+    s.size = cv::Size(int(std::ceil(r.x + r.width - x0)), int(std::ceil(r.y + r.height - y0)));
+    f.segments.push_back(s);
+  }
+}
+
+// ---- Frames ----------------------------------------------------------------------------------
+
+struct FrameResult {
+  Frame gt;
+  FrameTruth truth;
+};
+
+struct Buffers {
+  cv::Mat clean, out8;
+  std::vector<uchar> png;
+};
+
+cv::Matx33d body_rotation(const ObjectPlan& o) {
+  const cv::Vec3d& v = o.v_world;
+  const double h = std::hypot(v[0], v[1]);
+  const double yaw = h > 3 ? std::atan2(v[1], v[0]) : o.heading;
+  const double pitch = h > 3 ? std::atan2(-v[2], h) : 0.0;
+  return rotation_zyx(yaw, pitch, o.bank);
+}
+
+Model object_model(const ObjectPlan& o, double t) {
+  switch (o.cls) {
+    case ObjectClass::kAirplane:
+      return airplane_model(o.size_m);
+    case ObjectClass::kHelicopter:
+      return helicopter_model(o.size_m);
+    case ObjectClass::kDrone:
+      return drone_model(o.size_m);
+    default:
+      return bird_model(o.size_m, 0.6 * std::sin(2 * kPi * o.flap_hz * t + o.flap_phase));
+  }
+}
+
+Horizon horizon_label(const cv::Vec3d& l, const Box& b) {
+  int above = 0, below = 0;
+  for (double x : {b.x, b.right()})
+    for (double y : {b.y, b.bottom()}) (l.dot(cv::Vec3d(x, y, 1)) > 0 ? below : above)++;
+  return below == 0 ? Horizon::kAbove : above == 0 ? Horizon::kBelow : Horizon::kUnclear;
+}
+
+FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Segment& seg,
+                         const cv::Mat& reference, const PinholeCamera& cam, int k,
+                         const std::filesystem::path& image_dir, Buffers& buf) {
+  const cv::Matx33d K = cam.K();
+  const Pose& pose = f.poses[k];
+  const double t = k / c.fps;
+  const cv::Vec3d hor = horizon_line(K, pose);
+  const cv::Size size(cam.width(), cam.height());
+  compose_background(reference, rotation_homography(seg.K, seg.pose, K, pose),
+                     ground_homography(seg.K, seg.pose, K, pose), hor, size, buf.clean);
+
+  FrameResult r;
+  r.gt.index = k;
+  r.gt.time_ns = f.t0_ns + std::llround(k * 1e9 / c.fps);
+  r.gt.img_name = aot_img_name(r.gt.time_ns, f.id);
+  FrameTruth& tr = r.truth;
+  tr.frame = k;
+  tr.time_ns = r.gt.time_ns;
+  if (k > 0) {
+    tr.homography = ground_homography(K, f.poses[k - 1], K, pose);
+    tr.homography_sky = rotation_homography(K, f.poses[k - 1], K, pose);
+  }
+  tr.horizon = hor;
+  tr.ownship_position_m = pose.C;
+  tr.ownship_velocity_mps = f.v_own;
+  const Attitude a = f.smooth(t), j = f.jitter[k];
+  tr.yaw_deg = (a.yaw + j.yaw) / kDeg, tr.pitch_deg = (a.pitch + j.pitch) / kDeg;
+  tr.roll_deg = (a.roll + j.roll) / kDeg;
+
+  const cv::Rect2d image(0, 0, cam.width(), cam.height());
+  const double half_exposure = 0.5e-3 * c.noise.exposure_ms;
+  for (const ObjectPlan& o : f.objects) {
+    const cv::Vec3d P = f.object_position(o, t);
+    const cv::Matx33d R = body_rotation(o);
+    const Silhouette sil = project_model(object_model(o, t), R, P, cam, pose);
+    if (!sil.in_front || (sil.box & image).area() <= 0) continue;
+    const cv::Vec3d p_rel = P - pose.C;
+    const double range = cv::norm(p_rel);
+    // Motion blur: where the object's centre moves in the image during the exposure.
+    cv::Point2d blur(0, 0);
+    if (half_exposure > 0) {
+      const cv::Vec3d qa =
+          f.pose_at(t + half_exposure, k).to_camera(f.object_position(o, t + half_exposure));
+      const cv::Vec3d qb =
+          f.pose_at(t - half_exposure, k).to_camera(f.object_position(o, t - half_exposure));
+      if (qa[2] > 1 && qb[2] > 1) blur = cam.project(qa) - cam.project(qb);
+    }
+    // Apparent level: intrinsic contrast against the airlight, attenuated by the haze.
+    const double airlight = f.scene.horizon_level;
+    const double level = airlight * (1.0 + o.contrast * f.scene.transmission(range));
+    draw_silhouette(buf.clean, sil, blur, level, c.noise.psf_sigma_px);
+
+    ObjectTruth ot;
+    ot.id = o.id;
+    ot.cls = o.cls;
+    ot.planned = o.planned;
+    ot.position_m = pose.to_camera(P);
+    ot.velocity_mps = pose.R_wc.t() * o.v_rel;
+    ot.range_m = range;
+    ot.angular_rate_deg_s = cv::norm(p_rel.cross(o.v_rel)) / (range * range) / kDeg;
+    const double vv = o.v_rel.dot(o.v_rel);
+    ot.tcpa_s = vv > 0 ? -p_rel.dot(o.v_rel) / vv : 0.0;
+    ot.cpa_distance_m = cv::norm(p_rel + o.v_rel * ot.tcpa_s);
+    {
+      const int k2 = k > 0 ? k - 1 : std::min(k + 1, c.frames_per_flight - 1);
+      const cv::Vec3d q1 = pose.to_camera(P);
+      const cv::Vec3d q2 = f.poses[k2].to_camera(f.object_position(o, k2 / c.fps));
+      if (k2 != k && q2[2] > 1)
+        ot.image_rate_deg_s =
+            cv::norm(cam.project(q1) - cam.project(q2)) * c.fps * cam.deg_per_px();
+    }
+    ot.box = {sil.box.x, sil.box.y, sil.box.width, sil.box.height};
+    const cv::Rect2d clipped = sil.box & image;
+    const Box cb{clipped.x, clipped.y, clipped.width, clipped.height};
+    ot.horizon = horizon_label(hor, cb);
+    const cv::Point2d centre(sil.box.x + sil.box.width / 2, sil.box.y + sil.box.height / 2);
+    ot.labelled = std::max(clipped.width, 1.0) * std::max(clipped.height, 1.0) >=
+                      c.intruders.min_box_area_px &&
+                  image.contains(centre);
+    if (ot.labelled) {
+      Object gt;
+      gt.id = o.id;
+      gt.cls = o.cls;
+      gt.box = cb;
+      if (o.planned) gt.range_m = float(range);
+      gt.horizon = ot.horizon;
+      r.gt.objects.push_back(gt);
+    }
+    tr.objects.push_back(ot);
+  }
+
+  apply_sensor(buf.clean, f.sensor, mix(f.seed, 0x2000000ull + std::uint64_t(k)), buf.out8);
+  if (!cv::imencode(".png", buf.out8, buf.png,
+                    {cv::IMWRITE_PNG_COMPRESSION, c.output.png_compression}))
+    runtime_error("generate: PNG encoding failed for " + r.gt.img_name);
+  write_file_atomic(image_dir / r.gt.img_name,
+                    std::string_view(reinterpret_cast<const char*>(buf.png.data()), buf.png.size()),
+                    /*durable=*/false);
+  return r;
+}
+
+/// OpenCV's own threads off while our workers run (one frame a thread scales better), restored
+/// after. Results do not depend on it either way: every pixel is computed independently.
+struct SerialOpenCv {
+  int previous = cv::getNumThreads();
+  SerialOpenCv() { cv::setNumThreads(1); }
+  ~SerialOpenCv() { cv::setNumThreads(previous); }
+};
+
+/// Flushes the images (written without fsync) before the index that points at them is written.
+void sync_folder(const std::filesystem::path& dir) {
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd < 0) return;
+  ::syncfs(fd);
+  ::close(fd);
+}
+
+void check_pair(double lo, double hi, const char* a, const char* b) {
+  if (lo > hi)
+    config_error(std::string(a) + " (" + std::to_string(lo) + ") must not exceed " + b + " (" +
+                 std::to_string(hi) + ")");
+}
+
+}  // namespace
+
+void validate(const GenerateConfig& c) {
+  if (c.version != GenerateConfig::kVersion)
+    config_error("version: expected " + std::to_string(GenerateConfig::kVersion) + ", got " +
+                 std::to_string(c.version));
+  if (!(c.camera.hfov_deg > 0 && c.camera.hfov_deg < 150))
+    config_error("camera.hfov_deg: expected a value in (0, 150), got " +
+                 std::to_string(c.camera.hfov_deg));
+  if (c.flights < 1) config_error("flights: expected >= 1, got " + std::to_string(c.flights));
+  if (c.frames_per_flight < 1)
+    config_error("frames_per_flight: expected >= 1, got " + std::to_string(c.frames_per_flight));
+  const auto& o = c.ownship;
+  check_pair(o.speed_min_mps, o.speed_max_mps, "ownship.speed_min_mps", "ownship.speed_max_mps");
+  check_pair(o.altitude_min_m, o.altitude_max_m, "ownship.altitude_min_m",
+             "ownship.altitude_max_m");
+  check_pair(o.pitch_min_deg, o.pitch_max_deg, "ownship.pitch_min_deg", "ownship.pitch_max_deg");
+  check_pair(o.period_min_s, o.period_max_s, "ownship.period_min_s", "ownship.period_max_s");
+  const auto& i = c.intruders;
+  check_pair(i.min_per_flight, i.max_per_flight, "intruders.min_per_flight",
+             "intruders.max_per_flight");
+  check_pair(i.min_range_m, i.max_range_m, "intruders.min_range_m", "intruders.max_range_m");
+  check_pair(i.min_closing_mps, i.max_closing_mps, "intruders.min_closing_mps",
+             "intruders.max_closing_mps");
+  check_pair(i.drone_min_range_m, i.drone_max_range_m, "intruders.drone_min_range_m",
+             "intruders.drone_max_range_m");
+  check_pair(i.min_contrast, i.max_contrast, "intruders.min_contrast", "intruders.max_contrast");
+  if (i.max_per_flight > 0 && i.airplane_weight + i.helicopter_weight + i.drone_weight <= 0)
+    config_error("intruders: airplane_weight + helicopter_weight + drone_weight must be > 0");
+  const auto& d = c.distractors;
+  check_pair(d.bird_min_range_m, d.bird_max_range_m, "distractors.bird_min_range_m",
+             "distractors.bird_max_range_m");
+  check_pair(d.bird_min_span_m, d.bird_max_span_m, "distractors.bird_min_span_m",
+             "distractors.bird_max_span_m");
+  check_pair(c.noise.read_sigma_min, c.noise.read_sigma_max, "noise.read_sigma_min",
+             "noise.read_sigma_max");
+  if (c.scene.good_weight + c.scene.medium_weight + c.scene.poor_weight <= 0)
+    config_error("scene: good_weight + medium_weight + poor_weight must be > 0");
+  if (c.seed < 0)
+    config_error("seed: -1 (take --seed) must be resolved before generating; got " +
+                 std::to_string(c.seed));
+}
+
+GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem::path& out,
+                                 bool overwrite) {
+  validate(c);
+  const auto start = std::chrono::steady_clock::now();
+  const PinholeCamera cam(c.camera);
+  const std::uint64_t seed = std::uint64_t(c.seed);
+  std::vector<FlightPlan> plans;
+  for (int i = 0; i < c.flights; ++i) {
+    plans.push_back(plan_flight(c, seed, i, cam));
+    plan_segments(c, cam, plans.back());
+  }
+  prepare_output_dir(out, overwrite);
+  write_resolved_config(out, config::to_json(c));
+
+  const int threads = c.output.threads > 0 ? c.output.threads : hardware_threads();
+  SerialOpenCv serial;
+  GenerateSummary sum;
+  std::vector<Flight> flights;
+  Progress progress("generate", std::int64_t(c.flights) * c.frames_per_flight, "frames");
+  for (const FlightPlan& f : plans) {
+    Flight flight;
+    flight.id = f.id;
+    flight.image_dir = out / "Images" / f.id;
+    flight.fps = c.fps;
+    flight.width = cam.width();
+    flight.height = cam.height();
+    std::error_code ec;
+    std::filesystem::create_directories(flight.image_dir, ec);
+    if (ec) runtime_error(flight.image_dir.string() + ": cannot create folder: " + ec.message());
+    std::vector<FrameResult> results(c.frames_per_flight);
+    for (const Segment& seg : f.segments) {
+      const cv::Mat reference = render_reference(f.scene, seg.K, seg.pose, seg.size, threads);
+      std::atomic<int> next{seg.begin};
+      std::exception_ptr error;
+      std::mutex error_mutex;
+      auto work = [&] {
+        Buffers buf;
+        for (int k = next++; k < seg.end; k = next++) {
+          try {
+            results[k] = render_frame(c, f, seg, reference, cam, k, flight.image_dir, buf);
+            progress.advance();
+          } catch (...) {
+            std::lock_guard<std::mutex> lock(error_mutex);
+            if (!error) error = std::current_exception();
+            next = seg.end;
+          }
+        }
+      };
+      const int n = std::min(threads, seg.end - seg.begin);
+      std::vector<std::thread> pool;
+      for (int t = 1; t < n; ++t) pool.emplace_back(work);
+      work();
+      for (auto& th : pool) th.join();
+      if (error) std::rethrow_exception(error);
+    }
+    FlightTruth truth;
+    truth.flight_id = f.id;
+    truth.width = cam.width(), truth.height = cam.height();
+    truth.fx = truth.fy = cam.fx();
+    truth.cx = cam.cx(), truth.cy = cam.cy();
+    truth.hfov_deg = cam.hfov_deg(), truth.deg_per_px = cam.deg_per_px();
+    truth.fps = c.fps;
+    truth.visibility = visibility_name(f.scene.visibility);
+    truth.visibility_m = f.scene.visibility_m;
+    for (FrameResult& r : results) {
+      std::sort(r.gt.objects.begin(), r.gt.objects.end(),
+                [](const Object& a, const Object& b) { return a.id < b.id; });
+      sum.objects += std::int64_t(r.gt.objects.size());
+      for (const Object& o : r.gt.objects) sum.aircraft += o.cls != ObjectClass::kBird;
+      sum.empty_frames += r.gt.objects.empty();
+      flight.frames.push_back(std::move(r.gt));
+      truth.frames.push_back(std::move(r.truth));
+    }
+    if (c.output.sidecar) {
+      std::filesystem::create_directories(out / "Sidecar", ec);
+      write_sidecar(sidecar_path(out, f.id), truth);
+    }
+    sum.frames += c.frames_per_flight;
+    ++sum.flights;
+    flights.push_back(std::move(flight));
+  }
+  progress.finish();
+  sync_folder(out);
+  Json meta;
+  meta["generator"] = "airtrack generate";
+  meta["config_version"] = GenerateConfig::kVersion;
+  meta["seed"] = c.seed;
+  meta["flights"] = c.flights;
+  write_groundtruth(out, flights, meta);
+  sum.groundtruth = out / "ImageSets" / "groundtruth.json";
+  sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return sum;
+}
+
+}  // namespace airtrack::data::synth

@@ -1,0 +1,28 @@
+#include "pipeline/alignment.hpp"
+
+#include "core/error.hpp"
+#include "models/checkpoint.hpp"
+
+namespace airtrack::pipeline {
+
+DetectAlignConfig resolve_alignment(const DetectAlignConfig& trained, const std::string& mode,
+                                    const std::optional<std::filesystem::path>& aligner) {
+  DetectAlignConfig a = trained;
+  if (mode != "detector") a.mode = mode;
+  if (aligner) {
+    a.mode = "flownet";
+    a.checkpoint = aligner->string();
+  }
+  if (a.mode == "flownet" && a.checkpoint.empty())
+    config_error("alignment: \"flownet\" needs --aligner <`train align` checkpoint>");
+  return a;
+}
+
+std::unique_ptr<Aligner> make_aligner(const DetectAlignConfig& c, c10::Device device) {
+  if (c.mode == "lk") return std::make_unique<Aligner>(c.aligner);
+  if (c.mode == "flownet")
+    return std::make_unique<Aligner>(c.aligner, models::load_flownet(c.checkpoint, device), device);
+  return nullptr;
+}
+
+}  // namespace airtrack::pipeline

@@ -1,0 +1,42 @@
+#pragma once
+// How every detector stage aligns frame t-1 onto frame t (detector training and validation,
+// `mine`, `track`, `eval`): the alignment config a detector run is trained with, the override a
+// chain stage may give, and the Aligner it builds (pipeline/aligner.hpp).
+
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include <c10/core/Device.h>
+
+#include "core/config.hpp"
+#include "pipeline/aligner.hpp"
+
+namespace airtrack::pipeline {
+
+/// How frame t-1 is aligned onto frame t. "truth": the generator's ground homography from the
+/// sidecar (generated data only; the ablation baseline); "lk": Lucas-Kanade + RANSAC affine;
+/// "flownet": a trained FlowNet (`checkpoint`), falling back as pipeline::Aligner does; "none":
+/// no warp.
+struct DetectAlignConfig {
+  std::string mode = "truth";
+  std::string checkpoint;  ///< `train align` checkpoint, for mode "flownet"
+  AlignerParams aligner;
+
+  template <class V>
+  void fields(V& v) {
+    v("mode", mode, config::one_of({"truth", "lk", "flownet", "none"}));
+    v("checkpoint", checkpoint);
+    v("aligner", aligner);
+  }
+};
+
+/// The alignment a chain stage runs with: the detector's own (`mode` "detector") or `mode`;
+/// an `aligner` checkpoint selects "flownet" with it. A config error for "flownet" without one.
+DetectAlignConfig resolve_alignment(const DetectAlignConfig& trained, const std::string& mode,
+                                    const std::optional<std::filesystem::path>& aligner);
+
+/// The estimator of modes lk and flownet (null for truth and none).
+std::unique_ptr<Aligner> make_aligner(const DetectAlignConfig& config, c10::Device device);
+}  // namespace airtrack::pipeline

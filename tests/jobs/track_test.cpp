@@ -1,0 +1,265 @@
+// `airtrack track` end to end on a tiny generated dataset: every output file, the AOT results
+// format (box centres, track ids shared with tracks.json), rescoring the written results, a
+// malformed results file, and a classifier of known output.
+#include "jobs/track.hpp"
+
+#include <cmath>
+#include <fstream>
+#include <map>
+
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "jobs/chain.hpp"
+#include "jobs/eval_chain.hpp"
+#include "pipeline/frame_detector.hpp"
+#include "tests/train/fixtures.hpp"
+
+namespace airtrack::jobs {
+namespace {
+
+namespace fs = std::filesystem;
+
+class TrackJob : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = fs::temp_directory_path() / ("airtrack_track_job_test_" + std::to_string(::getpid()));
+    fs::remove_all(root_);
+    train::testing::generate_tiny_flights(root_ / "data");
+    train::testing::train_two_step_detector(root_ / "data", root_ / "det");
+    // A classifier of known output (P = sigmoid(-5) = 0.007 < 0.5: rejects everything).
+    train::testing::write_constant_classifier(root_ / "reject.pt", -5.0);
+  }
+  static void TearDownTestSuite() { fs::remove_all(root_); }
+
+  static jobs::TrackConfig config() {
+    jobs::TrackConfig c;
+    c.decode.threshold = 0;
+    c.decode.top_k = 3;
+    c.metrics.score_threshold = 0;
+    return c;
+  }
+  static jobs::TrackInputs inputs() {
+    jobs::TrackInputs in;
+    in.detector = root_ / "det" / "checkpoints" / "last.pt";
+    in.data = root_ / "data";
+    return in;
+  }
+  static Json read(const fs::path& p) { return Json::parse(read_file(p)); }
+
+  static fs::path root_;
+};
+
+fs::path TrackJob::root_;
+
+TEST_F(TrackJob, WritesResultsTracksAndMetricsThatRescoreTheSame) {
+  const fs::path out = root_ / "run";
+  const jobs::TrackRun r = jobs::track(config(), inputs(), out);
+  for (const char* f : {"results.json", "results_sc_off.json", "tracks.json", "metrics.json",
+                        "config.resolved.json"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  EXPECT_EQ(r.flights, 2);
+  EXPECT_EQ(r.frames, 8);
+  EXPECT_FALSE(r.has_sc);
+
+  const Json results = read(out / "results.json");
+  const Json tracks = read(out / "tracks.json");
+  ASSERT_EQ(results.size(), 8u);  // one entry per frame, the first of each flight included
+  ASSERT_EQ(tracks.size(), 8u);
+  EXPECT_EQ(results, read(out / "results_sc_off.json"));
+  const data::Dataset ds = data::read_aot(root_ / "data");
+  std::size_t i = 0, with_dets = 0;
+  for (const data::Flight& f : ds.flights)
+    for (std::size_t k = 0; k < f.frames.size(); ++k, ++i) {
+      const Json& e = results[i];
+      EXPECT_EQ(e["img_name"], f.id + "/" + f.frames[k].img_name);
+      EXPECT_TRUE(fs::exists(root_ / "data" / "Images" / e["img_name"].get<std::string>()));
+      EXPECT_EQ(tracks[i]["img_name"], e["img_name"]);
+      // The first frame has no (t-1, t) pair; every other frame has top_k detections.
+      EXPECT_EQ(e["detections"].size(), k == 0 ? 0u : 3u);
+      const Json& tr = tracks[i]["tracks"];
+      ASSERT_EQ(tr.size(), e["detections"].size());
+      for (std::size_t d = 0; d < tr.size(); ++d) {
+        // x, y: the box centre of tracks.json's [x_left, y_top, w, h], by hand.
+        const Json& det = e["detections"][d];
+        const Json& box = tr[d]["box"];
+        EXPECT_DOUBLE_EQ(det["x"].get<double>(), box[0].get<double>() + box[2].get<double>() / 2);
+        EXPECT_DOUBLE_EQ(det["y"].get<double>(), box[1].get<double>() + box[3].get<double>() / 2);
+        EXPECT_EQ(det["w"], box[2]);
+        EXPECT_EQ(det["n"], "airborne");
+        EXPECT_GE(det["track_id"].get<std::int64_t>(), 0);
+        EXPECT_EQ(det["track_id"], tr[d]["id"]);
+        EXPECT_TRUE(tr[d]["tcpa_s"].is_null() || tr[d]["tcpa_s"].is_number());
+        ++with_dets;
+      }
+    }
+  EXPECT_EQ(with_dets, 2u * 3 * 3);
+  EXPECT_DOUBLE_EQ(
+      tracks[1]["time_s"].get<double>(),
+      double(ds.flights[0].frames[1].time_ns - ds.flights[0].frames[0].time_ns) * 1e-9);
+
+  const Json metrics = read(out / "metrics.json");
+  EXPECT_TRUE(metrics["sc_on"].is_null());
+  EXPECT_EQ(metrics["sc_off"]["frames"], 8);
+  // Score threshold 0: every detection is kept; some may be neither TP nor FP (ambiguous eIoU).
+  EXPECT_LE(metrics["sc_off"]["false_positives"].get<std::int64_t>() +
+                metrics["sc_off"]["true_positives"].get<std::int64_t>(),
+            18);
+  EXPECT_EQ(
+      eval::to_json(jobs::score_results(out / "results.json", root_ / "data", config().metrics)),
+      metrics["sc_off"]);
+  EXPECT_EQ(eval::to_json(r.sc_off), metrics["sc_off"]);
+
+  // An existing output folder is refused without overwrite.
+  EXPECT_THROW(jobs::track(config(), inputs(), out), Error);
+  EXPECT_NO_THROW(jobs::track(config(), inputs(), out, true));
+}
+
+TEST_F(TrackJob, OneFlightAndAnUnknownFlight) {
+  jobs::TrackInputs in = inputs();
+  const data::Dataset ds = data::read_aot(root_ / "data");
+  in.flight = ds.flights[1].id;
+  const jobs::TrackRun r = jobs::track(config(), in, root_ / "one");
+  EXPECT_EQ(r.flights, 1);
+  EXPECT_EQ(r.frames, 4);
+  EXPECT_EQ(eval::to_json(jobs::score_results(root_ / "one" / "results.json", root_ / "data",
+                                              config().metrics)),
+            read(root_ / "one" / "metrics.json")["sc_off"]);
+  in.flight = "nope";
+  try {
+    jobs::track(config(), in, root_ / "none");
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+    EXPECT_NE(std::string(e.what()).find("nope"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(TrackJob, ARejectingClassifierEmptiesScOnOnly) {
+  jobs::TrackInputs in = inputs();
+  in.classifier = root_ / "reject.pt";
+  const fs::path out = root_ / "sc";
+  const jobs::TrackRun r = jobs::track(config(), in, out);
+  EXPECT_TRUE(r.has_sc);
+  EXPECT_EQ(r.classifier_threshold, 0.5);
+  EXPECT_GT(r.sc_off.true_positives + r.sc_off.false_positives, 0);
+  EXPECT_EQ(r.sc_on.true_positives + r.sc_on.false_positives, 0);
+  std::size_t on = 0, off = 0;
+  for (const Json& e : read(out / "results.json")) on += e["detections"].size();
+  for (const Json& e : read(out / "results_sc_off.json")) off += e["detections"].size();
+  EXPECT_EQ(on, 0u);
+  EXPECT_EQ(off, 18u);
+  for (const Json& f : read(out / "tracks.json")) EXPECT_TRUE(f["tracks"].empty());
+  const Json metrics = read(out / "metrics.json");
+  EXPECT_EQ(
+      eval::to_json(jobs::score_results(out / "results.json", root_ / "data", config().metrics)),
+      metrics["sc_on"]);
+  EXPECT_EQ(eval::to_json(
+                jobs::score_results(out / "results_sc_off.json", root_ / "data", config().metrics)),
+            metrics["sc_off"]);
+}
+
+TEST_F(TrackJob, EvalWritesTheReportPlotsAndAnnotatedFrames) {
+  jobs::TrackConfig c = config();
+  c.annotate.every = 2;  // frames 0 and 2 of each 4-frame flight
+  c.annotate.scale = 0.25;
+  const fs::path out = root_ / "eval";
+  const jobs::TrackRun r = jobs::evaluate_chain(c, inputs(), out);
+  EXPECT_EQ(r.frames, 8);
+  const std::string report = read_file(out / eval::kReportFile);
+  EXPECT_NE(report.find("| metric | SC off |"), std::string::npos) << report;
+  EXPECT_NE(report.find("| ARE (deg/s) |"), std::string::npos);
+  for (const char* png : {eval::kPTrackPlot, eval::kRangeErrorPlot})
+    EXPECT_EQ(cv::imread((out / png).string()).cols, 800) << png;
+  const Json m = read(out / "metrics.json")["sc_off"];
+  EXPECT_TRUE(m.contains("are_deg_s"));
+  EXPECT_EQ(m["by_range"].size(), c.metrics.range_bins_m.size() - 1);
+  // The per-stage times add up to no more than the whole run; the memory samples end at 8.
+  EXPECT_GT(r.times.detect, 0);
+  EXPECT_LE(r.times.total(), r.seconds);
+  ASSERT_FALSE(r.rss_mb.empty());
+  EXPECT_EQ(r.rss_mb.back().first, 8);
+  EXPECT_GT(r.peak_rss_mb, 0);
+
+  const data::Dataset ds = data::read_aot(root_ / "data");
+  for (const data::Flight& f : ds.flights) {
+    const fs::path dir = out / "annotated" / f.id;
+    std::size_t jpgs = 0;
+    for (const auto& e : fs::directory_iterator(dir)) jpgs += e.path().extension() == ".jpg";
+    EXPECT_EQ(jpgs, 2u) << f.id;
+    const cv::Mat first =
+        cv::imread((dir / (fs::path(f.frames[0].img_name).stem().string() + ".jpg")).string());
+    EXPECT_EQ(first.cols, int(std::lround(f.width * 0.25)));
+    EXPECT_TRUE(fs::exists(out / "annotated" / (f.id + ".avi")));
+    EXPECT_FALSE(fs::exists(out / "annotated" / (f.id + ".avi.tmp.avi")));
+  }
+}
+
+TEST_F(TrackJob, ModelsOfARunFolderAndSplits) {
+  const fs::path run = root_ / "runfolder";
+  fs::create_directories(run / "detect" / "checkpoints");
+  EXPECT_THROW(jobs::inputs_from_run(run), Error);  // no detector yet
+  fs::copy_file(inputs().detector, run / "detect" / "checkpoints" / "best.pt");
+  const jobs::TrackInputs in = jobs::inputs_from_run(run);
+  EXPECT_EQ(in.detector, run / "detect" / "checkpoints" / "best.pt");
+  EXPECT_FALSE(in.classifier.has_value());
+  EXPECT_FALSE(in.secondary.has_value());
+
+  // train + val = every flight, disjoint; an unknown split is a config error.
+  const data::Dataset ds = data::read_aot(root_ / "data");
+  recipe::DetectConfig dc;
+  dc.data.val_fraction = 0.5;
+  const data::Dataset train = data::select_split(ds, "train", dc.split(), "test"),
+                      val = data::select_split(ds, "val", dc.split(), "test");
+  ASSERT_EQ(train.flights.size() + val.flights.size(), 2u);
+  ASSERT_EQ(val.flights.size(), 1u);
+  EXPECT_NE(train.flights[0].id, val.flights[0].id);
+  EXPECT_EQ(data::select_split(ds, "all", dc.split(), "test").flights.size(), 2u);
+  EXPECT_THROW(data::select_split(ds, "test", dc.split(), "test"), Error);
+}
+
+TEST_F(TrackJob, AMalformedResultsFileIsAnInputErrorNamingIt) {
+  const data::Dataset ds = data::read_aot(root_ / "data");
+  const std::string img = ds.flights[0].id + "/" + ds.flights[0].frames[1].img_name;
+  auto expect_error = [&](const std::string& name, const std::string& text,
+                          const std::string& mentions) {
+    const fs::path p = root_ / name;
+    std::ofstream(p) << text;
+    try {
+      jobs::score_results(p, root_ / "data", config().metrics);
+      FAIL() << text;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::kInput) << e.what();
+      EXPECT_NE(std::string(e.what()).find(p.string()), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(mentions), std::string::npos) << e.what();
+    }
+  };
+  expect_error("bad1.json", "{not json", "not JSON");
+  expect_error("bad2.json", "{}", "expected a list");
+  expect_error("bad3.json",
+               "[{\"img_name\": \"" + img +
+                   "\", \"detections\": [{\"x\": 1, \"y\": 2, \"w\": 3, \"s\": 0.5}]}]",
+               "[0]/detections/0/h");
+  expect_error("bad4.json", "[{\"img_name\": \"x/y.png\", \"detections\": []}]", "[0]/img_name");
+  expect_error("bad5.json",
+               "[{\"img_name\": \"" + img + "\", \"detections\": []}, {\"img_name\": \"" + img +
+                   "\", \"detections\": []}]",
+               "already listed at [0]");
+  // A bare AOT image name is accepted when it is unique.
+  const fs::path ok = root_ / "bare.json";
+  std::ofstream(ok)
+      << "[{\"img_name\": \"" << ds.flights[0].frames[1].img_name
+      << "\", \"detections\": [{\"x\": 10, \"y\": 10, \"w\": 4, \"h\": 4, \"s\": 0.9, "
+         "\"track_id\": 3}]}]";
+  const eval::TrackMetrics m = jobs::score_results(ok, root_ / "data", config().metrics);
+  EXPECT_EQ(m.frames, 4);
+  EXPECT_LE(m.true_positives + m.false_positives, 1);
+}
+
+}  // namespace
+}  // namespace airtrack::jobs

@@ -1,0 +1,171 @@
+#include "train/detect_source.hpp"
+
+#include <torch/torch.h>
+#include <opencv2/imgproc.hpp>
+
+#include "models/input.hpp"
+#include "train/loader.hpp"
+
+namespace airtrack::train {
+namespace {
+
+using data::CropKind;
+
+/// Copies `n` values per sample into row `i` of `t` (contiguous, on the CPU), converting type.
+template <class T, class S>
+void put(torch::Tensor& t, std::size_t i, const S* src, std::size_t n) {
+  T* dst = t.data_ptr<T>() + i * n;
+  for (std::size_t k = 0; k < n; ++k) dst[k] = T(src[k]);
+}
+
+cv::Matx33d translation(double x, double y) { return {1, 0, x, 0, 1, y, 0, 0, 1}; }
+
+cv::Point2d apply(const cv::Matx33d& h, cv::Point2d p) {
+  const cv::Vec3d q = h * cv::Vec3d(p.x, p.y, 1);
+  return {q[0] / q[2], q[1] / q[2]};
+}
+
+}  // namespace
+
+DetBatch collate(std::vector<DetSample>& samples) {
+  const std::int64_t n = std::int64_t(samples.size());
+  const data::DetTargets& t0 = samples.front().targets;
+  const std::int64_t m = std::int64_t(t0.index.size()), hh = t0.heatmap.rows, hw = t0.heatmap.cols;
+  const auto f = torch::kFloat;
+  losses::DetLossTargets t{torch::empty({n, 1, hh, hw}, f), torch::empty({n, m}, torch::kInt64),
+                           torch::empty({n, m, 2}, f),      torch::empty({n, m, 2}, f),
+                           torch::empty({n, m, 2}, f),      torch::empty({n, m, 1}, f),
+                           torch::empty({n, m}, f),         torch::empty({n, m}, f),
+                           torch::empty({n, m}, f)};
+  std::vector<std::pair<cv::Mat, cv::Mat>> images;
+  DetBatch b;
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    DetSample& s = samples[i];
+    const data::DetTargets& d = s.targets;
+    CV_Assert(d.heatmap.isContinuous() && d.heatmap.rows == hh && d.heatmap.cols == hw &&
+              std::int64_t(d.index.size()) == m);
+    images.emplace_back(s.cur, s.prev);
+    put<float>(t.heatmap, i, d.heatmap.ptr<float>(), std::size_t(hh * hw));
+    put<std::int64_t>(t.index, i, d.index.data(), std::size_t(m));
+    put<float>(t.size, i, d.size.data(), std::size_t(2 * m));
+    put<float>(t.offset, i, d.offset.data(), std::size_t(2 * m));
+    put<float>(t.track, i, d.track.data(), std::size_t(2 * m));
+    put<float>(t.log_range, i, d.log_range.data(), std::size_t(m));
+    put<float>(t.reg_mask, i, d.reg_mask.data(), std::size_t(m));
+    put<float>(t.track_mask, i, d.track_mask.data(), std::size_t(m));
+    put<float>(t.range_mask, i, d.range_mask.data(), std::size_t(m));
+    b.crops.push_back(std::move(s.info));
+  }
+  b.input = models::pair_tensor(images);
+  b.targets = std::move(t);
+  return b;
+}
+
+losses::DetLossTargets to_device(const losses::DetLossTargets& t, c10::Device d) {
+  return {t.heatmap.to(d),   t.index.to(d),    t.size.to(d),       t.offset.to(d),    t.track.to(d),
+          t.log_range.to(d), t.reg_mask.to(d), t.track_mask.to(d), t.range_mask.to(d)};
+}
+
+DetSource::DetSource(const data::Dataset& dataset, const recipe::DetectConfig& config,
+                     const pipeline::Aligner* aligner)
+    : config_(config),
+      pairs_(dataset, config.reader, config.data.cache_mb, config.data.max_frame_gap,
+             config.alignment, aligner) {
+  for (std::size_t p = 0; p < pairs_.size(); ++p) {
+    const data::FramePair& fp = pairs_.pairs()[p];
+    const auto& objects = pairs_.frame(fp.flight, fp.cur).objects;
+    for (std::size_t o = 0; o < objects.size(); ++o)
+      if (objects[o].box.area() > 0) positives_.push_back({int(p), int(o)});
+  }
+  for (std::size_t f = 0; f < dataset.flights.size(); ++f)
+    flight_index_[dataset.flights[f].id] = int(f);
+}
+
+DetBatch DetSource::batch(std::int64_t step, const std::vector<data::MinedDetection>& bank,
+                          Shard shard) {
+  std::mt19937_64 rng = step_rng(config_.seed, step, 0);
+  const std::vector<CropKind> kinds =
+      data::batch_composition(config_.batch_size, config_.crops, bank.empty(), has_positives());
+  std::vector<DetSample> samples;
+  for (std::int64_t i = 0; i < std::int64_t(kinds.size()); ++i) {
+    const CropPlan plan = this->plan(kinds[std::size_t(i)], bank, rng);
+    if (i >= shard.begin && i < shard.end)
+      samples.push_back(sample(plan.pair, plan.rect, plan.kind));
+  }
+  return collate(samples);
+}
+
+DetSample DetSource::draw(data::CropKind kind, const std::vector<data::MinedDetection>& bank,
+                          std::mt19937_64& rng) {
+  const CropPlan p = plan(kind, bank, rng);
+  return sample(p.pair, p.rect, p.kind);
+}
+
+DetSource::CropPlan DetSource::plan(data::CropKind kind,
+                                    const std::vector<data::MinedDetection>& bank,
+                                    std::mt19937_64& rng) {
+  const cv::Size crop(config_.crops.width, config_.crops.height);
+  auto pick = [&rng](std::size_t n) {
+    return std::uniform_int_distribution<std::size_t>(0, n - 1)(rng);
+  };
+  if (kind == CropKind::kPositive && !positives_.empty()) {
+    const auto [p, o] = positives_[pick(positives_.size())];
+    const data::FramePair& fp = pairs()[std::size_t(p)];
+    const Box& box = frame(fp.flight, fp.cur).objects[std::size_t(o)].box;
+    return {p,
+            data::crop_around({box.cx(), box.cy()}, pairs_.frame_size(fp.flight), crop,
+                              config_.crops.jitter, rng),
+            kind};
+  }
+  if (kind == CropKind::kHardNegative && !bank.empty()) {
+    const data::MinedDetection& e = bank[pick(bank.size())];
+    const auto f = flight_index_.find(e.flight_id);
+    const int p = f == flight_index_.end() ? -1 : pairs_.pair_of(f->second, e.frame);
+    if (p >= 0)
+      return {p,
+              data::crop_around({e.box.cx(), e.box.cy()}, pairs_.frame_size(f->second), crop,
+                                config_.crops.jitter, rng),
+              kind};
+    // An entry of another dataset or split (a bank shared with `mine`): a random crop.
+  }
+  const int p = int(pick(pairs_.size()));
+  return {p, data::random_crop(pairs_.frame_size(pairs()[std::size_t(p)].flight), crop, rng),
+          CropKind::kRandom};
+}
+
+DetSample DetSource::sample(int p, cv::Rect rect, data::CropKind kind) {
+  const data::FramePair& fp = pairs()[std::size_t(p)];
+  const auto [cur, prev] = pairs_.images(p);
+  const cv::Matx33d h = pairs_.homography(p, prev, cur);
+  DetSample s;
+  s.cur = data::extract_crop(cur, rect);
+  // dst(q) = prev(H^-1 (q + origin)): the crop of the warped previous frame, in one pass.
+  const cv::Matx33d to_prev = h.inv() * translation(rect.x, rect.y);
+  cv::warpPerspective(prev, s.prev, to_prev, rect.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                      cv::BORDER_CONSTANT, 0);
+  std::vector<data::TargetObject> objects;
+  const data::Frame& cf = frame(fp.flight, fp.cur);
+  const data::Frame& pf = frame(fp.flight, fp.prev);
+  for (const data::Object& o : cf.objects) {
+    if (!(o.box.area() > 0)) continue;
+    data::TargetObject t;
+    t.box = {o.box.x - rect.x, o.box.y - rect.y, o.box.w, o.box.h};
+    t.range_m = o.range_m;
+    for (const data::Object& q : pf.objects)
+      if (q.id == o.id && q.box.area() > 0) {
+        const cv::Point2d c = apply(h, {q.box.cx(), q.box.cy()});
+        t.prev_centre = cv::Point2d(c.x - rect.x, c.y - rect.y);
+      }
+    s.info.truth.push_back(t.box);
+    objects.push_back(t);
+  }
+  s.targets = data::render_targets(objects, rect.size(), config_.targets);
+  s.info.flight = fp.flight;
+  s.info.frame = fp.cur;
+  s.info.rect = rect;
+  s.info.kind = kind;
+  s.info.prev_to_cur = h;
+  return s;
+}
+
+}  // namespace airtrack::train

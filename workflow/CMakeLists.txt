@@ -1,1 +1,0 @@
-airtrack_library(airtrack_workflow TORCH DEPS airtrack_export airtrack_train airtrack_data airtrack_core)

@@ -205,6 +205,28 @@ TEST(Trainer, WritesRunFolderAndResumeContinuesExactly) {
   fs::remove_all(resumed);
 }
 
+/// No validation data (data.val_fraction 0): evaluate() is empty.
+class UnvalidatedTask : public ToyTask {
+ public:
+  std::map<std::string, double> evaluate() override { return {}; }
+};
+
+TEST(Trainer, WithoutValidationBestIsTheLastCheckpoint) {
+  const fs::path dir = temp_dir("unvalidated");
+  UnvalidatedTask task;
+  Trainer t(toy_config(5), task, dir, "toy", 1, Json{{"a", 1}});
+  t.train();
+  EXPECT_EQ(count_lines(dir / "metrics.jsonl", "\"val\""), 0);
+  ASSERT_TRUE(fs::exists(models::best_checkpoint(dir)));
+  EXPECT_EQ(models::read_checkpoint_info(models::best_checkpoint(dir)).step, 5);
+  EXPECT_EQ(models::read_checkpoint_info(models::last_checkpoint(dir)).step, 5);
+  const TrainOutcome o = t.outcome();
+  EXPECT_EQ(o.steps, 5);
+  EXPECT_TRUE(std::isnan(o.best_val));
+  EXPECT_TRUE(o.last_val.empty());
+  fs::remove_all(dir);
+}
+
 TEST(Trainer, ResumeRefusesAnotherConfigButAllowsMoreSteps) {
   const fs::path dir = temp_dir("config");
   ToyTask ta;

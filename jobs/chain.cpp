@@ -19,8 +19,9 @@ ChainModels load_chain_models(const TrackConfig& config, const TrackInputs& inpu
   const models::Inference inference = models::Inference::resolve(config.inference, device);
   ChainModels m;
   m.inference = inference.describe();
-  m.detector_config = recipe::read_config<recipe::DetectConfig>(inputs.detector);
-  models::Detector primary = models::load_detector(inputs.detector, inference.device);
+  models::CheckpointInfo info;
+  models::Detector primary = models::load_detector(inputs.detector, inference.device, &info);
+  m.detector_config = recipe::config_of<recipe::DetectConfig>(info, inputs.detector.string());
   models::Detector secondary{nullptr};
   if (inputs.secondary) secondary = models::load_detector(*inputs.secondary, inference.device);
   m.detector = std::make_shared<pipeline::FrameDetector>(primary, secondary, config.decode,

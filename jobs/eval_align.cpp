@@ -14,8 +14,9 @@ namespace airtrack::jobs {
 pipeline::AlignEvalResult evaluate_aligner(const std::filesystem::path& checkpoint,
                                            const std::filesystem::path& data_root,
                                            const AlignEvalOptions& options, c10::Device device) {
-  const auto config = recipe::read_config<recipe::AlignConfig>(checkpoint);
-  models::FlowNet net = models::load_flownet(checkpoint, device);
+  models::CheckpointInfo info;
+  models::FlowNet net = models::load_flownet(checkpoint, device, &info);
+  const auto config = recipe::config_of<recipe::AlignConfig>(info, checkpoint.string());
   pipeline::AlignerParams params;
   params.confidence_threshold = options.confidence_threshold >= 0 ? options.confidence_threshold
                                                                   : config.confidence_threshold;

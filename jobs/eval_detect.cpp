@@ -24,8 +24,9 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
                                    const DetectEvalOptions& options, c10::Device device) {
   if (options.split != "val" && options.split != "all")
     usage_error("--split: expected val or all, got " + options.split);
-  const auto config = recipe::read_config<recipe::DetectConfig>(checkpoint);
-  models::Detector net = models::load_detector(checkpoint, device);
+  models::CheckpointInfo info;
+  models::Detector net = models::load_detector(checkpoint, device, &info);
+  const auto config = recipe::config_of<recipe::DetectConfig>(info, checkpoint.string());
   DetectorData run_data(config, data_root, options.split, {}, "detector", std::nullopt,
                         config.data.cache_mb, device);
   if (run_data.dataset().flights.empty())

@@ -76,16 +76,18 @@ MineSummary mine(const MineConfig& config, const MineInputs& inputs, c10::Device
   // A frame is done for this model at this threshold; a lower threshold is a new pass.
   const std::string mark_source = s.source + "@" + threshold_text(config.threshold);
 
-  const auto detector_config = recipe::read_config<recipe::DetectConfig>(inputs.detector);
   models::DecodeOptions decode;
   decode.top_k = config.top_k;
   decode.threshold = config.threshold;
   const models::Inference inference = models::Inference::resolve(config.inference, device);
   spdlog::info("mine: detector {}", inference.describe());
+  models::CheckpointInfo info;
+  models::Detector primary = models::load_detector(inputs.detector, inference.device, &info);
+  const auto detector_config =
+      recipe::config_of<recipe::DetectConfig>(info, inputs.detector.string());
   models::Detector secondary{nullptr};
   if (inputs.secondary) secondary = models::load_detector(*inputs.secondary, inference.device);
-  pipeline::FrameDetector detector(models::load_detector(inputs.detector, inference.device),
-                                   secondary, decode, config.cascade, inference);
+  pipeline::FrameDetector detector(primary, secondary, decode, config.cascade, inference);
   DetectorData run_data(detector_config, inputs.data, config.split, config.flights,
                         config.alignment, inputs.aligner, detector_config.data.cache_mb, device);
   const data::Dataset& dataset = run_data.dataset();

@@ -20,8 +20,9 @@ test: build
 	@ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
 
 # The main job on its embedded default: a small synthetic dataset generated on the spot, then
-# every stage that exists, everything under runs/demo/.
-demo: build
+# every stage of the paper, everything under runs/demo/. Builds the airtrack command only.
+demo: configure
+	@cmake --build $(BUILD) -j $(JOBS) --target airtrack
 	@$(BUILD)/airtrack demo --out runs/demo --overwrite
 
 # Every speed benchmark against its Python/OpenCV baseline; writes docs/BENCHMARKS.md.

@@ -16,16 +16,24 @@
 
 namespace airtrack::jobs {
 
+/// The demo's default (`airtrack demo`): a small but real run, about 7 minutes on 2 CPU cores,
+/// on a dataset generated on the spot with its aircraft within about 1 km, so that they are
+/// learnable in that budget; every stage of the paper at a size that gives a working chain on its
+/// held-out flights (the sizes and what they gave are in demo.cpp).
 struct DemoConfig {
   static constexpr int kVersion = 1;
   int version = kVersion;
-  data::synth::GenerateConfig generate;  ///< the embedded dataset: the generator's defaults
+  data::synth::GenerateConfig generate;  ///< the embedded dataset
   data::ReaderConfig reader;
-  recipe::AlignConfig align = demo_align();           ///< `train align`, CPU smoke size
-  recipe::DetectConfig detect = demo_detect();        ///< `train detect`, CPU smoke size
-  jobs::MineConfig mine = demo_mine();                ///< `mine` over the detector's train flights
-  recipe::ClassifyConfig classify = demo_classify();  ///< `train classify`, CPU smoke size
-  jobs::TrackConfig track = demo_track();             ///< `eval` of the chain on held-out flights
+  recipe::AlignConfig align;    ///< `train align`
+  recipe::DetectConfig detect;  ///< `train detect`
+  /// `mine` over the detector's train flights. `mine.alignment` and `track.alignment` "flownet"
+  /// take the demo's own `align/` run (with its LK fallback, as onboard).
+  jobs::MineConfig mine;
+  recipe::ClassifyConfig classify;  ///< `train classify` on the mined bank
+  jobs::TrackConfig track;          ///< `eval` of the exported chain on the held-out flights
+
+  DemoConfig();
 
   template <class V>
   void fields(V& v) {
@@ -38,32 +46,28 @@ struct DemoConfig {
     v("classify", classify);
     v("track", track);
   }
+};
 
-  /// The alignment job at the size of configs/align/smoke.json: seconds on a CPU.
-  static recipe::AlignConfig demo_align();
-  /// The detector job at the size of configs/detect/smoke.json, aligned by the generator's
-  /// homography (with LK + RANSAC the smoke-sized detector found nothing in this budget).
-  static recipe::DetectConfig demo_detect();
-  /// Mining of the detector's train flights at threshold 0.05.
-  static jobs::MineConfig demo_mine();
-  /// The classifier job at the size of configs/classify/smoke.json.
-  static recipe::ClassifyConfig demo_classify();
-  /// The chain as configs/track/default.json, annotating every 5th frame.
-  static jobs::TrackConfig demo_track();
+/// `airtrack demo --quick`: the same stages with smoke-sized models on 3 flights x 40 frames, in
+/// about 30 s, for CI and tests. It proves the plumbing, not quality: its models find little.
+struct QuickDemoConfig : DemoConfig {
+  QuickDemoConfig();
 };
 
 /// Cross-field checks of every stage's config, before anything is written.
 void validate(const DemoConfig& config);
 
 /// Runs every stage into `out` (layout: `data/` the generated AOT dataset, `stats.json`,
-/// `preview.png`, `align/` the FlowNet run, `detect/` the detector run and its `eval.json` on
-/// the held-out flight, `mined.bank` and `mine.json`, `classify/` the classifier run,
-/// `bundle/` every model exported (TorchScript, ONNX, manifest.json), `eval/` the chain's
-/// evaluation from the bundle (`airtrack eval`: metrics.json, report.md, plots, results,
-/// tracks, annotated frames) on the held-out flight, `config.resolved.json`, `log.txt`) and
-/// prints each stage's table.
-/// `seed` replaces a generator seed of -1.
+/// `preview.png`, `align/` the FlowNet run and its `eval.json` (corner error against LK and the
+/// identity), `detect/` the detector run and its `eval.json` on the held-out flights,
+/// `mined.bank` and `mine.json`, `classify/` the classifier run, `bundle/` every model exported
+/// (TorchScript, ONNX, manifest.json), `eval/` the chain's evaluation from the bundle (`airtrack
+/// eval`: metrics.json, report.md, plots, results, tracks, annotated frames and a video per
+/// flight) on the held-out flights, `config.resolved.json`, `log.txt`), prints each stage's
+/// table and ends with a line that says in words how the chain did.
+/// `seed` replaces a generator seed of -1. `quick` only changes the words of the last line.
+/// The tracker's and the metrics' `deg_per_px` are set to the generated camera's.
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
-              std::uint64_t seed, c10::Device device);
+              std::uint64_t seed, c10::Device device, bool quick = false);
 
 }  // namespace airtrack::jobs

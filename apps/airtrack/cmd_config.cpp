@@ -34,6 +34,7 @@ std::vector<Kind> kinds() {
   return {
       kind<data::synth::GenerateConfig>("generate", "airtrack generate"),
       kind<jobs::DemoConfig>("demo", "airtrack demo"),
+      kind<jobs::QuickDemoConfig>("demo_quick", "airtrack demo --quick"),
       kind<jobs::MineConfig>("mine", "airtrack mine"),
       kind<recipe::AlignConfig>("align", "airtrack train align"),
       kind<recipe::DetectConfig>("detect", "airtrack train detect"),

@@ -160,5 +160,38 @@ TEST_F(Cli, RuntimeFailuresExitOne) {
   EXPECT_FALSE(fs::exists(out));
 }
 
+TEST_F(Cli, DemoDefaultIsTheRealRunAndQuickTheSmokeRun) {
+  const Json full = Json::parse(run("config show demo").out);
+  EXPECT_EQ(full["generate"]["flights"], 50);
+  EXPECT_EQ(full["generate"]["intruders"]["max_range_m"], 1000.0);
+  EXPECT_EQ(full["track"]["alignment"], "lk");
+  const Json quick = Json::parse(run("config show demo_quick").out);
+  EXPECT_EQ(quick["generate"]["flights"], 3);
+  EXPECT_EQ(quick["detect"]["trainer"]["steps"], 300);
+}
+
+// Every stage of `airtrack demo --quick` on its 3 x 40 frames: the chain evaluated from the
+// exported bundle on the one held-out flight, the outputs the README points at, the verdict line.
+TEST_F(Cli, QuickDemoRunsEveryStageIntoItsLayout) {
+  const fs::path out = dir_ / "demo";
+  const Result r = run("demo --quick --threads 2 --out " + out.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  const Json m = Json::parse(read_file(out / "eval" / "metrics.json"));
+  EXPECT_EQ(m["sc_off"]["frames"], 40);
+  EXPECT_EQ(m["sc_on"]["frames"], 40);
+  const Json manifest = Json::parse(read_file(out / "bundle" / "manifest.json"));
+  EXPECT_EQ(manifest["models"].size(), 3u);  // flownet, primary, classifier
+  for (const char* f : {"stats.json", "preview.png", "mined.bank", "mine.json", "detect/eval.json",
+                        "detect/loss.png", "eval/report.md", "eval/p_track_vs_range.png"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  bool video = false;
+  for (const auto& e : fs::directory_iterator(out / "eval" / "annotated"))
+    video = video || e.path().extension() == ".avi";
+  EXPECT_TRUE(video);
+  const std::string last = r.out.substr(r.out.rfind('\n', r.out.size() - 2) + 1);
+  EXPECT_EQ(last.rfind("demo: on its 1 held-out flight the chain", 0), 0u) << last;
+  EXPECT_NE(last.find("Quick mode"), std::string::npos) << last;
+}
+
 }  // namespace
 }  // namespace airtrack

@@ -7,6 +7,7 @@
 
 #include "core/error.hpp"
 #include "data/aot.hpp"
+#include "data/check.hpp"
 #include "data/split.hpp"
 #include "export/bundle_runtime.hpp"
 #include "models/checkpoint.hpp"
@@ -157,6 +158,7 @@ DetectorData::DetectorData(const recipe::DetectConfig& detector,
       if (wanted.count(dataset_.flights[f].id)) kept.push_back(int(f));
     dataset_ = data::subset(dataset_, kept);
   }
+  data::preflight(dataset_, detector.reader, "preflight of " + data_root.string());
   aligner_ = pipeline::make_aligner(alignment_, device);
   pairs_ = std::make_unique<pipeline::AlignedPairs>(
       dataset_, detector.reader, cache_mb, detector.data.max_frame_gap, alignment_, aligner_.get());

@@ -16,7 +16,7 @@
 
 namespace airtrack::jobs {
 
-/// The demo's default (`airtrack demo`): a small but real run, about 7 minutes on 2 CPU cores,
+/// The demo's default (`airtrack demo`): a small but real run, about 8 minutes on 2 CPU cores,
 /// on a dataset generated on the spot with its aircraft within about 1 km, so that they are
 /// learnable in that budget; every stage of the paper at a size that gives a working chain on its
 /// held-out flights (the sizes and what they gave are in demo.cpp).

@@ -3,6 +3,7 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/log.hpp"
+#include "data/check.hpp"
 #include "data/split.hpp"
 #include "train/distributed.hpp"
 #include "train/trainer.hpp"
@@ -40,6 +41,7 @@ RunData open_run(const std::filesystem::path& out, bool resume, bool init,
   RunData d;
   d.all = data::read_aot(data_root, reader);
   const data::Split s = data::held_out_flights(d.all, split, data_root.string());
+  data::preflight(d.all, reader, "preflight of " + data_root.string());  // before anything is made
   make_run_folder(out, resume, dist);
   d.train = data::subset(d.all, s.train);
   d.val = data::subset(d.all, s.val);

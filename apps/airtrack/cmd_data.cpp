@@ -1,11 +1,14 @@
 // `airtrack data stats <root>... [--json FILE] [--preview FILE.png]`: what an AOT-layout dataset
 // holds (flights, frames, classes, horizon, range and box-area histograms).
+// `airtrack data check <root>... [--json FILE] [--headers-only]`: what in it would stop or weaken
+// a run (data/check.hpp); exit 1 when anything is wrong.
 #include <iostream>
 
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "data/aot.hpp"
+#include "data/check.hpp"
 #include "data/image.hpp"
 #include "data/stats.hpp"
 
@@ -35,6 +38,24 @@ int run_stats(const StatsArgs& a) {
   return 0;
 }
 
+struct CheckArgs {
+  std::vector<std::string> roots;
+  std::string json;
+  bool headers_only = false;
+};
+
+int run_check(const CheckArgs& a) {
+  std::vector<fs::path> roots(a.roots.begin(), a.roots.end());
+  const data::Dataset dataset = data::read_aot(roots, data::ReaderConfig{});
+  data::CheckOptions o;
+  o.decode = !a.headers_only;
+  o.threads = runtime_options().threads;
+  const data::CheckReport r = data::check_dataset(dataset, o);
+  std::cout << data::format_report(r) << std::flush;
+  if (!a.json.empty()) write_json_atomic(a.json, data::to_json(r));
+  return r.ok() ? 0 : 1;
+}
+
 }  // namespace
 
 void add_data_commands(CLI::App& app) {
@@ -57,6 +78,18 @@ void add_data_commands(CLI::App& app) {
       ->capture_default_str()
       ->check(CLI::IsMember({"error", "skip"}));
   on_run(*stats, [a]() { return run_stats(*a); });
+
+  CLI::App* check = data->add_subcommand(
+      "check",
+      "check every frame (exists, PNG header and size, complete, decodes), box and sidecar; exit "
+      "1 if anything is wrong");
+  auto c = std::make_shared<CheckArgs>();
+  check->add_option("roots", c->roots, "AOT part folders (each holds ImageSets/groundtruth.json)")
+      ->required();
+  check->add_option("--json", c->json, "also write the report as JSON to FILE");
+  check->add_flag("--headers-only", c->headers_only,
+                  "skip decoding: the cheap check that train, mine, track and eval run first");
+  on_run(*check, [c]() { return run_check(*c); });
 }
 
 }  // namespace airtrack::cli

@@ -14,7 +14,7 @@ void add_demo_command(CLI::App& app) {
   auto args = std::make_shared<Args>();
   CLI::App* cmd = app.add_subcommand(
       "demo",
-      "generate a small synthetic dataset and run every stage of the chain on it (about 7 min on "
+      "generate a small synthetic dataset and run every stage of the chain on it (about 8 min on "
       "2 cores; --quick: 30 s)");
   args->config.add_to(*cmd, "none needed: the defaults are the embedded demo");
   cmd->add_option("--out", args->out, "output folder")->capture_default_str();

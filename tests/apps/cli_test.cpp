@@ -54,9 +54,10 @@ TEST_F(Cli, HelpListsEverySubcommand) {
 }
 
 TEST_F(Cli, EverySubcommandHasHelp) {
-  for (const char* sub : {"generate", "data", "data stats", "train", "train align", "train detect",
-                          "train classify", "mine", "export", "track", "eval", "eval align",
-                          "eval detect", "eval results", "config", "config show", "demo"}) {
+  for (const char* sub :
+       {"generate", "data", "data stats", "data check", "train", "train align", "train detect",
+        "train classify", "mine", "export", "track", "eval", "eval align", "eval detect",
+        "eval results", "config", "config show", "demo"}) {
     const Result r = run(std::string(sub) + " --help");
     EXPECT_EQ(r.code, 0) << sub;
     EXPECT_NE(r.out.find("Usage: airtrack " + std::string(sub)), std::string::npos) << sub;
@@ -158,6 +159,42 @@ TEST_F(Cli, RuntimeFailuresExitOne) {
   EXPECT_EQ(lines(e.err), 1) << e.err;
   EXPECT_NE(e.err.find("/nonexistent/run"), std::string::npos) << e.err;
   EXPECT_FALSE(fs::exists(out));
+}
+
+// One truncated PNG: `data check` exits 1 naming it; `train detect` stops before its first step
+// with the same words and makes no run folder; with reader.missing_images=skip it trains.
+TEST_F(Cli, ATruncatedFrameFailsDataCheckAndStopsTrainingBeforeItStarts) {
+  const fs::path data = dir_ / "trunc";
+  ASSERT_EQ(run("generate --config configs/generate/smoke.json --out " + data.string() +
+                " --set flights=2 --set frames_per_flight=3")
+                .code,
+            0);
+  ASSERT_EQ(run("data check " + data.string()).code, 0);
+  fs::path victim;
+  for (const auto& e : fs::recursive_directory_iterator(data / "Images"))
+    if (e.path().extension() == ".png") victim = e.path();
+  fs::resize_file(victim, fs::file_size(victim) / 3);
+  const std::string words = victim.string() + ": truncated PNG";
+
+  const fs::path report = dir_ / "check.json";
+  const Result c = run("data check " + data.string() + " --json " + report.string());
+  EXPECT_EQ(c.code, 1);
+  EXPECT_NE(c.out.find("1 problem(s)"), std::string::npos) << c.out;
+  EXPECT_NE(c.out.find(words), std::string::npos) << c.out;
+  EXPECT_EQ(Json::parse(read_file(report))["problems"][0]["file"], victim.string());
+
+  const fs::path out = dir_ / "det";
+  const std::string train = "train detect --config configs/detect/smoke.json --data " +
+                            data.string() + " --out " + out.string();
+  const Result t = run(train);
+  EXPECT_EQ(t.code, 1);
+  EXPECT_EQ(lines(t.err), 1) << t.err;
+  EXPECT_NE(t.err.find(words), std::string::npos) << t.err;
+  EXPECT_FALSE(fs::exists(out));
+  const Result skip = run(train + " --set reader.missing_images=skip --set trainer.steps=2");
+  EXPECT_EQ(skip.code, 0) << skip.err;
+  EXPECT_NE(skip.err.find("1 frame(s) fail the preflight and are left out"), std::string::npos)
+      << skip.err;
 }
 
 TEST_F(Cli, DemoDefaultIsTheRealRunAndQuickTheSmokeRun) {

@@ -228,6 +228,7 @@ jobs::TrackConfig full_track() {
   c.alignment = "lk";
   c.annotate.every = 3;
   c.annotate.max_frames = 120;
+  c.annotate.scale = 1;  // the frames are 640x512: full size
   fp32(c.inference);
   return c;
 }

@@ -34,8 +34,9 @@ std::uint32_t big_endian(const unsigned char* p) {
   return std::uint32_t(p[0]) << 24 | std::uint32_t(p[1]) << 16 | std::uint32_t(p[2]) << 8 | p[3];
 }
 
-// The header checks of one frame's PNG: empty when it looks complete and right.
-std::vector<Problem> check_png(const std::filesystem::path& path, int width, int height) {
+}  // namespace
+
+std::vector<Problem> check_image_file(const std::filesystem::path& path, int width, int height) {
   const std::string file = path.string();
   std::ifstream in(path, std::ios::binary | std::ios::ate);
   if (!in) {
@@ -54,7 +55,7 @@ std::vector<Problem> check_png(const std::filesystem::path& path, int width, int
     return {{file, "not a PNG: no PNG signature and IHDR chunk", ""}};
   std::vector<Problem> out;
   const std::uint32_t w = big_endian(&head[16]), h = big_endian(&head[20]);
-  if (int(w) != width || int(h) != height)
+  if (width > 0 && height > 0 && (int(w) != width || int(h) != height))
     out.push_back({file, "image size differs from the groundtruth's metadata",
                    std::to_string(w) + "x" + std::to_string(h) + ", metadata " +
                        std::to_string(width) + "x" + std::to_string(height)});
@@ -69,6 +70,8 @@ std::vector<Problem> check_png(const std::filesystem::path& path, int width, int
                    std::to_string(size) + " bytes"});
   return out;
 }
+
+namespace {
 
 // The boxes of one frame: finite, non-negative in size, inside the frame with 1 px of slack.
 void check_boxes(const Flight& flight, const Frame& frame, const std::string& groundtruth,
@@ -156,7 +159,7 @@ CheckReport check_dataset(const Dataset& dataset, const CheckOptions& options) {
       const Flight& fl = *frames[i].flight;
       const Frame& fr = *frames[i].frame;
       const std::filesystem::path path = fl.image_path(fr);
-      std::vector<Problem> p = check_png(path, fl.width, fl.height);
+      std::vector<Problem> p = check_image_file(path, fl.width, fl.height);
       if (p.empty() && options.decode && cv::imread(path.string(), cv::IMREAD_UNCHANGED).empty())
         p.push_back({path.string(), "does not decode", ""});
       const std::string groundtruth =

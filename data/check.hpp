@@ -44,6 +44,11 @@ struct CheckReport {
   bool ok() const { return problems.empty(); }
 };
 
+/// The header checks of one image file (exists, PNG signature and IHDR, 8-bit grayscale, ends
+/// with its IEND chunk, and its size when `width` and `height` are > 0); empty when it passes.
+std::vector<Problem> check_image_file(const std::filesystem::path& path, int width = 0,
+                                      int height = 0);
+
 /// Checks every frame and box of `dataset` (and its sidecars). Never throws for a bad file: each
 /// one is a Problem.
 CheckReport check_dataset(const Dataset& dataset, const CheckOptions& options = {});

@@ -10,6 +10,7 @@
 #include <torch/torch.h>
 
 #include "core/error.hpp"
+#include "data/check.hpp"
 #include "data/split.hpp"
 #include "models/inference.hpp"
 #include "pipeline/secondary_filter.hpp"
@@ -214,8 +215,10 @@ void ClsSampleSource::check_images() const {
     paths.insert(e.image);
     if (config_.frames == 2) paths.insert(e.prev_image);
   }
-  for (const std::string& p : paths)
-    if (!std::filesystem::exists(p)) input_error(bank_ + ": image " + p + " does not exist");
+  for (const std::string& p : paths) {
+    const std::vector<data::Problem> problems = data::check_image_file(p);
+    if (!problems.empty()) input_error(bank_ + ": image " + data::describe(problems.front()));
+  }
 }
 
 std::vector<cv::Mat> ClsSampleSource::sample(std::size_t i, std::mt19937_64* rng) {

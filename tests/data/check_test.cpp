@@ -66,6 +66,17 @@ TEST_F(Check, ATruncatedPngIsNamedWithItsSize) {
   EXPECT_EQ(r.problems[0].value, std::to_string(size / 2) + " bytes");
 }
 
+TEST_F(Check, OneImageFileIsCheckedWithOrWithoutAnExpectedSize) {
+  EXPECT_TRUE(check_image_file(frame_path(0)).empty());
+  EXPECT_TRUE(check_image_file(frame_path(0), 96, 64).empty());
+  const std::vector<Problem> p = check_image_file(frame_path(0), 97, 64);
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_EQ(p[0].value, "96x64, metadata 97x64");
+  fs::resize_file(frame_path(0), fs::file_size(frame_path(0)) - 1);
+  EXPECT_EQ(check_image_file(frame_path(0)).at(0).what,
+            "truncated PNG: it does not end with the IEND chunk");
+}
+
 TEST_F(Check, WrongSizeColourMissingAndNotPngAreEachNamed) {
   cv::imwrite(frame_path(0).string(), cv::Mat(40, 50, CV_8UC1, cv::Scalar(7)));
   cv::imwrite(frame_path(1).string(), cv::Mat(64, 96, CV_8UC3, cv::Scalar(7, 8, 9)));

@@ -252,6 +252,30 @@ TEST_F(ClassifyJob, MissingImageIsAnInputErrorNamingPathAndBank) {
   }
 }
 
+TEST_F(ClassifyJob, ATruncatedImageStopsTrainingBeforeItStarts) {
+  const fs::path truncated = root_ / "images" / "truncated.png";
+  fs::copy_file(entries_[2].image, truncated, fs::copy_options::overwrite_existing);
+  fs::resize_file(truncated, fs::file_size(truncated) - 5);
+  const fs::path bank = root_ / "truncated.bank";
+  {
+    data::HardNegativeBank b(bank);
+    std::vector<data::MinedDetection> e = entries_;
+    e[3].image = truncated.string();
+    b.add(e);
+  }
+  const fs::path out = root_ / "truncated_run";
+  try {
+    train_classify(smoke_config(), bank, out, false);
+    FAIL() << "trained with a truncated image";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+    EXPECT_EQ(std::string(e.what()), bank.string() + ": image " + truncated.string() +
+                                         ": truncated PNG: it does not end with the IEND chunk: " +
+                                         std::to_string(fs::file_size(truncated)) + " bytes");
+  }
+  EXPECT_FALSE(fs::exists(out));  // nothing made
+}
+
 TEST_F(ClassifyJob, SmokeTrainingLowersTheLossAndStoresTheOperatingThreshold) {
   recipe::ClassifyConfig c = smoke_config();
   // The preset's one cosine cycle over the run, fixed, so that a half run (below) sees the

@@ -162,9 +162,8 @@ CheckReport check_dataset(const Dataset& dataset, const CheckOptions& options) {
       std::vector<Problem> p = check_image_file(path, fl.width, fl.height);
       if (p.empty() && options.decode && cv::imread(path.string(), cv::IMREAD_UNCHANGED).empty())
         p.push_back({path.string(), "does not decode", ""});
-      const std::string groundtruth =
-          (fl.image_dir.parent_path().parent_path() / "ImageSets" / "groundtruth.json").string();
-      if (options.boxes) check_boxes(fl, fr, groundtruth, p);
+      if (options.boxes)  // the flight's part root is two folders above its images
+        check_boxes(fl, fr, groundtruth_path(fl.image_dir.parent_path().parent_path()).string(), p);
       boxes[t] += std::int64_t(fr.objects.size());
       found[t].insert(found[t].end(), p.begin(), p.end());
       if (progress) progress->advance();

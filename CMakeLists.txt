@@ -12,6 +12,14 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 option(AIRTRACK_BUILD_TESTS "Build the GoogleTest suite" ON)
+# `make test-asan`: our code with AddressSanitizer + UndefinedBehaviorSanitizer (LibTorch and
+# OpenCV stay uninstrumented), only the layers up to pipeline and their tests.
+option(AIRTRACK_SANITIZE "Build with ASan + UBSan: the layers core..pipeline and their tests" OFF)
+if(AIRTRACK_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer -g1)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # ccache for rebuilds; the sloppiness settings let it cache translation units that use the
 # precompiled LibTorch header.
@@ -41,12 +49,14 @@ add_subdirectory(eval)
 add_subdirectory(models)
 add_subdirectory(losses)
 add_subdirectory(pipeline)
-add_subdirectory(recipe)
-add_subdirectory(train)
-add_subdirectory(export)
-add_subdirectory(jobs)
-add_subdirectory(apps/airtrack)
-add_subdirectory(bench)
+if(NOT AIRTRACK_SANITIZE)
+  add_subdirectory(recipe)
+  add_subdirectory(train)
+  add_subdirectory(export)
+  add_subdirectory(jobs)
+  add_subdirectory(apps/airtrack)
+  add_subdirectory(bench)
+endif()
 
 if(AIRTRACK_BUILD_TESTS)
   enable_testing()

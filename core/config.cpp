@@ -63,7 +63,8 @@ void Reader::fail(const std::string& source, const std::string& path, const std:
 }
 
 std::string Reader::describe(const Json& j) {
-  std::string text = j.dump();
+  // Invalid UTF-8 in a string is shown replaced (U+FFFD), not thrown from dump().
+  std::string text = j.dump(-1, ' ', false, Json::error_handler_t::replace);
   if (text.size() > 40) text = text.substr(0, 37) + "...";
   const char* type = j.is_string()           ? "a string"
                      : j.is_boolean()        ? "a boolean"
@@ -80,8 +81,9 @@ Json read_json_file(const std::filesystem::path& path) {
   if (!in) config_error(path.string() + ": cannot open config file");
   try {
     return Json::parse(in, nullptr, true, /*ignore_comments=*/true);
-  } catch (const Json::parse_error& e) {
-    // nlohmann's message reads "[json.exception.parse_error.101] parse error at line 3, ...".
+  } catch (const Json::exception& e) {
+    // nlohmann's message reads "[json.exception.parse_error.101] parse error at line 3, ..."
+    // (or out_of_range.406 for a number like 1e999).
     std::string what = e.what();
     const auto pos = what.find("] ");
     config_error(path.string() + ": " + (pos == std::string::npos ? what : what.substr(pos + 2)));
@@ -116,7 +118,7 @@ void apply_override(Json& tree, const std::string& assignment) {
   Json value;
   try {
     value = Json::parse(text);
-  } catch (const Json::parse_error&) {
+  } catch (const Json::exception&) {
     value = text;  // a bare word is a string
   }
   *node = std::move(value);

@@ -76,16 +76,57 @@ std::string read_file(const fs::path& path) {
   return s.str();
 }
 
-void prepare_output_dir(const fs::path& dir, bool overwrite) {
+namespace {
+
+constexpr const char* kUnfinished = ".unfinished";
+
+/// Temporary files of write_file_atomic (`.<name>.tmp<pid>-<n>`) left by a killed run.
+void remove_stale_temporaries(const fs::path& dir) {
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.size() > 1 && name[0] == '.' && name.find(".tmp") != std::string::npos &&
+        it->is_regular_file(ec))
+      fs::remove(it->path(), ec);
+  }
+}
+
+}  // namespace
+
+std::string unfinished_command(const fs::path& dir) {
+  std::error_code ec;
+  if (!fs::is_regular_file(dir / kUnfinished, ec)) return "";
+  std::ifstream in(dir / kUnfinished);
+  std::string command;
+  std::getline(in, command);
+  return command.empty() ? "?" : command;
+}
+
+void prepare_output_dir(const fs::path& dir, bool overwrite, const std::string& command) {
   std::error_code ec;
   if (fs::exists(dir, ec)) {
     if (!fs::is_directory(dir, ec)) usage_error(dir.string() + ": exists and is not a folder");
-    if (!overwrite && !fs::is_empty(dir, ec))
-      usage_error(dir.string() + ": folder exists and is not empty (pass --overwrite)");
-    return;
+    const std::string left = unfinished_command(dir);
+    const bool resume = !command.empty() && left == command;
+    if (!overwrite && !resume && !fs::is_empty(dir, ec))
+      usage_error(dir.string() + ": folder exists and is not empty" +
+                  (left.empty() ? std::string()
+                                : " (an unfinished '" + left + "' run; rerun it to complete it)") +
+                  " (pass --overwrite)");
+    if (resume || overwrite) remove_stale_temporaries(dir);
+  } else {
+    fs::create_directories(dir, ec);
+    if (ec) runtime_error(dir.string() + ": cannot create folder: " + ec.message());
   }
-  fs::create_directories(dir, ec);
-  if (ec) runtime_error(dir.string() + ": cannot create folder: " + ec.message());
+  if (!command.empty()) write_file_atomic(dir / kUnfinished, command + "\n");
+}
+
+void finish_output_dir(const fs::path& dir) {
+  std::error_code ec;
+  fs::remove(dir / kUnfinished, ec);
+  if (ec) runtime_error((dir / kUnfinished).string() + ": cannot remove: " + ec.message());
+  fsync_dir(dir);
 }
 
 void write_resolved_config(const fs::path& dir, const Json& resolved) {

@@ -26,7 +26,18 @@ std::string read_file(const fs::path& path);
 /// Creates `dir` (and parents) for a command's outputs. An existing non-empty folder is a usage
 /// error unless `overwrite` is set, in which case its contents are kept and files are replaced
 /// one by one as they are rewritten.
-void prepare_output_dir(const fs::path& dir, bool overwrite);
+///
+/// With `command` ("generate", "export", "eval", ...) the folder is also marked unfinished (a
+/// durable `.unfinished` file naming the command) until finish_output_dir: a run killed with
+/// kill -9 leaves the mark, and a rerun of the same command takes the folder back without
+/// `--overwrite` (its stale temporary files removed) and completes it. The file a reader takes
+/// for "finished" (groundtruth.json, manifest.json, metrics.json) is always written last, so a
+/// killed run never looks finished.
+void prepare_output_dir(const fs::path& dir, bool overwrite, const std::string& command = "");
+/// Removes the `.unfinished` mark of prepare_output_dir: every output of `dir` is in place.
+void finish_output_dir(const fs::path& dir);
+/// Whether `dir` holds an unfinished run's mark, and of which command ("" when none).
+std::string unfinished_command(const fs::path& dir);
 
 /// Writes `config.resolved.json` into `dir` (every output folder gets one).
 void write_resolved_config(const fs::path& dir, const Json& resolved);

@@ -77,6 +77,9 @@ class GroundtruthReader {
     }
     json_.expect_end();
     if (!saw_samples) fail("samples", "missing (expected {\"samples\": {<flight_id>: ...}})");
+    if (duplicates_ > 0)
+      spdlog::warn("{}: {} entities repeat an earlier one (same frame, id and box); read once",
+                   file_, duplicates_);
     return std::move(flights_);
   }
 
@@ -363,8 +366,23 @@ class GroundtruthReader {
       frame.index = head.frame;
       frame.img_name = std::move(at(i).img_name);
       frame.objects.reserve(with_objects);
-      for (std::size_t k = i; k < j; ++k)
-        if (at(k).has_object) frame.objects.push_back(std::move(at(k).object));
+      for (std::size_t k = i; k < j; ++k) {
+        if (!at(k).has_object) continue;
+        // One object, one box a frame: an entity repeated exactly is dropped (counted), the same
+        // id with another box contradicts the first (found by fuzz/groundtruth.cpp).
+        const Object& o = at(k).object;
+        auto same = std::find_if(frame.objects.begin(), frame.objects.end(),
+                                 [&](const Object& p) { return p.id == o.id; });
+        if (same == frame.objects.end()) {
+          frame.objects.push_back(std::move(at(k).object));
+        } else if (same->box == o.box) {
+          ++duplicates_;
+        } else {
+          fail(flight_path() + "/entities/" + std::to_string(at(k).order) + "/id",
+               "\"" + o.id + "\" is in frame " + std::to_string(head.frame) +
+                   " twice, with two boxes");
+        }
+      }
       flight.frames.push_back(std::move(frame));
       i = j;
     }
@@ -378,6 +396,7 @@ class GroundtruthReader {
   JsonPull json_;
   std::vector<Flight> flights_;
   std::unordered_set<std::string> seen_;
+  std::int64_t duplicates_ = 0;                    // exact repeats of an entity, dropped
   const std::string* flight_ = nullptr;            // the flight being read, for messages
   std::int64_t entity_ = -1;                       // the entity being read, or -1
   std::string key_, value_, blob_key_, box_text_;  // reused so the hot loop does not allocate

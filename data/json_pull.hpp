@@ -227,7 +227,13 @@ class JsonPull {
   }
 
  private:
+#ifdef AIRTRACK_FUZZ_SMALL_BUFFERS
+  // The fuzz build (fuzz/CMakeLists.txt): most tokens straddle a refill, and no 1 MiB buffer is
+  // cleared per input.
+  static constexpr std::size_t kBufferSize = 7;
+#else
   static constexpr std::size_t kBufferSize = 1 << 20;
+#endif
   static constexpr int kMaxNumber = 64;
   static constexpr int kMaxDepth = 256;
 

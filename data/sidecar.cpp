@@ -210,7 +210,7 @@ FlightTruth read_sidecar(const std::filesystem::path& file) {
   Json j;
   try {
     j = Json::parse(text);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {
     input_error(file.string() + ": not valid JSON: " + e.what());
   }
   return flight_truth_from_json(j, file.string());

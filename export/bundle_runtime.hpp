@@ -14,6 +14,7 @@
 #include <torch/csrc/jit/api/module.h>
 
 #include "core/config.hpp"
+#include "export/manifest.hpp"
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
 
@@ -27,14 +28,14 @@ class BundleModel {
   BundleModel(const std::filesystem::path& bundle_dir, const std::string& name);
 
   const std::string& name() const { return name_; }
-  const std::string& kind() const { return kind_; }
-  /// The manifest entry (inputs, outputs, thresholds, config, ...).
-  const Json& entry() const { return entry_; }
+  const std::string& kind() const { return model_.kind; }
+  /// The manifest entry, checked (config, thresholds, input shape, the whole entry).
+  const ManifestModel& model() const { return model_; }
   /// Moves the module's weights to `device` (inputs must be there too).
   void to(c10::Device device) { module_.to(device); }
 
   /// [N, C, H, W] the file was traced at.
-  const std::vector<std::int64_t>& input_shape() const { return input_shape_; }
+  const std::vector<std::int64_t>& input_shape() const { return model_.input_shape; }
 
   /// kind "detector": the five maps (models/detector.hpp), for an input of the traced shape.
   models::DetectorOutput detect(const torch::Tensor& x);
@@ -46,9 +47,8 @@ class BundleModel {
  private:
   std::vector<torch::Tensor> run(const torch::Tensor& x, bool any_batch);
 
-  std::string name_, kind_;
-  Json entry_;
-  std::vector<std::int64_t> input_shape_;
+  std::string name_;
+  ManifestModel model_;
   torch::jit::Module module_;
 };
 

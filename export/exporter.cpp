@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
+#include "core/failpoint.hpp"
 #include "core/fs.hpp"
 #include "data/align_samples.hpp"
 #include "data/aot.hpp"
@@ -286,6 +287,7 @@ ExportedModel export_network(const ExportNet& net, const std::string& name, cons
         write_floats(stage("reference/" + name + "." + names[k] + ".f32"), refs[0][k]);
     }
     for (auto& [tmp, final_path] : staged) fs::rename(tmp, final_path);
+    failpoint("export.model");  // this model is in place, the manifest not yet
   } catch (...) {
     discard();
     throw;
@@ -338,7 +340,10 @@ ExportedModel export_checkpoint(const fs::path& checkpoint, const fs::path& out_
                                 const ExportOptions& o) {
   validate(o);
   ExportNet net = load_export_net(checkpoint);
-  prepare_output_dir(out_dir, o.overwrite);
+  prepare_output_dir(out_dir, o.overwrite, "export");
+  // A rerun over an older export: its manifest goes first, so a crash never pairs it with new
+  // files.
+  fs::remove(out_dir / "manifest.json");
   std::optional<torch::Tensor> real;
   if (o.data) {
     const auto frames = first_pair(*o.data);
@@ -360,7 +365,8 @@ ExportedModel export_checkpoint(const fs::path& checkpoint, const fs::path& out_
                    {"producer", "airtrack export"},
                    {"real_input", o.data ? Json(o.data->string()) : Json()},
                    {"models", Json::array({m.entry})}};
-  write_json_atomic(out_dir / "manifest.json", manifest);
+  write_json_atomic(out_dir / "manifest.json", manifest);  // last: the bundle is complete
+  finish_output_dir(out_dir);
   return m;
 }
 
@@ -413,7 +419,8 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
                 ": the run records no frame size (no config.resolved.json "
                 "generate.camera, no data/); give --frame-size HxW");
 
-  prepare_output_dir(bundle_dir, o.overwrite);
+  prepare_output_dir(bundle_dir, o.overwrite, "export");
+  fs::remove(bundle_dir / "manifest.json");  // as export_checkpoint
   BundleSummary summary;
   auto one = [&](const fs::path& ckpt, const std::string& name, std::int64_t h, std::int64_t w,
                  std::int64_t batch, cv::Rect window) {
@@ -491,7 +498,8 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
   manifest["models"] = Json::array();
   for (const ExportedModel& m : summary.models) manifest["models"].push_back(m.entry);
   summary.manifest = bundle_dir / "manifest.json";
-  write_json_atomic(summary.manifest, manifest);
+  write_json_atomic(summary.manifest, manifest);  // last: the bundle is complete
+  finish_output_dir(bundle_dir);
   return summary;
 }
 

@@ -48,17 +48,17 @@ ChainModels load_bundle_chain(const std::filesystem::path& bundle_dir, const Tra
   auto primary = std::make_shared<exporter::BundleModel>(bundle_dir, "primary");
   primary->to(device);
   m.detector_config = config::from_json<recipe::DetectConfig>(
-      primary->entry()["config"], (bundle_dir / "manifest.json").string() + ": primary/config");
+      primary->model().config, (bundle_dir / "manifest.json").string() + ": primary/config");
   m.detector = std::make_shared<pipeline::FrameDetector>(
       [primary](const torch::Tensor& x) { return primary->detect(x); }, config.decode, inference);
   if (has("classifier")) {
     auto cls = std::make_shared<exporter::BundleModel>(bundle_dir, "classifier");
     cls->to(device);
     const auto cc = config::from_json<recipe::ClassifyConfig>(
-        cls->entry()["config"], (bundle_dir / "manifest.json").string() + ": classifier/config");
+        cls->model().config, (bundle_dir / "manifest.json").string() + ": classifier/config");
     double threshold = config.classifier_threshold;
     if (threshold < 0)
-      threshold = cls->entry()["thresholds"].value("operating", cc.validation.threshold);
+      threshold = cls->model().threshold("operating").value_or(cc.validation.threshold);
     m.classifier = std::make_shared<pipeline::SecondaryFilter>(
         [cls](const torch::Tensor& x) { return cls->classify(x); }, cc.crops, cc.frames, threshold,
         inference);

@@ -21,7 +21,7 @@ eval::TrackMetrics score_results(const std::filesystem::path& results_json,
   Json results;
   try {
     results = Json::parse(read_file(results_json));
-  } catch (const Json::parse_error& e) {
+  } catch (const Json::exception& e) {
     input_error(name + ": not JSON: " + e.what());
   }
   if (!results.is_array())

@@ -11,6 +11,7 @@
 #include <torch/torch.h>
 
 #include "core/error.hpp"
+#include "core/failpoint.hpp"
 #include "core/progress.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "data/split.hpp"
@@ -155,6 +156,7 @@ MineSummary mine(const MineConfig& config, const MineInputs& inputs, c10::Device
       entries.push_back(std::move(e));
     }
     s.added += std::int64_t(bank.add(entries, {{mark_source, flight.id, fp.cur}}));
+    failpoint("mine.frame");
     ++s.frames;
     progress.set_status(std::to_string(s.true_positives) + " TP " +
                         std::to_string(s.false_positives) + " FP");

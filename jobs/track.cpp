@@ -15,6 +15,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "core/error.hpp"
+#include "core/failpoint.hpp"
 #include "core/fs.hpp"
 #include "core/memory.hpp"
 #include "core/progress.hpp"
@@ -141,7 +142,7 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   const data::Dataset& dataset = run_data.dataset();
   const pipeline::DetectAlignConfig& alignment = run_data.alignment();
   pipeline::AlignedPairs& pairs = run_data.pairs();
-  prepare_output_dir(out, overwrite);
+  prepare_output_dir(out, overwrite, "track");
   write_resolved_config(out, config::to_json(config));
   spdlog::info("track: {} flights, {} frames, alignment {}, {}{} ({}, {})", dataset.flights.size(),
                dataset.num_frames(), alignment.mode, inputs.secondary ? "cascade" : "detector",
@@ -221,12 +222,14 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   run.sc_off = off_counter.metrics();
   run.sc_on = classifier ? on_counter.metrics() : run.sc_off;
 
+  failpoint("eval.tracked");
   write_json_atomic(out / "results_sc_off.json", results_off);
   write_json_atomic(out / "results.json", classifier ? results_on : results_off);
   write_json_atomic(out / "tracks.json", tracks);
   write_json_atomic(out / "metrics.json",
                     {{"sc_off", eval::to_json(run.sc_off)},
                      {"sc_on", classifier ? eval::to_json(run.sc_on) : Json()}});
+  finish_output_dir(out);
   run.seconds = seconds_since(t0);
   run.frames_per_s = run.seconds > 0 ? double(run.frames) / run.seconds : 0;
   return run;

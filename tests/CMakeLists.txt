@@ -16,7 +16,11 @@ endforeach()
 
 # Tensor layers: tests/<layer>/*_test.cpp link that layer's library. The trainer tests also
 # evaluate the runs they train (jobs/eval_detect.hpp, jobs/eval_classify.hpp).
-foreach(layer models losses pipeline recipe train export jobs)
+set(tensor_layers models losses pipeline recipe train export jobs)
+if(AIRTRACK_SANITIZE)
+  set(tensor_layers models losses pipeline)  # the layers the sanitizer build has
+endif()
+foreach(layer ${tensor_layers})
   file(GLOB layer_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cpp)
   set(deps airtrack_${layer})
   if(layer STREQUAL "train")
@@ -27,10 +31,14 @@ foreach(layer models losses pipeline recipe train export jobs)
   endforeach()
 endforeach()
 
+if(AIRTRACK_SANITIZE)
+  return()
+endif()
+
 # Tests of the command itself run build/airtrack as a subprocess.
 file(GLOB app_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/apps/*_test.cpp)
 foreach(t ${app_tests})
-  airtrack_test(${t} DEPS airtrack_core)
+  airtrack_test(${t} DEPS airtrack_data airtrack_core)
   get_filename_component(name ${t} NAME_WE)
   add_dependencies(${name} airtrack)
 endforeach()

@@ -1,5 +1,6 @@
 #include "apps/airtrack/cli.hpp"
 
+#include <csignal>
 #include <cstdio>
 #include <map>
 
@@ -53,6 +54,9 @@ RuntimeOptions& runtime_options() {
 void on_run(CLI::App& cmd, Action action) { actions()[&cmd] = std::move(action); }
 
 int run(int argc, char** argv) {
+  // Past a file-size limit (ulimit -f) a write fails with EFBIG, reported as a one-line error
+  // like a full disk, instead of SIGXFSZ killing the process mid-file.
+  std::signal(SIGXFSZ, SIG_IGN);
   CLI::App app{
       "airtrack: data generation, training, hard-negative mining, evaluation and export for "
       "AirTrack, vision-only detect-and-avoid.",

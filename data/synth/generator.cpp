@@ -16,6 +16,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/error.hpp"
+#include "core/failpoint.hpp"
 #include "core/fs.hpp"
 #include "core/progress.hpp"
 #include "core/runtime.hpp"
@@ -623,7 +624,7 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
     plans.push_back(plan_flight(c, seed, i, cam));
     plan_segments(c, cam, plans.back());
   }
-  prepare_output_dir(out, overwrite);
+  prepare_output_dir(out, overwrite, "generate");
   write_resolved_config(out, config::to_json(c));
 
   const int threads = c.output.threads > 0 ? c.output.threads : hardware_threads();
@@ -685,6 +686,7 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
       flight.frames.push_back(std::move(r.gt));
       truth.frames.push_back(std::move(r.truth));
     }
+    failpoint("generate.frames");
     if (c.output.sidecar) {
       std::filesystem::create_directories(out / "Sidecar", ec);
       write_sidecar(sidecar_path(out, f.id), truth);
@@ -700,7 +702,8 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
   meta["config_version"] = GenerateConfig::kVersion;
   meta["seed"] = c.seed;
   meta["flights"] = c.flights;
-  write_groundtruth(out, flights, meta);
+  write_groundtruth(out, flights, meta);  // last: the file that says the dataset is complete
+  finish_output_dir(out);
   sum.groundtruth = out / "ImageSets" / "groundtruth.json";
   sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return sum;

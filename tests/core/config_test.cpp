@@ -141,5 +141,27 @@ TEST(Config, FileThenOverridesRoundTrip) {
   fs::remove_all(dir);
 }
 
+// Found by fuzz/config.cpp: a number JSON cannot hold escaped as a bare out_of_range exception
+// (no file named), from the file and from `--set`.
+TEST(Config, ANumberTooLargeIsAnErrorNamingTheFileOrTheKey) {
+  const fs::path dir = fs::temp_directory_path() / "airtrack_config_test_big";
+  fs::create_directories(dir);
+  const fs::path file = dir / "c.json";
+  write_file_atomic(file, R"({"camera": {"width": 1e999}})");
+  const std::string m = error_of([&] { config::load<Top>(file); });
+  EXPECT_EQ(m.rfind(file.string() + ": number overflow parsing '1e999'", 0), 0u) << m;
+  EXPECT_EQ(error_of([] { config::load<Top>(std::nullopt, {"camera.hfov_deg=1e999"}); }),
+            "--set: camera.hfov_deg: expected a number, got \"1e999\" (a string)");
+  fs::remove_all(dir);
+}
+
+// Invalid UTF-8 in a `--set` value (the one way into a tree that the JSON lexer did not check)
+// is shown replaced in the message, not thrown as a JSON type error.
+TEST(Config, InvalidUtf8InAValueIsShownNotThrown) {
+  EXPECT_EQ(
+      error_of([] { config::load<Top>(std::nullopt, {"camera.model=\xff"}); }),
+      "--set: camera.model: expected one of pinhole, fisheye, got \"\xef\xbf\xbd\" (a string)");
+}
+
 }  // namespace
 }  // namespace airtrack

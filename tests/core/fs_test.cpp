@@ -81,6 +81,32 @@ TEST_F(FsTest, ReadMissingFileNamesIt) {
   }
 }
 
+// A run killed before finish_output_dir leaves its mark; the same command takes the folder back
+// (its killed writes' temporaries removed), any other command is refused and told why.
+TEST_F(FsTest, AnUnfinishedRunsFolderIsTakenBackByTheSameCommandOnly) {
+  const fs::path out = dir_ / "data";
+  prepare_output_dir(out, false, "generate");
+  EXPECT_EQ(unfinished_command(out), "generate");
+  write_file_atomic(out / "a.png", "png");
+  fs::create_directories(out / "Images");
+  write_file_atomic(out / "Images" / ".f.png.tmp123-4", "torn");  // what a kill -9 leaves
+  prepare_output_dir(out, false, "generate");  // the rerun: no --overwrite needed
+  EXPECT_FALSE(fs::exists(out / "Images" / ".f.png.tmp123-4"));
+  EXPECT_EQ(read_file(out / "a.png"), "png");
+  try {
+    prepare_output_dir(out, false, "export");
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()),
+              out.string() +
+                  ": folder exists and is not empty (an unfinished 'generate' run; "
+                  "rerun it to complete it) (pass --overwrite)");
+  }
+  finish_output_dir(out);
+  EXPECT_EQ(unfinished_command(out), "");
+  EXPECT_THROW(prepare_output_dir(out, false, "generate"), Error);  // finished: not reused
+}
+
 TEST_F(FsTest, OutputDirRefusesNonEmptyWithoutOverwrite) {
   const fs::path out = dir_ / "run";
   prepare_output_dir(out, false);  // created

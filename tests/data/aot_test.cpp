@@ -312,6 +312,22 @@ TEST(AotErrors, InconsistentEntities) {
              "frame 1 has two times: 200");
   EXPECT_HAS(error_of(with_entity(R"({"time": 300, "blob": {"frame": 2}, "flight_id": "xyz"})")),
              R"(samples/abc/entities/2/flight_id: "xyz" differs from the flight it is in)");
+  // Found by fuzz/groundtruth.cpp: one id twice in a frame made two objects of one.
+  EXPECT_HAS(error_of(with_entity(
+                 R"({"time": 200, "blob": {"frame": 1}, "id": "Airplane1", "bb": [9, 2, 3, 4]})")),
+             R"(samples/abc/entities/2/id: "Airplane1" is in frame 1 twice, with two boxes)");
+}
+
+TEST(AotErrors, AnEntityRepeatedExactlyIsReadOnce) {
+  const fs::path root = fresh_dir("aot_repeat");
+  write_text(
+      groundtruth_path(root),
+      with_entity(R"({"time": 200, "blob": {"frame": 1}, "id": "Airplane1", "bb": [1, 2, 3, 4]})"));
+  const Dataset d = read_aot(root);
+  ASSERT_EQ(d.flights.size(), 1u);
+  ASSERT_EQ(d.flights[0].frames.size(), 2u);
+  EXPECT_EQ(d.flights[0].frames[1].objects.size(), 1u);
+  fs::remove_all(root);
 }
 
 TEST(AotErrors, MalformedFileNamesLineColumnAndByte) {

@@ -15,6 +15,8 @@ option(AIRTRACK_BUILD_TESTS "Build the GoogleTest suite" ON)
 # `make test-asan`: our code with AddressSanitizer + UndefinedBehaviorSanitizer (LibTorch and
 # OpenCV stay uninstrumented), only the layers up to pipeline and their tests.
 option(AIRTRACK_SANITIZE "Build with ASan + UBSan: the layers core..pipeline and their tests" OFF)
+# OFF: only core, data and eval and their tests (no LibTorch-heavy translation units; CI's subset).
+option(AIRTRACK_SANITIZE_TENSOR_LAYERS "The sanitizer build includes models, losses, pipeline" ON)
 if(AIRTRACK_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined
                       -fno-omit-frame-pointer -g1)
@@ -46,9 +48,11 @@ include(cmake/airtrack.cmake)
 add_subdirectory(core)
 add_subdirectory(data)
 add_subdirectory(eval)
-add_subdirectory(models)
-add_subdirectory(losses)
-add_subdirectory(pipeline)
+if(NOT AIRTRACK_SANITIZE OR AIRTRACK_SANITIZE_TENSOR_LAYERS)
+  add_subdirectory(models)
+  add_subdirectory(losses)
+  add_subdirectory(pipeline)
+endif()
 if(NOT AIRTRACK_SANITIZE)
   add_subdirectory(recipe)
   add_subdirectory(train)

@@ -25,10 +25,12 @@ test: build
 SANITIZER_ENV = ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:detect_odr_violation=0 \
   LSAN_OPTIONS=suppressions=$(CURDIR)/tests/sanitizers.supp:print_suppressions=0 \
   UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+# ASAN_TENSOR_LAYERS=OFF: core, data and eval only (what CI runs, to stay in its time budget).
+ASAN_TENSOR_LAYERS ?= ON
 test-asan: deps
-	@test -f build-asan/build.ninja || cmake -S . -B build-asan -G Ninja \
-	  -DCMAKE_BUILD_TYPE=Release -DAIRTRACK_SANITIZE=ON
-	@cmake --build build-asan -j $(JOBS)
+	@cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=Release -DAIRTRACK_SANITIZE=ON \
+	  -DAIRTRACK_SANITIZE_TENSOR_LAYERS=$(ASAN_TENSOR_LAYERS) >/dev/null
+	@$(SANITIZER_ENV) cmake --build build-asan -j $(JOBS)
 	@$(SANITIZER_ENV) ctest --test-dir build-asan --output-on-failure -j $(JOBS)
 
 # Every fuzz target (fuzz/: libFuzzer + ASan + UBSan, clang) for FUZZ_SECONDS each, after its

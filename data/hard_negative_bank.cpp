@@ -311,8 +311,12 @@ std::size_t HardNegativeBank::parse(const std::string& bytes, std::uint32_t vers
     const std::uint32_t n = get_u32(bytes.data() + pos);
     if (bytes.size() - pos - kRecordHeaderSize < n) break;  // torn: payload cut short
     const char* payload = bytes.data() + pos + kRecordHeaderSize;
+#ifndef AIRTRACK_FUZZ_NO_CRC
     if (crc32(payload, n, crc32(bytes.data() + pos, 4)) != get_u32(bytes.data() + pos + 4))
       break;  // corrupt
+#endif
+    // (The fuzz build, fuzz/CMakeLists.txt, takes every CRC as valid: a mutated record then
+    // reaches the decoder instead of stopping at its checksum.)
     // A record that passes its CRC but does not decode was written wrongly, not torn.
     auto undecodable = [&] {
       input_error(name + ": bank record at byte " + std::to_string(pos) +

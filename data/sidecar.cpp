@@ -30,6 +30,14 @@ struct In {
     if (!v.is_number()) fail(path + "/" + key, "expected a number, got " + v.dump());
     return v.get<double>();
   }
+  /// An integer in [lo, hi] (found by fuzz/sidecar.cpp: a huge width cast to int was UB).
+  int integer(const Json& j, const char* key, const std::string& path, int lo, int hi) const {
+    const Json& v = at(j, key, path);
+    if (!v.is_number_integer() || v.get<std::int64_t>() < lo || v.get<std::int64_t>() > hi)
+      fail(path + "/" + key, "expected an integer in [" + std::to_string(lo) + ", " +
+                                 std::to_string(hi) + "], got " + v.dump());
+    return int(v.get<std::int64_t>());
+  }
   std::string str(const Json& j, const char* key, const std::string& path) const {
     const Json& v = at(j, key, path);
     if (!v.is_string()) fail(path + "/" + key, "expected a string, got " + v.dump());
@@ -137,14 +145,14 @@ Json to_json(const FlightTruth& t) {
 FlightTruth flight_truth_from_json(const Json& j, const std::string& where) {
   const In in{where};
   FlightTruth t;
-  const int version = int(in.num(j, "version", ""));
+  const int version = in.integer(j, "version", "", 0, 1 << 30);
   if (version != FlightTruth::kVersion)
     in.fail("version", "expected " + std::to_string(FlightTruth::kVersion) + ", got " +
                            std::to_string(version));
   t.flight_id = in.str(j, "flight_id", "");
   const Json& c = in.at(j, "camera", "");
-  t.width = int(in.num(c, "width", "camera"));
-  t.height = int(in.num(c, "height", "camera"));
+  t.width = in.integer(c, "width", "camera", 1, 1 << 20);
+  t.height = in.integer(c, "height", "camera", 1, 1 << 20);
   t.fx = in.num(c, "fx", "camera");
   t.fy = in.num(c, "fy", "camera");
   t.cx = in.num(c, "cx", "camera");
@@ -160,7 +168,7 @@ FlightTruth flight_truth_from_json(const Json& j, const std::string& where) {
     const std::string p = "frames/" + std::to_string(i);
     const Json& fj = frames[i];
     FrameTruth f;
-    f.frame = int(in.num(fj, "frame", p));
+    f.frame = in.integer(fj, "frame", p, 0, 1 << 30);
     const Json& time = in.at(fj, "time", p);
     if (!time.is_number_integer()) in.fail(p + "/time", "expected an integer, got " + time.dump());
     f.time_ns = time.get<std::int64_t>();
@@ -191,8 +199,7 @@ FlightTruth flight_truth_from_json(const Json& j, const std::string& where) {
       o.tcpa_s = in.num(oj, "tcpa_s", q);
       o.cpa_distance_m = in.num(oj, "cpa_distance_m", q);
       o.box = box_from_json(in.at(oj, "box", q), where + ": " + q + "/box");
-      const int h = int(in.num(oj, "is_above_horizon", q));
-      if (h < -1 || h > 1) in.fail(q + "/is_above_horizon", "expected -1, 0 or 1");
+      const int h = in.integer(oj, "is_above_horizon", q, -1, 1);
       o.horizon = Horizon(h);
       f.objects.push_back(std::move(o));
     }

@@ -38,8 +38,10 @@ target_include_directories(airtrack_parsers PUBLIC ${root} ${OpenCV_INCLUDE_DIRS
 target_link_libraries(airtrack_parsers PUBLIC ${OpenCV_LIBS} nlohmann_json::nlohmann_json
                       spdlog::spdlog Threads::Threads)
 target_compile_options(airtrack_parsers PUBLIC ${sanitize} -fsanitize=fuzzer-no-link)
-# data/json_pull.hpp: a 7-byte read buffer, so that the refill paths are fuzzed too.
-target_compile_definitions(airtrack_parsers PUBLIC AIRTRACK_FUZZ_SMALL_BUFFERS)
+# data/json_pull.hpp: a 7-byte read buffer, so that the refill paths are fuzzed too;
+# data/hard_negative_bank.cpp: every record's CRC taken as valid, so that mutations reach the
+# record decoder (a real CRC stops almost all of them first).
+target_compile_definitions(airtrack_parsers PUBLIC AIRTRACK_FUZZ_SMALL_BUFFERS AIRTRACK_FUZZ_NO_CRC)
 target_link_options(airtrack_parsers PUBLIC ${sanitize})
 
 foreach(target groundtruth config bank sidecar manifest)

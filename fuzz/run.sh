@@ -3,7 +3,7 @@
 # SECONDS on its corpus: first the committed regression inputs (each must pass), then fuzzing.
 # New inputs go to build-fuzz/corpus/<target>/ (the committed fuzz/corpus/ is only read),
 # findings to build-fuzz/findings/<target>/. Prints a table and writes build-fuzz/summary.md;
-# exits 1 if any target found something.
+# exits 1 if any target found something (FUZZ_SUMMARY=file writes the table elsewhere).
 #   fuzz/run.sh [SECONDS] [TARGET...]     default 600 s, all five targets
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,7 +16,7 @@ out=build-fuzz
 test -f $out/build.ninja || cmake -S fuzz -B $out -G Ninja -DCMAKE_CXX_COMPILER=clang++ >/dev/null
 cmake --build $out
 
-summary=$out/summary.md
+summary=${FUZZ_SUMMARY:-$out/summary.md}
 {
   echo "| target | seconds | executions | exec/s | coverage (edges) | features | corpus | findings |"
   echo "|---|---:|---:|---:|---:|---:|---:|---:|"
@@ -37,11 +37,13 @@ for t in "${targets[@]}"; do
   dict=()
   [ -f fuzz/$t.dict ] && dict=(-dict=fuzz/$t.dict)
   log=$out/$t.log
+  start=$(date +%s)
   set +e
   "$exe" "${dict[@]}" -max_total_time="$seconds" -max_len=32768 -timeout=10 -rss_limit_mb=2048 \
     -print_final_stats=1 -artifact_prefix="$findings/" "$work" "fuzz/corpus/$t" >"$log" 2>&1
   rc=$?
   set -e
+  elapsed=$(($(date +%s) - start))
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log")
   rate=$(sed -n 's/^stat::average_exec_per_sec: *//p' "$log")
   last=$(grep -E '^#[0-9]+' "$log" | tail -1)
@@ -50,7 +52,7 @@ for t in "${targets[@]}"; do
   corp=$(sed -n 's/.* corp: \([0-9]*\).*/\1/p' <<<"$last")
   found=$(find "$findings" -type f | wc -l)
   [ $rc -eq 0 ] || failed=1
-  echo "| $t | $seconds | ${execs:-?} | ${rate:-?} | ${cov:-?} | ${ft:-?} | ${corp:-?} | $found |" >>"$summary"
+  echo "| $t | $elapsed | ${execs:-?} | ${rate:-?} | ${cov:-?} | ${ft:-?} | ${corp:-?} | $found |" >>"$summary"
   [ $rc -eq 0 ] || echo "fuzz: $t: finding (exit $rc), input in $findings/, log $log"
 done
 cat "$summary"

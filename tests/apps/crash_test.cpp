@@ -169,6 +169,16 @@ TEST_F(Crash, AFullDiskIsAOneLineErrorWithNothingHalfWritten) {
   EXPECT_EQ(r.err.find("error"), r.err.rfind("error")) << r.err;
   EXPECT_FALSE(fs::exists(out / "ImageSets" / "groundtruth.json"));
   EXPECT_EQ(temporaries(out), 0);
+
+  // export: the TorchScript file does not fit either; no model file and no manifest are left.
+  const fs::path bundle = root_ / "bundle_full";
+  const Result e =
+      run("", "export --checkpoint " + detector() + " --out " + bundle.string(), "ulimit -f 64; ");
+  EXPECT_EQ(e.code, 1);
+  EXPECT_EQ(e.err.rfind("airtrack: error: " + bundle.string() + "/", 0), 0u) << e.err;
+  EXPECT_NE(e.err.find("write failed: File too large"), std::string::npos) << e.err;
+  for (const auto& f : fs::directory_iterator(bundle))
+    EXPECT_EQ(f.path().filename(), ".unfinished");  // only the mark: a rerun completes it
 }
 
 }  // namespace

@@ -1,0 +1,59 @@
+// The sidecar reader: what write_sidecar writes reads back, and a value the fields cannot hold is
+// an input Error naming the file and the JSON path (fuzz/sidecar.cpp fuzzes the same reader).
+#include "data/sidecar.hpp"
+
+#include <gtest/gtest.h>
+
+#include "core/error.hpp"
+
+namespace airtrack::data {
+namespace {
+
+FlightTruth one_frame() {
+  FlightTruth t;
+  t.flight_id = "f1";
+  t.width = 320, t.height = 256;
+  t.fx = t.fy = 480, t.cx = 159.5, t.cy = 127.5;
+  t.hfov_deg = 37, t.deg_per_px = 0.12;
+  t.visibility = "good", t.visibility_m = 20000;
+  t.frames.emplace_back();
+  t.frames[0].frame = 3;
+  return t;
+}
+
+std::string error_of(const Json& j) {
+  try {
+    flight_truth_from_json(j, "s.json");
+  } catch (const Error& e) {
+    EXPECT_EQ(e.exit_code(), 1);
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Sidecar, RoundTrips) {
+  const Json j = to_json(one_frame());
+  const FlightTruth back = flight_truth_from_json(j, "s.json");
+  EXPECT_EQ(back.width, 320);
+  EXPECT_EQ(back.height, 256);
+  ASSERT_EQ(back.frames.size(), 1u);
+  EXPECT_EQ(back.frames[0].frame, 3);
+  EXPECT_EQ(to_json(back), j);
+}
+
+// Found by fuzz/sidecar.cpp: a width of 1.9e13 was cast to int (undefined behaviour).
+TEST(Sidecar, AnIntegerFieldOutOfRangeOrFractionalIsAnErrorNamingIt) {
+  Json j = to_json(one_frame());
+  j["camera"]["height"] = 18959403886294.0;
+  EXPECT_EQ(error_of(j),
+            "s.json: camera/height: expected an integer in [1, 1048576], got 18959403886294.0");
+  j = to_json(one_frame());
+  j["frames"][0]["frame"] = 2.5;
+  EXPECT_EQ(error_of(j), "s.json: frames/0/frame: expected an integer in [0, 1073741824], got 2.5");
+  j = to_json(one_frame());
+  j["version"] = -7;
+  EXPECT_EQ(error_of(j), "s.json: version: expected an integer in [0, 1073741824], got -7");
+}
+
+}  // namespace
+}  // namespace airtrack::data

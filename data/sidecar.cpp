@@ -16,46 +16,50 @@ Json mat(const cv::Matx33d& m) {
 // Strict accessors: every failure names the file and the JSON path.
 struct In {
   const std::string& where;
+  /// `path/key`, or `key` at the top level.
+  static std::string join(const std::string& path, const char* key) {
+    return path.empty() ? std::string(key) : path + "/" + key;
+  }
   [[noreturn]] void fail(const std::string& path, const std::string& what) const {
     input_error(where + ": " + path + ": " + what);
   }
   const Json& at(const Json& j, const char* key, const std::string& path) const {
     if (!j.is_object()) fail(path, "expected an object");
     auto it = j.find(key);
-    if (it == j.end()) fail(path + "/" + key, "missing");
+    if (it == j.end()) fail(join(path, key), "missing");
     return *it;
   }
   double num(const Json& j, const char* key, const std::string& path) const {
     const Json& v = at(j, key, path);
-    if (!v.is_number()) fail(path + "/" + key, "expected a number, got " + v.dump());
+    if (!v.is_number()) fail(join(path, key), "expected a number, got " + v.dump());
     return v.get<double>();
   }
   /// An integer in [lo, hi] (found by fuzz/sidecar.cpp: a huge width cast to int was UB).
   int integer(const Json& j, const char* key, const std::string& path, int lo, int hi) const {
     const Json& v = at(j, key, path);
     if (!v.is_number_integer() || v.get<std::int64_t>() < lo || v.get<std::int64_t>() > hi)
-      fail(path + "/" + key, "expected an integer in [" + std::to_string(lo) + ", " +
+      fail(join(path, key), "expected an integer in [" + std::to_string(lo) + ", " +
                                  std::to_string(hi) + "], got " + v.dump());
     return int(v.get<std::int64_t>());
   }
   std::string str(const Json& j, const char* key, const std::string& path) const {
     const Json& v = at(j, key, path);
-    if (!v.is_string()) fail(path + "/" + key, "expected a string, got " + v.dump());
+    if (!v.is_string()) fail(join(path, key), "expected a string, got " + v.dump());
     return v.get<std::string>();
   }
   bool boolean(const Json& j, const char* key, const std::string& path) const {
     const Json& v = at(j, key, path);
-    if (!v.is_boolean()) fail(path + "/" + key, "expected true or false, got " + v.dump());
+    if (!v.is_boolean()) fail(join(path, key), "expected true or false, got " + v.dump());
     return v.get<bool>();
   }
   std::vector<double> nums(const Json& j, const char* key, const std::string& path,
                            std::size_t n) const {
     const Json& v = at(j, key, path);
     if (!v.is_array() || v.size() != n)
-      fail(path + "/" + key, "expected " + std::to_string(n) + " numbers, got " + v.dump());
+      fail(join(path, key), "expected " + std::to_string(n) + " numbers, got " + v.dump());
     std::vector<double> out;
     for (const Json& e : v) {
-      if (!e.is_number()) fail(path + "/" + key, "expected numbers, got " + v.dump());
+      if (!e.is_number()) fail(join(path, key), "expected numbers, got " + v.dump());
       out.push_back(e.get<double>());
     }
     return out;

@@ -94,6 +94,15 @@ const Json* find_path(const Json& j, std::initializer_list<const char*> path) {
 
 /// The thresholds a runtime needs, from the checkpoint's run config and task state (none for a
 /// network built in memory, which has no run).
+/// A failed export (not a crash) has discarded its files: the folder's `.unfinished` mark goes
+/// too, leaving it as the run found it.
+void abandon_output_dir(const fs::path& dir) {
+  try {
+    finish_output_dir(dir);
+  } catch (const Error&) {
+  }
+}
+
 Json thresholds_of(const ExportNet& net) {
   Json t = Json::object();
   if (net.info.kind.empty()) return t;
@@ -344,30 +353,35 @@ ExportedModel export_checkpoint(const fs::path& checkpoint, const fs::path& out_
   // A rerun over an older export: its manifest goes first, so a crash never pairs it with new
   // files.
   fs::remove(out_dir / "manifest.json");
-  std::optional<torch::Tensor> real;
-  if (o.data) {
-    const auto frames = first_pair(*o.data);
-    if (!frames) input_error(o.data->string() + ": no flight with two frames for the real input");
-    const std::int64_t h = o.height ? o.height : net.default_height;
-    const std::int64_t w = o.width ? o.width : net.default_width;
-    cv::Point2d c(frames->cur.cols / 2.0, frames->cur.rows / 2.0);
-    if (net.kind == "flownet") {
-      const cv::Rect crop = data::alignment_crop(frames->cur.cols, frames->cur.rows);
-      c = {crop.x + crop.width / 2.0, crop.y + crop.height / 2.0};
-    } else if (net.kind == "classifier" && frames->object) {
-      c = {frames->object->cx(), frames->object->cy()};
+  try {
+    std::optional<torch::Tensor> real;
+    if (o.data) {
+      const auto frames = first_pair(*o.data);
+      if (!frames) input_error(o.data->string() + ": no flight with two frames for the real input");
+      const std::int64_t h = o.height ? o.height : net.default_height;
+      const std::int64_t w = o.width ? o.width : net.default_width;
+      cv::Point2d c(frames->cur.cols / 2.0, frames->cur.rows / 2.0);
+      if (net.kind == "flownet") {
+        const cv::Rect crop = data::alignment_crop(frames->cur.cols, frames->cur.rows);
+        c = {crop.x + crop.width / 2.0, crop.y + crop.height / 2.0};
+      } else if (net.kind == "classifier" && frames->object) {
+        c = {frames->object->cx(), frames->object->cy()};
+      }
+      real = window_input(*frames, centred(c, w, h), h, w, o.batch, net.in_channels);
     }
-    real = window_input(*frames, centred(c, w, h), h, w, o.batch, net.in_channels);
+    ExportedModel m = export_network(net, net.kind, out_dir, o, real);
+    m.entry["checkpoint"] = fs::absolute(checkpoint).string();
+    Json manifest = {{"version", 1},
+                     {"producer", "airtrack export"},
+                     {"real_input", o.data ? Json(o.data->string()) : Json()},
+                     {"models", Json::array({m.entry})}};
+    write_json_atomic(out_dir / "manifest.json", manifest);  // last: the bundle is complete
+    finish_output_dir(out_dir);
+    return m;
+  } catch (...) {
+    abandon_output_dir(out_dir);
+    throw;
   }
-  ExportedModel m = export_network(net, net.kind, out_dir, o, real);
-  m.entry["checkpoint"] = fs::absolute(checkpoint).string();
-  Json manifest = {{"version", 1},
-                   {"producer", "airtrack export"},
-                   {"real_input", o.data ? Json(o.data->string()) : Json()},
-                   {"models", Json::array({m.entry})}};
-  write_json_atomic(out_dir / "manifest.json", manifest);  // last: the bundle is complete
-  finish_output_dir(out_dir);
-  return m;
 }
 
 RunModels find_run_models(const fs::path& run_dir) {
@@ -477,6 +491,7 @@ BundleSummary export_run_bundle(const fs::path& run_dir, const fs::path& bundle_
     export_bundle_models();
   } catch (...) {
     remove_exported();
+    abandon_output_dir(bundle_dir);
     throw;
   }
 

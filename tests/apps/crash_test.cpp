@@ -177,8 +177,7 @@ TEST_F(Crash, AFullDiskIsAOneLineErrorWithNothingHalfWritten) {
   EXPECT_EQ(e.code, 1);
   EXPECT_EQ(e.err.rfind("airtrack: error: " + bundle.string() + "/", 0), 0u) << e.err;
   EXPECT_NE(e.err.find("write failed: File too large"), std::string::npos) << e.err;
-  for (const auto& f : fs::directory_iterator(bundle))
-    EXPECT_EQ(f.path().filename(), ".unfinished");  // only the mark: a rerun completes it
+  EXPECT_TRUE(fs::is_empty(bundle));  // a failure (not a crash) takes its mark away too
 }
 
 }  // namespace

@@ -80,14 +80,26 @@ namespace {
 
 constexpr const char* kUnfinished = ".unfinished";
 
-/// Temporary files of write_file_atomic (`.<name>.tmp<pid>-<n>`) left by a killed run.
+/// True for a name temporary_name makes: `.<name>.tmp<digits>-<digits>`, nothing else.
+bool is_temporary_name(const std::string& name) {
+  const std::size_t tmp = name.rfind(".tmp");
+  if (name.size() < 2 || name[0] != '.' || tmp == std::string::npos || tmp < 2) return false;
+  const std::size_t dash = name.find('-', tmp);
+  auto digits = [&name](std::size_t from, std::size_t to) {
+    if (from >= to) return false;
+    for (std::size_t i = from; i < to; ++i)
+      if (name[i] < '0' || name[i] > '9') return false;
+    return true;
+  };
+  return dash != std::string::npos && digits(tmp + 4, dash) && digits(dash + 1, name.size());
+}
+
+/// Temporary files of write_file_atomic left by a killed run (a user's own dot-files stay).
 void remove_stale_temporaries(const fs::path& dir) {
   std::error_code ec;
   for (auto it = fs::recursive_directory_iterator(dir, ec);
        !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
-    const std::string name = it->path().filename().string();
-    if (name.size() > 1 && name[0] == '.' && name.find(".tmp") != std::string::npos &&
-        it->is_regular_file(ec))
+    if (is_temporary_name(it->path().filename().string()) && it->is_regular_file(ec))
       fs::remove(it->path(), ec);
   }
 }

@@ -15,13 +15,22 @@ cv::Mat FrameCache::load(int flight, int frame) {
     std::lock_guard<std::mutex> lock(mutex_);
     const auto it = cache_.find(key);
     if (it != cache_.end()) return it->second;
+    if (skipped_.count(key)) return {};
   }
   const Flight& fl = dataset_.flights[std::size_t(flight)];
   cv::Mat m = loader_.load(fl, fl.frames[std::size_t(frame)]);
   const std::size_t bytes = m.total() * m.elemSize();
   std::lock_guard<std::mutex> lock(mutex_);
-  if (!m.empty() && bytes_ + bytes <= budget_ && cache_.emplace(key, m).second) bytes_ += bytes;
+  if (m.empty())
+    skipped_.insert(key);
+  else if (bytes_ + bytes <= budget_ && cache_.emplace(key, m).second)
+    bytes_ += bytes;
   return m;
+}
+
+std::int64_t FrameCache::skipped() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return std::int64_t(skipped_.size());
 }
 
 ImageFileCache::ImageFileCache(int budget_mb, std::string owner)

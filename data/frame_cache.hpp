@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <map>
 #include <mutex>
+#include <set>
 #include <string>
 
 #include <opencv2/core.hpp>
@@ -21,16 +22,19 @@ class FrameCache {
  public:
   FrameCache(const Dataset& dataset, const ReaderConfig& reader, int budget_mb);
   /// Frame `frame` of flight `flight` (indices into the dataset), CV_8UC1; empty when the
-  /// reader's missing-image policy skipped it.
+  /// reader's missing-image policy skipped it (a skipped frame is not decoded again).
   cv::Mat load(int flight, int frame);
   const Dataset& dataset() const { return dataset_; }
+  /// Distinct frames skipped so far (reader.missing_images "skip"; always 0 under "error").
+  std::int64_t skipped() const;
 
  private:
   const Dataset& dataset_;
   ImageLoader loader_;
   std::size_t budget_;
-  std::mutex mutex_;
+  mutable std::mutex mutex_;
   std::map<std::int64_t, cv::Mat> cache_;
+  std::set<std::int64_t> skipped_;
   std::size_t bytes_ = 0;
 };
 

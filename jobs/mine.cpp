@@ -123,6 +123,10 @@ MineSummary mine(const MineConfig& config, const MineInputs& inputs, c10::Device
     const data::Flight& flight = dataset.flights[std::size_t(fp.flight)];
     const data::Frame& frame = pairs.frame(fp.flight, fp.cur);
     const pipeline::AlignedFrame f = pairs.full(p);
+    if (f.cur.empty()) {  // reader.missing_images "skip": not marked, so a rerun tries it again
+      progress.advance();
+      continue;
+    }
     const auto tn = Clock::now();
     const std::vector<Detection> dets = detector.detect(models::pair_tensor({{f.cur, f.warped}}));
     s.network_seconds += seconds_since(tn);
@@ -164,6 +168,7 @@ MineSummary mine(const MineConfig& config, const MineInputs& inputs, c10::Device
   }
   progress.finish();
   s.bank_size = std::int64_t(bank.size());
+  s.skipped_frames = pairs.skipped_frames();
   for (const double t : config.summary_thresholds)
     if (t >= config.threshold - 1e-12)
       s.sweep.push_back(counter.metrics(std::max(t, config.threshold)));
@@ -176,6 +181,7 @@ Json to_json(const MineSummary& s) {
   Json j = {{"source", s.source},
             {"frames", s.frames},
             {"resumed_frames", s.resumed},
+            {"skipped_frames", s.skipped_frames},
             {"true_positives", s.true_positives},
             {"false_positives", s.false_positives},
             {"ambiguous", s.ambiguous},
@@ -199,6 +205,9 @@ std::string format_summary(const MineSummary& s) {
                 (long long)s.false_positives, (long long)s.ambiguous, (long long)s.added,
                 (long long)s.bank_size);
   out += line;
+  if (s.skipped_frames)
+    out += std::to_string(s.skipped_frames) +
+           " unreadable frame(s) skipped (reader.missing_images); their pairs were not mined\n";
   std::snprintf(line, sizeof line, "%.2f frames/s, network %.0f%% of the time\n", s.frames_per_s,
                 s.seconds > 0 ? 100 * s.network_seconds / s.seconds : 0.0);
   out += line;

@@ -81,6 +81,7 @@ struct MineSummary {
   std::string source;        ///< the model id written into the entries
   std::int64_t frames = 0;   ///< frames mined by this run
   std::int64_t resumed = 0;  ///< frames skipped: already marked by this model
+  std::int64_t skipped_frames = 0;  ///< unreadable frames (reader.missing_images "skip")
   std::int64_t true_positives = 0, false_positives = 0;  ///< found (before deduplication)
   std::int64_t ambiguous = 0;  ///< neither (eIoU between fp_iou and match_iou): not banked
   std::int64_t added = 0;      ///< new bank entries

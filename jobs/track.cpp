@@ -165,6 +165,9 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   if (classifier) run.classifier_threshold = classifier->threshold();
   eval::TrackMetricsCounter off_counter(config.metrics), on_counter(config.metrics);
   Json results_off = Json::array(), results_on = Json::array(), tracks = Json::array();
+  // The detector run's missing-image policy: under "skip" an unreadable frame gets no
+  // detections (a miss for the metrics), the next frame starts a new alignment, and it is counted.
+  data::ImageLoader loader(loaded.detector_config.reader);
   Progress progress("track", std::int64_t(dataset.num_frames()), "frames");
   torch::NoGradGuard no_grad;
   for (std::size_t fi = 0; fi < dataset.flights.size(); ++fi) {
@@ -175,19 +178,26 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
 
     std::vector<std::vector<Detection>> per_frame_off, per_frame_on;
     const std::int64_t t_first = flight.frames.empty() ? 0 : flight.frames.front().time_ns;
+    bool prev_read = false;
     for (std::size_t k = 0; k < flight.frames.size(); ++k) {
       const data::Frame& frame = flight.frames[k];
       auto t_read = Clock::now();
-      const cv::Mat image = data::read_gray_image(flight.image_path(frame), "frame");
+      const cv::Mat image = loader.load(flight, frame);
       const double decode_s = seconds_since(t_read);
       const int p = pairs.pair_of(int(fi), int(k));
-      const bool continues = p >= 0 && pairs.pairs()[std::size_t(p)].prev == int(k) - 1;
+      const bool continues =
+          prev_read && p >= 0 && pairs.pairs()[std::size_t(p)].prev == int(k) - 1;
+      prev_read = !image.empty();
       std::optional<cv::Matx33d> known_warp;
       if (continues && alignment.mode == "truth") known_warp = pairs.homography(p, {}, {});
       if (alignment.mode == "none") known_warp = cv::Matx33d::eye();
 
       const double t_s = double(frame.time_ns - t_first) * 1e-9;
-      pipeline::FrameOutput o = chain.process(image, t_s, continues, known_warp);
+      pipeline::FrameOutput o;
+      if (image.empty())
+        ++run.skipped_frames;
+      else
+        o = chain.process(image, t_s, continues, known_warp);
       run.times.decode += decode_s;
 
       const std::vector<Detection>& chosen = classifier ? o.sc_on : o.sc_off;
@@ -201,7 +211,7 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
                         {"time_s", t_s},
                         {"time_ns", frame.time_ns},
                         {"tracks", std::move(frame_tracks)}});
-      annotator.add(int(k), image, frame, chosen, est, t_s);
+      if (!image.empty()) annotator.add(int(k), image, frame, chosen, est, t_s);
       results_off.push_back(results_entry(flight, frame, o.sc_off));
       if (classifier) results_on.push_back(results_entry(flight, frame, o.sc_on));
       per_frame_off.push_back(std::move(o.sc_off));
@@ -228,7 +238,8 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   write_json_atomic(out / "tracks.json", tracks);
   write_json_atomic(out / "metrics.json",
                     {{"sc_off", eval::to_json(run.sc_off)},
-                     {"sc_on", classifier ? eval::to_json(run.sc_on) : Json()}});
+                     {"sc_on", classifier ? eval::to_json(run.sc_on) : Json()},
+                     {"skipped_frames", run.skipped_frames}});
   finish_output_dir(out);
   run.seconds = seconds_since(t0);
   run.frames_per_s = run.seconds > 0 ? double(run.frames) / run.seconds : 0;
@@ -249,6 +260,7 @@ Json ms_per_frame(const TrackRun& r) {
 Json to_json(const TrackRun& r) {
   Json j = {{"flights", r.flights},
             {"frames", r.frames},
+            {"skipped_frames", r.skipped_frames},
             {"seconds", r.seconds},
             {"frames_per_s", r.frames_per_s},
             {"ms_per_frame", ms_per_frame(r)},
@@ -278,7 +290,11 @@ std::string format_run(const TrackRun& r) {
       "detect %.1f, classifier %.1f, tracking %.2f; peak RSS %.0f MiB\n",
       (long long)r.flights, (long long)r.frames, r.seconds, r.frames_per_s, t.decode * k,
       t.align * k, t.detect * k, t.classifier * k, t.tracking * k, r.peak_rss_mb);
-  return line + eval::format_track_table(report_columns(r));
+  std::string out = line;
+  if (r.skipped_frames)
+    out += std::to_string(r.skipped_frames) +
+           " unreadable frame(s) skipped (reader.missing_images): no detections there\n";
+  return out + eval::format_track_table(report_columns(r));
 }
 
 }  // namespace airtrack::jobs

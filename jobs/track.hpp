@@ -110,6 +110,7 @@ std::string image_key(const data::Flight& flight, const data::Frame& frame);
 
 struct TrackRun {
   std::int64_t flights = 0, frames = 0;
+  std::int64_t skipped_frames = 0;       ///< unreadable, reader.missing_images "skip": no output
   double seconds = 0, frames_per_s = 0;  ///< the whole chain, reading and writing included
   pipeline::StageTimes times;            ///< summed over frames (decode: reading the PNGs)
   double peak_rss_mb = 0;                ///< of the process, at the end

@@ -32,9 +32,7 @@ int AlignedPairs::pair_of(int flight, int frame) const {
 std::pair<cv::Mat, cv::Mat> AlignedPairs::images(int p) {
   const data::FramePair& fp = pairs_[std::size_t(p)];
   cv::Mat cur = frames_.load(fp.flight, fp.cur), prev = frames_.load(fp.flight, fp.prev);
-  if (cur.empty() || prev.empty())
-    input_error("an image of flight " + dataset().flights[std::size_t(fp.flight)].id +
-                " was skipped (reader.missing_images); pairs need both frames");
+  if (cur.empty() || prev.empty()) return {};
   return {cur, prev};
 }
 
@@ -57,6 +55,7 @@ cv::Matx33d AlignedPairs::homography(int p, const cv::Mat& prev, const cv::Mat& 
 AlignedFrame AlignedPairs::full(int p) {
   const auto [cur, prev] = images(p);
   AlignedFrame f;
+  if (cur.empty()) return f;
   f.cur = cur;
   f.prev_to_cur = homography(p, prev, cur);
   cv::warpPerspective(prev, f.warped, f.prev_to_cur, cur.size(), cv::INTER_LINEAR,
@@ -106,6 +105,7 @@ void detect_full_frames(AlignedPairs& pairs, const std::vector<int>& which,
                                                  const std::vector<data::Object>&)>& each) {
   for (const int p : which) {
     const AlignedFrame f = pairs.full(p);
+    if (f.cur.empty()) continue;
     const std::vector<Detection> dets = detect(models::pair_tensor({{f.cur, f.warped}}));
     const data::FramePair& fp = pairs.pairs()[std::size_t(p)];
     each(f, dets, pairs.frame(fp.flight, fp.cur).objects);

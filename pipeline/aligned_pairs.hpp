@@ -56,12 +56,15 @@ class AlignedPairs {
     return {f.width, f.height};
   }
 
-  /// The images of pair `p` (I_t, I_{t-1}); an input error naming the flight when the reader
-  /// skipped one (reader.missing_images).
+  /// The images of pair `p` (I_t, I_{t-1}); both empty when the reader skipped one
+  /// (reader.missing_images "skip": the pair cannot be used).
   std::pair<cv::Mat, cv::Mat> images(int p);
+  /// Distinct frames the reader skipped so far.
+  std::int64_t skipped_frames() const { return frames_.skipped(); }
   /// t-1 -> t in full-frame pixels, by the configured alignment.
   cv::Matx33d homography(int p, const cv::Mat& prev, const cv::Mat& cur);
-  /// The full frames of pair `p` with I_{t-1} warped onto I_t.
+  /// The full frames of pair `p` with I_{t-1} warped onto I_t; `cur` empty when the reader
+  /// skipped one of them.
   AlignedFrame full(int p);
 
  private:
@@ -84,7 +87,7 @@ std::vector<int> evenly_spaced(std::size_t total, std::size_t n);
 /// The full-frame loop of detector validation and evaluation: for each pair of `which`, the
 /// aligned full frames (AlignedPairs::full) go to `detect` as models/input.hpp's pair_tensor
 /// ([1, 2, H, W] on the CPU), and its detections (frame px) to `each` with the objects of frame
-/// t.
+/// t. A pair the reader skipped is left out.
 void detect_full_frames(AlignedPairs& pairs, const std::vector<int>& which,
                         const std::function<std::vector<Detection>(const torch::Tensor&)>& detect,
                         const std::function<void(const AlignedFrame&, const std::vector<Detection>&,

@@ -112,6 +112,8 @@ class AlignSource {
 
   const data::AlignSampler& sampler() const { return sampler_; }
   const data::Dataset& dataset() const { return frames_.dataset(); }
+  /// Distinct frames the reader skipped so far (reader.missing_images "skip").
+  std::int64_t skipped_frames() const { return frames_.skipped(); }
 
  private:
   const recipe::AlignConfig& config_;
@@ -171,6 +173,9 @@ class AlignTask : public Task {
     return prefetch_ ? prefetch_->last_wait_seconds() : 0.0;
   }
   std::string best_metric() const override { return "loss"; }
+  std::int64_t skipped_frames() const override {
+    return train_.skipped_frames() + val_.skipped_frames();
+  }
 
   std::map<std::string, torch::Tensor> losses(std::int64_t step) override {
     if (!prefetch_ || step != prefetch_->next()) {
@@ -293,6 +298,7 @@ AlignTrainSummary train_align(const recipe::AlignConfig& config,
     s.real += src->sampler().real_count();
     s.rejected += src->sampler().rejected();
   }
+  s.skipped_frames = task.skipped_frames();
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return s;
 }
@@ -302,6 +308,7 @@ std::string format_summary(const AlignTrainSummary& s) {
   o << "train align: " << s.steps << " steps in " << s.seconds << " s, final loss " << s.final_loss
     << ", best val loss " << s.best_val << "; pairs: " << s.synthetic << " synthetic, " << s.real
     << " real, " << s.rejected << " LK rejected";
+  if (s.skipped_frames) o << ", " << s.skipped_frames << " unreadable frame(s) skipped";
   return o.str();
 }
 

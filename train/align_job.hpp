@@ -27,6 +27,7 @@ struct AlignTrainSummary {
   double final_loss = 0;
   double best_val = 0;  ///< best validation loss (NaN without validation)
   std::int64_t synthetic = 0, real = 0, rejected = 0;  ///< pairs drawn and LK pairs rejected
+  std::int64_t skipped_frames = 0;  ///< unreadable frames skipped (reader.missing_images)
   double seconds = 0;
 };
 

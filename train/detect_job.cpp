@@ -78,6 +78,10 @@ class DetectTask : public Task {
     return prefetch_ ? prefetch_->last_wait_seconds() : 0.0;
   }
 
+  std::int64_t skipped_frames() const override {
+    return train_.skipped_frames() + val_.skipped_frames();
+  }
+
   Json state() const override { return miner_.state(); }
   void restore(const Json& s) override { miner_.restore(s); }
 
@@ -231,6 +235,7 @@ DetectTrainSummary train_detect(const recipe::DetectConfig& config,
   s.best_val = o.best_val;
   s.bank_size = task.miner().bank_size();
   s.mined_size = task.miner().mined_size();
+  s.skipped_frames = task.skipped_frames();
   for (const auto& [k, v] : o.last_val) s.last_val[k] = v;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return s;
@@ -241,6 +246,7 @@ std::string format_summary(const DetectTrainSummary& s) {
   o << "train detect: " << s.steps << " steps in " << s.seconds << " s, final loss " << s.final_loss
     << ", best val loss " << s.best_val << ", " << s.bank_size << " hard negatives banked";
   if (s.mined_size) o << " (+" << s.mined_size << " from --bank)";
+  if (s.skipped_frames) o << ", " << s.skipped_frames << " unreadable frame(s) skipped";
   for (const char* k : {"precision", "recall", "fppi"})
     if (s.last_val.contains(k)) o << ", val " << k << " " << s.last_val[k].dump();
   return o.str();

@@ -42,6 +42,7 @@ struct DetectTrainSummary {
   double best_val = 0;             ///< best validation loss (NaN without validation)
   std::size_t bank_size = 0;       ///< hard negatives in the bank at the end
   std::size_t mined_size = 0;      ///< false positives taken from a mined bank (--bank)
+  std::int64_t skipped_frames = 0;  ///< unreadable frames skipped (reader.missing_images)
   Json last_val = Json::object();  ///< the last validation line (losses, P, R, FPPI)
   double seconds = 0;
 };

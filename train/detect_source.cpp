@@ -134,8 +134,23 @@ DetSource::CropPlan DetSource::plan(data::CropKind kind,
 }
 
 DetSample DetSource::sample(int p, cv::Rect rect, data::CropKind kind) {
+  std::pair<cv::Mat, cv::Mat> images = pairs_.images(p);
+  // A pair with a frame the reader skipped (reader.missing_images "skip"): a random crop of
+  // another pair, picked from the pair index alone, so a batch stays a pure function of
+  // (seed, step) and a resumed run sees the same data.
+  for (int attempt = 1; images.first.empty(); ++attempt) {
+    if (attempt > 16)
+      input_error("train detect: 16 frame pairs in a row were skipped (reader.missing_images)");
+    p = int((std::uint64_t(p) * 2654435761u + std::uint64_t(attempt)) % pairs_.size());
+    std::mt19937_64 rng(std::uint64_t(config_.seed) * 1000003u + std::uint64_t(p));
+    rect = data::random_crop(pairs_.frame_size(pairs()[std::size_t(p)].flight),
+                             rect.size(), rng);
+    kind = CropKind::kRandom;
+    images = pairs_.images(p);
+  }
   const data::FramePair& fp = pairs()[std::size_t(p)];
-  const auto [cur, prev] = pairs_.images(p);
+  const cv::Mat& cur = images.first;
+  const cv::Mat& prev = images.second;
   const cv::Matx33d h = pairs_.homography(p, prev, cur);
   DetSample s;
   s.cur = data::extract_crop(cur, rect);

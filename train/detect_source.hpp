@@ -67,6 +67,8 @@ class DetSource {
   pipeline::AlignedPairs& aligned() { return pairs_; }
   bool empty() const { return pairs_.size() == 0; }
   std::size_t num_pairs() const { return pairs_.size(); }
+  /// Distinct frames the reader skipped so far (reader.missing_images "skip").
+  std::int64_t skipped_frames() const { return pairs_.skipped_frames(); }
   bool has_positives() const { return !positives_.empty(); }
   const std::vector<data::FramePair>& pairs() const { return pairs_.pairs(); }
   /// The pair whose frame t is `frame` of flight `flight` (it exists for every crop drawn).

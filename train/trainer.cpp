@@ -209,6 +209,7 @@ class MetricsHook : public HookBase {
     // The share of the window the step spent waiting for the loader (target: under 5 %).
     line["data_wait_fraction"] = window > 0 ? wait_s_ / window : 0.0;
     line["elapsed_s"] = std::chrono::duration<double>(now - start_).count();
+    line["skipped_frames"] = t.task().skipped_frames();
     if (t.is_main()) append_line(t.run_dir() / kMetricsFile, line);
     t.train_history.push_back({t.step(), line["loss"].get<double>()});
     sums_.clear();

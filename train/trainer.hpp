@@ -59,6 +59,9 @@ class Task {
   /// Seconds the last losses() call waited for its batch (the loader's prefetcher), logged as
   /// the step time's `data_wait_fraction`; 0 for a task without a loader.
   virtual double data_wait_seconds() const { return 0; }
+  /// Distinct frames the loader has skipped so far (reader.missing_images "skip"), logged in
+  /// every metrics.jsonl train line; 0 for a task that reads no frames.
+  virtual std::int64_t skipped_frames() const { return 0; }
   /// The job's own state that a checkpoint must carry for an exact resume (e.g. how many
   /// hard negatives the bank held); `restore` gets it back before training continues.
   virtual Json state() const { return Json::object(); }

@@ -1,6 +1,7 @@
 // The command's contract: exit codes, one-line errors, --help everywhere, resolved configs.
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
@@ -195,6 +196,72 @@ TEST_F(Cli, ATruncatedFrameFailsDataCheckAndStopsTrainingBeforeItStarts) {
   EXPECT_EQ(skip.code, 0) << skip.err;
   EXPECT_NE(skip.err.find("1 frame(s) fail the preflight and are left out"), std::string::npos)
       << skip.err;
+}
+
+// A frame whose header and end are whole but whose pixels do not decode passes the preflight
+// and fails mid-run: under reader.missing_images=error (the default) `train detect` ends with one
+// line naming the file; under skip every job goes on and counts it: metrics.jsonl and the summary
+// of `train detect`, metrics.json of `eval`.
+TEST_F(Cli, AFrameThatFailsToDecodeMidRunStopsTheRunOrIsSkippedAndCounted) {
+  const fs::path data = dir_ / "corrupt";
+  ASSERT_EQ(run("generate --config configs/generate/smoke.json --out " + data.string() +
+                " --set flights=2 --set frames_per_flight=6")
+                .code,
+            0);
+  // Frame 2 of each flight: bytes in the middle of the image data flipped (a CRC error for
+  // libpng); pairs (1, 2) and (2, 3) of its flight lose a frame.
+  std::vector<fs::path> victims;
+  for (const auto& flight : fs::directory_iterator(data / "Images")) {
+    std::vector<fs::path> frames;  // AOT names start with the timestamp: name order is time order
+    for (const auto& e : fs::directory_iterator(flight.path())) frames.push_back(e.path());
+    std::sort(frames.begin(), frames.end());
+    ASSERT_EQ(frames.size(), 6u);
+    victims.push_back(frames[2]);
+  }
+  ASSERT_EQ(victims.size(), 2u);
+  for (const fs::path& v : victims) {
+    std::string bytes = read_file(v);
+    for (std::size_t i = bytes.size() / 2; i < bytes.size() / 2 + 16; ++i) bytes[i] = char(~bytes[i]);
+    std::ofstream(v, std::ios::binary) << bytes;
+  }
+  ASSERT_EQ(run("data check " + data.string()).code, 1);  // the full decode finds them
+
+  const fs::path out = dir_ / "det";
+  const std::string train = "train detect --config configs/detect/smoke.json --data " +
+                            data.string() + " --set trainer.steps=10 --out " + out.string();
+  const Result t = run(train);
+  EXPECT_EQ(t.code, 1);
+  // The log's lines, libpng's own complaint, then the one error line naming the file.
+  const std::string error_line = t.err.substr(t.err.rfind("airtrack: error: "));
+  EXPECT_EQ(lines(error_line), 1) << t.err;
+  EXPECT_TRUE(error_line.find(victims[0].string() + ": unreadable") != std::string::npos ||
+              error_line.find(victims[1].string() + ": unreadable") != std::string::npos)
+      << t.err;
+
+  // Both are reached: the val flight's by validation (val_frames 2 of its 5 pairs: pairs 0 and
+  // 2, and pair 2 is (2, 3)), the train flight's by its 40 crops (2 of 5 pairs hold frame 2).
+  fs::remove_all(out);
+  const Result skip = run(train + " --set reader.missing_images=skip");
+  ASSERT_EQ(skip.code, 0) << skip.err;
+  EXPECT_NE(skip.out.find(", 2 unreadable frame(s) skipped"), std::string::npos) << skip.out;
+  std::int64_t last = -1;
+  std::istringstream metrics(read_file(out / "metrics.jsonl"));
+  for (std::string line; std::getline(metrics, line);) {
+    const Json j = Json::parse(line);
+    if (j["split"] != "train") continue;
+    EXPECT_GE(j["skipped_frames"].get<std::int64_t>(), last);  // a running count
+    last = j["skipped_frames"].get<std::int64_t>();
+  }
+  EXPECT_GE(last, 1);
+
+  // eval reads every frame once with the detector run's reader: both skipped, no detections there.
+  const fs::path ev = dir_ / "ev";
+  const Result e = run("eval --detector " + (out / "checkpoints" / "best.pt").string() +
+                       " --data " + data.string() + " --split all --set alignment=lk --out " +
+                       ev.string());
+  ASSERT_EQ(e.code, 0) << e.err;
+  EXPECT_EQ(Json::parse(read_file(ev / "metrics.json"))["skipped_frames"], 2);
+  EXPECT_NE(e.out.find("2 unreadable frame(s) skipped"), std::string::npos) << e.out;
 }
 
 TEST_F(Cli, DemoDefaultIsTheRealRunAndQuickTheSmokeRun) {

@@ -90,8 +90,13 @@ TEST_F(FsTest, AnUnfinishedRunsFolderIsTakenBackByTheSameCommandOnly) {
   write_file_atomic(out / "a.png", "png");
   fs::create_directories(out / "Images");
   write_file_atomic(out / "Images" / ".f.png.tmp123-4", "torn");  // what a kill -9 leaves
+  // Names that only look alike are a user's, and stay.
+  for (const char* keep : {".notes.tmp", ".f.tmp12-", ".f.tmp-3", ".tmp1-2", ".a.tmp1-2x"})
+    write_file_atomic(out / keep, "mine");
   prepare_output_dir(out, false, "generate");  // the rerun: no --overwrite needed
   EXPECT_FALSE(fs::exists(out / "Images" / ".f.png.tmp123-4"));
+  for (const char* keep : {".notes.tmp", ".f.tmp12-", ".f.tmp-3", ".tmp1-2", ".a.tmp1-2x"})
+    EXPECT_EQ(read_file(out / keep), "mine") << keep;
   EXPECT_EQ(read_file(out / "a.png"), "png");
   try {
     prepare_output_dir(out, false, "export");

@@ -37,6 +37,7 @@ TrackMetricsCounter::TrackMetricsCounter(TrackMetricsParams params) : params_(st
   bin_truth_.assign(bins.size() - 1, 0);
   bin_tracked_.assign(bins.size() - 1, 0);
   bin_range_errors_.assign(bins.size() - 1, {});
+  bin_objects_.assign(bins.size() - 1, {});
 }
 
 int TrackMetricsCounter::range_bin(double range_m) const {
@@ -118,11 +119,13 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
     for (std::size_t t = 0; t < boxes.size(); ++t) {
       const data::Object& o = *objects[t];
       const bool matched = m.gt_detection[t] >= 0;
+      objects_.insert({flight_no, o.id});
       if (o.horizon == data::Horizon::kAbove) truth_above_ += 1, tp_above_ += matched;
       if (o.horizon == data::Horizon::kBelow) truth_below_ += 1, tp_below_ += matched;
       const Detection* d = matched ? &kept[std::size_t(m.gt_detection[t])] : nullptr;
       if (const int b = o.planned() ? range_bin(o.range_m) : -1; b >= 0) {
         ++bin_truth_[std::size_t(b)];
+        bin_objects_[std::size_t(b)].insert({flight_no, o.id});
         if (d && d->track_id >= 0) ++bin_tracked_[std::size_t(b)];
         if (d && std::isfinite(d->range_m) && o.range_m > 0)
           bin_range_errors_[std::size_t(b)].push_back(std::abs(d->range_m - o.range_m) / o.range_m);
@@ -226,6 +229,8 @@ TrackMetrics TrackMetricsCounter::metrics() const {
   m.score_threshold = params_.score_threshold;
   m.frames = frames_;
   m.truth = truth_;
+  m.objects = std::int64_t(objects_.size());
+  m.flights = flights_;
   m.true_positives = tp_;
   m.false_positives = fp_;
   m.id_switches = id_switches_;
@@ -236,6 +241,9 @@ TrackMetrics TrackMetricsCounter::metrics() const {
   m.fppi = ratio(double(fp_), double(frames_));
   m.idspi = ratio(double(id_switches_), double(frames_));
   m.edr = ratio(double(tracked_encounters_), double(encounters_));
+  m.precision_ci = wilson_interval(tp_, tp_ + fp_);
+  m.recall_ci = wilson_interval(tp_, truth_);
+  m.edr_ci = wilson_interval(tracked_encounters_, encounters_);
   m.above = {truth_above_, tp_above_, ratio(double(tp_above_), double(tp_above_ + fp_)),
              ratio(double(tp_above_), double(truth_above_))};
   m.below = {truth_below_, tp_below_, ratio(double(tp_below_), double(tp_below_ + fp_)),
@@ -252,6 +260,8 @@ TrackMetrics TrackMetricsCounter::metrics() const {
     bin.truth = bin_truth_[b];
     bin.tracked = bin_tracked_[b];
     bin.p_track = ratio(double(bin.tracked), double(bin.truth));
+    bin.p_track_ci = wilson_interval(bin.tracked, bin.truth);
+    bin.objects = std::int64_t(bin_objects_[b].size());
     std::vector<float> e = bin_range_errors_[b];
     bin.range_samples = std::int64_t(e.size());
     if (!e.empty()) {
@@ -275,6 +285,7 @@ TrackMetrics TrackMetricsCounter::metrics() const {
         a.max_encounter_range_m = f.range_m;
   }
   a.edr_300 = ratio(double(a.detected_encounters), double(a.encounters));
+  a.edr_300_ci = wilson_interval(a.detected_encounters, a.encounters);
   a.flights = flights_;
   // Untracked results: each false positive is its own track.
   a.false_tracks = any_track_id_ ? std::int64_t(fp_tracks_.size()) : fp_;
@@ -299,7 +310,9 @@ Json to_json(const TrackMetrics& m) {
   Json j;
   j["score_threshold"] = m.score_threshold;
   j["frames"] = m.frames;
+  j["flights"] = m.flights;
   j["truth"] = m.truth;
+  j["objects"] = m.objects;
   j["true_positives"] = m.true_positives;
   j["false_positives"] = m.false_positives;
   j["id_switches"] = m.id_switches;
@@ -310,6 +323,9 @@ Json to_json(const TrackMetrics& m) {
   j["fppi"] = number_or_null(m.fppi);
   j["idspi"] = number_or_null(m.idspi);
   j["edr"] = number_or_null(m.edr);
+  j["precision_ci"] = to_json(m.precision_ci);
+  j["recall_ci"] = to_json(m.recall_ci);
+  j["edr_ci"] = to_json(m.edr_ci);
   j["horizon"] = {{"above", split(m.above)}, {"below", split(m.below)}};
   j["are_deg_s"] = number_or_null(m.are_deg_s);
   j["are_samples"] = m.are_samples;
@@ -321,11 +337,14 @@ Json to_json(const TrackMetrics& m) {
                     {"truth", b.truth},
                     {"tracked", b.tracked},
                     {"p_track", number_or_null(b.p_track)},
+                    {"p_track_ci", to_json(b.p_track_ci)},
+                    {"objects", b.objects},
                     {"range_samples", b.range_samples},
                     {"median_range_error", number_or_null(b.median_range_error)},
                     {"mean_range_error", number_or_null(b.mean_range_error)}});
   j["by_range"] = std::move(bins);
   j["aot"] = {{"edr_300", number_or_null(a.edr_300)},
+              {"edr_300_ci", to_json(a.edr_300_ci)},
               {"hfar", number_or_null(a.hfar)},
               {"fppi", number_or_null(a.fppi)},
               {"afdr", number_or_null(a.afdr)},

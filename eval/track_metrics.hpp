@@ -64,6 +64,7 @@
 #include "core/types.hpp"
 #include "data/dataset.hpp"
 #include "data/sidecar.hpp"
+#include "eval/interval.hpp"
 #include "eval/match.hpp"
 
 namespace airtrack::eval {
@@ -127,6 +128,8 @@ struct RangeTrackBin {
   std::int64_t range_samples = 0;  ///< true positives with a range estimate
   double median_range_error = std::numeric_limits<double>::quiet_NaN();  ///< relative
   double mean_range_error = std::numeric_limits<double>::quiet_NaN();
+  Interval p_track_ci;       ///< 95 % Wilson interval of p_track (over frames)
+  std::int64_t objects = 0;  ///< distinct planned objects (flight, id) behind `truth`
 };
 
 /// P and R of the objects on one side of the horizon (see the file comment for FPs).
@@ -140,6 +143,7 @@ struct AotMetrics {
   std::int64_t encounters = 0;           ///< valid encounters
   std::int64_t detected_encounters = 0;  ///< detected before detect_range_m (or fast)
   double edr_300 = std::numeric_limits<double>::quiet_NaN();
+  Interval edr_300_ci;  ///< 95 % Wilson interval of edr_300 (over encounters)
   std::int64_t flights = 0;
   std::int64_t false_tracks = 0;  ///< distinct (flight, track) with >= 1 false positive
   double hfar = std::numeric_limits<double>::quiet_NaN();  ///< false tracks per hour
@@ -155,6 +159,8 @@ struct TrackMetrics {
   double score_threshold = 0;
   std::int64_t frames = 0;
   std::int64_t truth = 0;  ///< objects with a non-empty box
+  std::int64_t objects = 0;  ///< distinct objects (flight, id) behind `truth`: P's and R's sample
+  std::int64_t flights = 0;
   std::int64_t true_positives = 0, false_positives = 0;
   std::int64_t id_switches = 0;
   std::int64_t encounters = 0, tracked_encounters = 0;  ///< paper EDR
@@ -163,6 +169,9 @@ struct TrackMetrics {
   double fppi = std::numeric_limits<double>::quiet_NaN();
   double idspi = std::numeric_limits<double>::quiet_NaN();
   double edr = std::numeric_limits<double>::quiet_NaN();
+  /// 95 % Wilson intervals (eval/interval.hpp): P over detections, R over object frames, EDR
+  /// over encounters. Frames of one object are not independent: read them with `objects`.
+  Interval precision_ci, recall_ci, edr_ci;
   HorizonSplit above, below;
   /// deg/s: mean angular rate error (see the file comment), over are_samples true positives.
   double are_deg_s = std::numeric_limits<double>::quiet_NaN();
@@ -216,19 +225,22 @@ class TrackMetricsCounter {
   std::vector<Encounter> encounters_aot_;
   std::vector<std::pair<float, bool>> planned_frames_;  ///< (range, matched by any detection)
   std::vector<std::int64_t> bin_truth_, bin_tracked_;
+  std::set<std::pair<std::int64_t, std::string>> objects_;  ///< (flight, id) with a box
+  std::vector<std::set<std::pair<std::int64_t, std::string>>> bin_objects_;
   std::vector<std::vector<float>> bin_range_errors_;
   double are_sum_ = 0;
   std::int64_t are_samples_ = 0;
   bool are_sidecar_ = false, are_boxes_ = false;
 };
 
-/// Keys precision, recall, edr, fppi, idspi, frames, truth, true_positives, false_positives,
+/// Keys precision, recall, edr, fppi, idspi, precision_ci, recall_ci, edr_ci ([lo, hi] or null),
+/// frames, flights, truth, objects, true_positives, false_positives,
 /// id_switches, encounters, tracked_encounters, score_threshold, horizon: {above, below:
-/// {truth, true_positives, precision, recall}}, aot: {edr_300, hfar, fppi, afdr, encounters,
+/// {truth, true_positives, precision, recall}}, aot: {edr_300, edr_300_ci, hfar, fppi, afdr, encounters,
 /// detected_encounters, flights, false_tracks, false_positives, max_encounter_range_m,
 /// afdr_truth, afdr_detected}, are_deg_s, are_samples, are_truth, by_range: [{lo, hi, truth,
-/// tracked, p_track, range_samples, median_range_error, mean_range_error}]; an undefined ratio
-/// is null, never NaN.
+/// tracked, p_track, p_track_ci, objects, range_samples, median_range_error, mean_range_error}];
+/// an undefined ratio is null, never NaN.
 Json to_json(const TrackMetrics& m);
 
 }  // namespace airtrack::eval

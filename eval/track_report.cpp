@@ -16,6 +16,12 @@ std::string fmt(double v, const char* format = "%.4f") {
   return b;
 }
 
+/// "lo-hi" of a defined interval, "-" otherwise.
+std::string fmt(const Interval& i, const char* format = "%.3f") {
+  if (!std::isfinite(i.lo)) return "-";
+  return fmt(i.lo, format) + "-" + fmt(i.hi, format);
+}
+
 std::string bin_label(const RangeTrackBin& b) {
   char s[48];
   std::snprintf(s, sizeof s, "%g-%g", b.lo, b.hi);
@@ -31,8 +37,11 @@ struct Row {
 const std::vector<Row>& table_rows() {
   static const std::vector<Row> rows = {
       {"P", [](const TrackMetrics& m) { return fmt(m.precision); }},
+      {"  95 % interval", [](const TrackMetrics& m) { return fmt(m.precision_ci); }},
       {"R", [](const TrackMetrics& m) { return fmt(m.recall); }},
+      {"  95 % interval", [](const TrackMetrics& m) { return fmt(m.recall_ci); }},
       {"EDR", [](const TrackMetrics& m) { return fmt(m.edr); }},
+      {"  95 % interval", [](const TrackMetrics& m) { return fmt(m.edr_ci); }},
       {"FPPI", [](const TrackMetrics& m) { return fmt(m.fppi); }},
       {"IDSPI", [](const TrackMetrics& m) { return fmt(m.idspi); }},
       {"ARE (deg/s)", [](const TrackMetrics& m) { return fmt(m.are_deg_s, "%.3f"); }},
@@ -41,6 +50,10 @@ const std::vector<Row>& table_rows() {
       {"AOT AFDR", [](const TrackMetrics& m) { return fmt(m.aot.afdr); }},
       {"AOT FPPI", [](const TrackMetrics& m) { return fmt(m.aot.fppi); }},
       {"frames", [](const TrackMetrics& m) { return std::to_string(m.frames); }},
+      {"objects / flights",
+       [](const TrackMetrics& m) {
+         return std::to_string(m.objects) + " / " + std::to_string(m.flights);
+       }},
       {"encounters (paper / AOT)",
        [](const TrackMetrics& m) {
          return std::to_string(m.encounters) + " / " + std::to_string(m.aot.encounters);
@@ -93,6 +106,34 @@ std::string format_track_table(const std::vector<ReportColumn>& columns) {
       o << line;
     }
     o << "\n";
+  }
+  // P(track) by range with its interval; objects and frames are the truth's (every column's).
+  if (columns.empty() || columns.front().metrics.by_range.empty()) return o.str();
+  auto row = [&](std::string s) {  // one line, without trailing blanks
+    s.erase(s.find_last_not_of(' ') + 1);
+    o << s << "\n";
+  };
+  std::snprintf(line, sizeof line, "%-18s %8s %8s", "P(track) by range", "objects", "frames");
+  std::string head = line;
+  for (const auto& c : columns) {
+    std::snprintf(line, sizeof line, "  %-19s", c.name.c_str());
+    head += line;
+  }
+  row(head);
+  const auto& bins = columns.front().metrics.by_range;
+  for (std::size_t b = 0; b < bins.size(); ++b) {
+    std::snprintf(line, sizeof line, "%-18s %8lld %8lld", (bin_label(bins[b]) + " m").c_str(),
+                  (long long)bins[b].objects, (long long)bins[b].truth);
+    std::string r = line;
+    for (const auto& c : columns) {
+      const RangeTrackBin& m = c.metrics.by_range[b];
+      const std::string v =
+          fmt(m.p_track, "%.3f") +
+          (std::isfinite(m.p_track_ci.lo) ? " [" + fmt(m.p_track_ci, "%.2f") + "]" : "");
+      std::snprintf(line, sizeof line, "  %-19s", v.c_str());
+      r += line;
+    }
+    row(r);
   }
   return o.str();
 }
@@ -152,14 +193,14 @@ std::string markdown_report(const std::string& title,
   }
 
   o << "\n## By range (planned aircraft; ASTM F3442: P(track) >= 0.95, range error <= 15 %)\n\n";
-  header("range (m)", {"objects", "P(track)", "median range error"});
+  header("range (m)", {"objects", "frames", "P(track)", "95 % interval", "median range error"});
   const std::size_t bins = columns.empty() ? 0 : columns.front().metrics.by_range.size();
   for (std::size_t b = 0; b < bins; ++b) {
     o << "| " << bin_label(columns.front().metrics.by_range[b]);
     for (const auto& c : columns) {
       const RangeTrackBin& r = c.metrics.by_range[b];
-      o << " | " << r.truth << " | " << fmt(r.p_track, "%.3f") << " | "
-        << fmt(r.median_range_error, "%.3f");
+      o << " | " << r.objects << " | " << r.truth << " | " << fmt(r.p_track, "%.3f") << " | "
+        << fmt(r.p_track_ci) << " | " << fmt(r.median_range_error, "%.3f");
     }
     o << " |\n";
   }

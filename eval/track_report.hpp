@@ -20,8 +20,10 @@ struct ReportColumn {
   TrackMetrics metrics;
 };
 
-/// Table II layout, fixed width: P, R, EDR, FPPI, IDSPI, ARE (deg/s), then the AOT metrics
-/// (EDR at 300 m, HFAR per hour, AFDR, FPPI) and the frame count; undefined values as "-".
+/// Table II layout, fixed width: P, R, EDR (each with its 95 % Wilson interval), FPPI, IDSPI,
+/// ARE (deg/s), then the AOT metrics (EDR at 300 m, HFAR per hour, AFDR, FPPI), the frame,
+/// object, flight and encounter counts; then P(track) per range bin with its interval and the
+/// objects and frames behind it. Undefined values as "-".
 std::string format_track_table(const std::vector<ReportColumn>& columns);
 
 /// P(track) per range bin, one series per column, the 95 % line; x: the bins as labels.

@@ -27,8 +27,10 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   models::CheckpointInfo info;
   models::Detector net = models::load_detector(checkpoint, device, &info);
   const auto config = recipe::config_of<recipe::DetectConfig>(info, checkpoint.string());
-  DetectorData run_data(config, data_root, options.split, {}, "detector", std::nullopt,
-                        config.data.cache_mb, device);
+  DetectorData run_data(
+      config, data_root, options.split, {}, options.alignment,
+      options.aligner.empty() ? std::nullopt : std::optional<std::filesystem::path>(options.aligner),
+      config.data.cache_mb, device);
   if (run_data.dataset().flights.empty())
     usage_error(data_root.string() + ": the run held out no flights (data.val_fraction " +
                 std::to_string(config.data.val_fraction) + "); use --split all");
@@ -76,6 +78,7 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   for (int k = 1; k <= 9; ++k)
     if (0.1 * k >= decode.threshold - 1e-12) r.sweep.push_back(counter.metrics(0.1 * k));
   r.flights = int(run_data.dataset().flights.size());
+  r.alignment = run_data.alignment().mode;
   r.ms_per_frame = n ? 1000 * seconds / double(n) : 0;
   if (classifier) {
     r.has_sc = true;
@@ -91,6 +94,7 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
 Json to_json(const DetectEvalResult& r) {
   Json j = eval::to_json(r.metrics);
   j["flights"] = r.flights;
+  j["alignment"] = r.alignment;
   j["ms_per_frame"] = r.ms_per_frame;
   j["sweep"] = Json::array();
   for (const eval::DetectionMetrics& m : r.sweep) j["sweep"].push_back(eval::to_json(m));

@@ -21,6 +21,9 @@ struct DetectEvalOptions {
   /// III-D, Table II "SC: on"): detections it rejects are dropped.
   std::string classifier;
   double classifier_threshold = -1;  ///< -1: the classifier run's operating threshold
+  /// As TrackConfig::alignment: "onboard" (default), "detector", "truth", "lk", "flownet".
+  std::string alignment = "onboard";
+  std::string aligner;  ///< a `train align` checkpoint: FlowNet
 };
 
 struct DetectEvalResult {
@@ -29,6 +32,7 @@ struct DetectEvalResult {
   /// operating curve, from the same matches (eval/match.hpp: greedy by score).
   std::vector<eval::DetectionMetrics> sweep;
   int flights = 0;
+  std::string alignment;    ///< the mode the frames were aligned with (resolved)
   double ms_per_frame = 0;  ///< detector forward + decode on the full frame
   /// With a classifier: the same at the same detector thresholds, the rejected detections
   /// dropped ("SC: on"); the above is "SC: off".

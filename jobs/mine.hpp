@@ -39,9 +39,11 @@ struct MineConfig {
   std::string split = "all";
   std::vector<std::string> flights;  ///< only these flight ids (empty: every flight of the split)
   int max_frames = 0;                ///< frames mined, spread evenly over the pairs (0 = all)
-  /// How frame t-1 is aligned: "detector" (as the detector was trained), or a mode of
-  /// pipeline::DetectAlignConfig; `--aligner` selects "flownet" with that checkpoint.
-  std::string alignment = "detector";
+  /// How frame t-1 is aligned (pipeline::resolve_alignment): "onboard" (the default: the
+  /// detector run's FlowNet, else LK), "detector" (as the detector was trained, which may be the
+  /// generator's truth), or a mode of pipeline::DetectAlignConfig; `--aligner` selects
+  /// "flownet" with that checkpoint.
+  std::string alignment = "onboard";
   /// With a secondary detector; its secondary_decode is replaced by top_k and threshold.
   pipeline::CascadeOptions cascade;
   eval::MatchParams match;
@@ -58,7 +60,7 @@ struct MineConfig {
     v("split", split, config::one_of({"all", "train", "val"}));
     v("flights", flights);
     v("max_frames", max_frames, config::at_least(0));
-    v("alignment", alignment, config::one_of({"detector", "truth", "lk", "flownet", "none"}));
+    v("alignment", alignment, config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
     v("cascade", cascade);
     v("match", match);
     v("summary_thresholds", summary_thresholds, config::in_range(0.0, 1.0));

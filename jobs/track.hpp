@@ -66,9 +66,11 @@ struct TrackConfig {
   pipeline::OffsetTrackerParams tracker;
   pipeline::IntruderStateParams intruder;
   eval::TrackMetricsParams metrics;
-  /// How frame t-1 is aligned: "detector" (as the detector was trained), or a mode of
-  /// pipeline::DetectAlignConfig; `--aligner` selects "flownet" with that checkpoint.
-  std::string alignment = "detector";
+  /// How frame t-1 is aligned (pipeline::resolve_alignment): "onboard" (the default: the
+  /// detector run's FlowNet, else LK), "detector" (as the detector was trained, which may be the
+  /// generator's truth), or a mode of pipeline::DetectAlignConfig; `--aligner` selects
+  /// "flownet" with that checkpoint.
+  std::string alignment = "onboard";
   pipeline::AnnotateParams annotate;  ///< annotated frames and video (off by default)
   /// Precision and memory format of the networks (auto: bf16 on a CPU with native bf16).
   models::InferenceConfig inference;
@@ -82,7 +84,7 @@ struct TrackConfig {
     v("tracker", tracker);
     v("intruder", intruder);
     v("metrics", metrics);
-    v("alignment", alignment, config::one_of({"detector", "truth", "lk", "flownet", "none"}));
+    v("alignment", alignment, config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
     v("annotate", annotate);
     v("inference", inference);
   }

@@ -8,7 +8,12 @@ namespace airtrack::pipeline {
 DetectAlignConfig resolve_alignment(const DetectAlignConfig& trained, const std::string& mode,
                                     const std::optional<std::filesystem::path>& aligner) {
   DetectAlignConfig a = trained;
-  if (mode != "detector") a.mode = mode;
+  if (mode == "onboard") {
+    // What the drone can run: the detector run's FlowNet when it trained with one, else LK.
+    if (a.mode != "flownet" || a.checkpoint.empty()) a.mode = "lk";
+  } else if (mode != "detector") {
+    a.mode = mode;
+  }
   if (aligner) {
     a.mode = "flownet";
     a.checkpoint = aligner->string();

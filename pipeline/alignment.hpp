@@ -32,8 +32,10 @@ struct DetectAlignConfig {
   }
 };
 
-/// The alignment a chain stage runs with: the detector's own (`mode` "detector") or `mode`;
-/// an `aligner` checkpoint selects "flownet" with it. A config error for "flownet" without one.
+/// The alignment a chain stage runs with: "onboard" (an aligner the drone has: the detector
+/// run's FlowNet when it was trained with one, else LK; never the generator's truth), the
+/// detector's own (`mode` "detector": truth for a detector trained on truth), or `mode`; an
+/// `aligner` checkpoint selects "flownet" with it. A config error for "flownet" without one.
 DetectAlignConfig resolve_alignment(const DetectAlignConfig& trained, const std::string& mode,
                                     const std::optional<std::filesystem::path>& aligner);
 

@@ -11,6 +11,7 @@
 #include "data/check.hpp"
 #include "data/image.hpp"
 #include "data/stats.hpp"
+#include "eval/track_metrics.hpp"
 
 namespace airtrack::cli {
 namespace {
@@ -26,8 +27,20 @@ int run_stats(const StatsArgs& a) {
   std::vector<fs::path> roots(a.roots.begin(), a.roots.end());
   const data::Dataset dataset = data::read_aot(roots, a.reader);
   const data::DatasetStats stats = data::compute_stats(dataset);
-  std::cout << data::format_stats(stats) << std::flush;
-  if (!a.json.empty()) write_json_atomic(a.json, data::stats_to_json(stats));
+  // The encounters an evaluation of this data would have (the metrics' own rules, no detections).
+  eval::TrackMetricsCounter counter{eval::TrackMetricsParams{}};
+  for (const data::Flight& f : dataset.flights)
+    counter.add_flight(f, std::vector<std::vector<Detection>>(f.frames.size()));
+  const eval::TrackMetrics m = counter.metrics();
+  std::cout << data::format_stats(stats) << "encounters: " << m.encounters
+            << " (paper: a planned aircraft under 609.6 m), " << m.aot.encounters
+            << " (AOT: >= 30 frames within 700 m, coming within 330 m)\n"
+            << std::flush;
+  if (!a.json.empty()) {
+    Json j = data::stats_to_json(stats);
+    j["encounters"] = {{"paper", m.encounters}, {"aot", m.aot.encounters}};
+    write_json_atomic(a.json, j);
+  }
   if (!a.preview.empty()) {
     data::ImageLoader loader(a.reader);
     data::write_preview(a.preview, dataset, loader, a.preview_params);

@@ -86,6 +86,12 @@ void add_eval_detect(CLI::App& eval) {
   cmd->add_option("--classifier-threshold", args->options.classifier_threshold,
                   "classifier probability to keep a detection (default: the run's operating "
                   "threshold)");
+  cmd->add_option("--alignment", args->options.alignment,
+                  "onboard: the detector run's FlowNet, else LK; detector: as it was trained "
+                  "(maybe the generator's truth); or truth, lk, flownet, none")
+      ->check(CLI::IsMember({"onboard", "detector", "truth", "lk", "flownet", "none"}))
+      ->capture_default_str();
+  cmd->add_option("--aligner", args->options.aligner, "`train align` checkpoint: FlowNet");
   on_run(*cmd, [args]() {
     const jobs::DetectEvalResult r = jobs::evaluate_detector(
         args->checkpoint, args->data, args->options, parse_device(runtime_options().device));
@@ -94,7 +100,8 @@ void add_eval_detect(CLI::App& eval) {
       std::cout << "SC on (classifier threshold " << r.classifier_threshold << ", "
                 << r.classifier_ms_per_frame << " ms per frame):\n"
                 << eval::format_metrics(r.sc_on);
-    std::cout << r.flights << " flights, " << r.ms_per_frame << " ms per frame (forward + decode)\n"
+    std::cout << r.flights << " flights, alignment " << r.alignment << ", " << r.ms_per_frame
+              << " ms per frame (forward + decode)\n"
               << jobs::format_sweep(r.sweep, r.sc_on_sweep);
     if (!args->json.empty()) write_json_atomic(args->json, to_json(r));
     return 0;

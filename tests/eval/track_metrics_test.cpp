@@ -112,6 +112,15 @@ TEST(TrackMetrics, PrecisionRecallFppiByHand) {
   EXPECT_EQ(m.below.recall, 0.0);
   EXPECT_EQ(m.below.precision, 0.0);  // 0 / (0 + 2)
   EXPECT_TRUE(std::isnan(m.edr));     // no planned object
+  // Objects behind P and R: (f, Airplane1) and (f, Bird1). Wilson 95 % of 2 / 4: p 0.5, n 4,
+  // z^2 / n = 0.9604: centre 0.5, half 1.96 / 1.9604 x sqrt(0.0625 + 0.0600) = 0.3500.
+  EXPECT_EQ(m.objects, 2);
+  EXPECT_EQ(m.flights, 1);
+  EXPECT_NEAR(m.precision_ci.lo, 0.15004, 1e-5);
+  EXPECT_NEAR(m.precision_ci.hi, 0.84996, 1e-5);
+  EXPECT_NEAR(m.recall_ci.lo, 0.20766, 1e-5);  // 2 / 3
+  EXPECT_NEAR(m.recall_ci.hi, 0.93851, 1e-5);
+  EXPECT_TRUE(std::isnan(m.edr_ci.lo));  // no encounter: no interval
   // AOT: FPs of tracks 2 and 3 in one flight: 2 / (1 x 2/60 h) = 60 per hour; FPPI as above.
   EXPECT_EQ(m.aot.false_tracks, 2);
   EXPECT_NEAR(m.aot.hfar, 60.0, 1e-9);
@@ -130,6 +139,9 @@ TEST(TrackMetrics, PrecisionRecallFppiByHand) {
   EXPECT_TRUE(j["aot"]["afdr"].is_null());
   EXPECT_EQ(j["aot"]["encounters"], 0);
   EXPECT_EQ(j["horizon"]["below"]["recall"], 0.0);
+  EXPECT_EQ(j["objects"], 2);
+  EXPECT_NEAR(j["precision_ci"][0].get<double>(), 0.15004, 1e-5);
+  EXPECT_TRUE(j["edr_ci"].is_null());
 }
 
 /// A in 5 frames matched by tracks 7, 7, (none), 8, 8: one switch (7 -> 8, across the unmatched
@@ -387,7 +399,13 @@ TEST(TrackMetrics, PTrackAndRangeErrorByRange) {
   EXPECT_EQ(m.by_range[0].range_samples, 2);
   EXPECT_NEAR(m.by_range[0].median_range_error, 0.15, 1e-6);
   EXPECT_NEAR(m.by_range[0].mean_range_error, 0.15, 1e-6);
+  EXPECT_EQ(m.by_range[0].objects, 1);  // Airplane1's four frames
+  EXPECT_NEAR(m.by_range[0].p_track_ci.lo, 0.15004, 1e-5);  // Wilson of 2 / 4
+  EXPECT_NEAR(m.by_range[0].p_track_ci.hi, 0.84996, 1e-5);
   EXPECT_EQ(m.by_range[1].truth, 1);
+  EXPECT_EQ(m.by_range[1].objects, 1);  // Airplane2 has no range: not a planned object here
+  EXPECT_NEAR(m.by_range[1].p_track_ci.lo, 0.20655, 1e-5);  // 1 / 1
+  EXPECT_EQ(m.by_range[1].p_track_ci.hi, 1.0);
   EXPECT_DOUBLE_EQ(m.by_range[1].p_track, 1.0);
   EXPECT_NEAR(m.by_range[1].median_range_error, 0.1, 1e-6);
   const Json j = to_json(m);

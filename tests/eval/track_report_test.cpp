@@ -21,7 +21,8 @@ TrackMetrics metrics(double p, double r, double p_track_near, double err_near) {
   m.frames = 40;
   m.above.precision = 0.5;
   m.below.recall = 0.125;
-  RangeTrackBin near_bin{0, 200, 10, 5, p_track_near, 4, err_near, err_near};
+  RangeTrackBin near_bin{0, 200, 10, 5, p_track_near, 4, err_near, err_near,
+                         wilson_interval(5, 10), 3};
   RangeTrackBin far_bin{200, 1000, 0, 0, NAN, 0, NAN, NAN};
   m.by_range = {near_bin, far_bin};
   return m;
@@ -45,9 +46,23 @@ TEST(TrackReport, TableIILayoutHasOneColumnPerBranch) {
   EXPECT_NE(md.find("| P | 0.5000 | 1.0000 |"), std::string::npos) << md;
   EXPECT_NE(md.find("| above | 0.5000 | - | 0.5000 | - |"), std::string::npos) << md;
   EXPECT_NE(md.find("| below | - | 0.1250 | - | 0.1250 |"), std::string::npos) << md;
-  EXPECT_NE(md.find("| 0-200 | 10 | 0.500 | 0.100 | 10 | 0.300 | 0.200 |"), std::string::npos)
+  // Wilson 95 % of 5 / 10: centre 0.5, half 1.95996 / 1.38415 x sqrt(0.025 + 0.0096) = 0.2634.
+  EXPECT_NE(md.find("| 0-200 | 3 | 10 | 0.500 | 0.237-0.763 | 0.100 | 3 | 10 | 0.300 | "
+                    "0.237-0.763 | 0.200 |"),
+            std::string::npos)
       << md;
-  EXPECT_NE(md.find("| 200-1000 | 0 | - | - | 0 | - | - |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| 200-1000 | 0 | 0 | - | - | - | 0 | 0 | - | - | - |"), std::string::npos)
+      << md;
+  // The text table's by-range block: objects and frames, then each column's P(track) [interval].
+  EXPECT_NE(t.find("P(track) by range   objects   frames  SC off               SC on"),
+            std::string::npos)
+      << t;
+  EXPECT_NE(t.find("0-200 m                   3       10  0.500 [0.24-0.76]  0.300 [0.24-0.76]"),
+            std::string::npos)
+      << t;
+  EXPECT_NE(t.find("200-1000 m                0        0  -                    -"),
+            std::string::npos)
+      << t;
   EXPECT_NE(md.find("(p_track_vs_range.png)"), std::string::npos);
 }
 

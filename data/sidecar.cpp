@@ -108,6 +108,7 @@ Json to_json(const FlightTruth& t) {
   j["fps"] = t.fps;
   j["visibility"] = t.visibility;
   j["visibility_m"] = t.visibility_m;
+  j["background"] = t.background;
   j["conventions"] =
       "world NED metres; camera x right, y down, z forward; homography maps frame t-1 pixels to "
       "frame t (row-major): ground-plane-induced for the ground, homography_sky (rotation only) "
@@ -141,6 +142,10 @@ Json to_json(const FlightTruth& t) {
                         {"pitch_deg", f.pitch_deg},
                         {"roll_deg", f.roll_deg}}},
                       {"objects", std::move(o)}});
+    Json d = Json::array();
+    for (const DistractorTruth& x : f.distractors)
+      d.push_back({{"class", x.cls}, {"box", to_json(x.box)}});
+    frames.back()["distractors"] = std::move(d);
   }
   j["frames"] = std::move(frames);
   return j;
@@ -166,6 +171,7 @@ FlightTruth flight_truth_from_json(const Json& j, const std::string& where) {
   t.fps = in.num(j, "fps", "");
   t.visibility = in.str(j, "visibility", "");
   t.visibility_m = in.num(j, "visibility_m", "");
+  if (j.contains("background")) t.background = in.str(j, "background", "");
   const Json& frames = in.at(j, "frames", "");
   if (!frames.is_array()) in.fail("frames", "expected a list");
   for (std::size_t i = 0; i < frames.size(); ++i) {
@@ -206,6 +212,17 @@ FlightTruth flight_truth_from_json(const Json& j, const std::string& where) {
       const int h = in.integer(oj, "is_above_horizon", q, -1, 1);
       o.horizon = Horizon(h);
       f.objects.push_back(std::move(o));
+    }
+    if (fj.contains("distractors")) {
+      const Json& ds = in.at(fj, "distractors", p);
+      if (!ds.is_array()) in.fail(p + "/distractors", "expected a list");
+      for (std::size_t k = 0; k < ds.size(); ++k) {
+        const std::string q = p + "/distractors/" + std::to_string(k);
+        DistractorTruth x;
+        x.cls = in.str(ds[k], "class", q);
+        x.box = box_from_json(in.at(ds[k], "box", q), where + ": " + q + "/box");
+        f.distractors.push_back(std::move(x));
+      }
     }
     t.frames.push_back(std::move(f));
   }

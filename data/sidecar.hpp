@@ -45,6 +45,15 @@ struct ObjectTruth {
   Horizon horizon = Horizon::kUnclear;  ///< as in groundtruth.json
 };
 
+/// Something drawn that is not an aircraft or a bird and is never in groundtruth.json: the
+/// false-positive sources a detector must learn to ignore. Classes: "vehicle", "building",
+/// "mast", "cloud_wisp" (in the world, moving with it), "lens_dust", "glare" (fixed in the
+/// image), "hot_pixel", "dead_pixel" (sensor defects).
+struct DistractorTruth {
+  std::string cls;
+  Box box;  ///< clipped to the image; box: x_left, y_top, w, h
+};
+
 struct FrameTruth {
   int frame = 0;
   std::int64_t time_ns = 0;
@@ -59,6 +68,7 @@ struct FrameTruth {
   cv::Vec3d ownship_velocity_mps;
   double yaw_deg = 0, pitch_deg = 0, roll_deg = 0;
   std::vector<ObjectTruth> objects;  ///< every object in front of the camera and in the image
+  std::vector<DistractorTruth> distractors;  ///< optional when read (older sidecars: none)
 };
 
 struct FlightTruth {
@@ -70,6 +80,9 @@ struct FlightTruth {
   double fps = 10;
   std::string visibility;   ///< good | medium | poor
   double visibility_m = 0;  ///< meteorological visibility
+  /// What the frames are drawn on: "procedural" (the generator's sky and ground) or
+  /// "photo:<file>" (a real photograph, relative to background.photos); optional when read.
+  std::string background = "procedural";
   std::vector<FrameTruth> frames;
 
   cv::Matx33d K() const { return {fx, 0, cx, 0, fy, cy, 0, 0, 1}; }

@@ -1,6 +1,7 @@
 #include "eval/track_metrics.hpp"
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <map>
 #include <unordered_map>
@@ -91,6 +92,29 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
     return kNaN;
   };
 
+  // What a false positive of frame i at `box` lies on (header comment).
+  auto fp_source = [&](std::size_t i, const Box& box) -> std::string {
+    const auto it = truth_frames.find(flight.frames[i].index);
+    if (it == truth_frames.end()) return "other";
+    const double cx = box.cx(), cy = box.cy();
+    auto holds = [&](const Box& b) {
+      return cx >= b.x - 2 && cx <= b.right() + 2 && cy >= b.y - 2 && cy <= b.bottom() + 2;
+    };
+    std::string best = "other";
+    double best_area = std::numeric_limits<double>::infinity();
+    auto offer = [&](const std::string& name, const Box& b) {
+      if (holds(b) && b.area() < best_area) best = name, best_area = b.area();
+    };
+    for (const auto& o : it->second->objects)
+      if (!o.labelled) {
+        std::string c = data::class_name(o.cls);
+        for (char& ch : c) ch = char(std::tolower(static_cast<unsigned char>(ch)));
+        offer("unlabelled " + c, o.box);
+      }
+    for (const auto& d : it->second->distractors) offer(d.cls, d.box);
+    return best;
+  };
+
   for (std::size_t i = 0; i < n; ++i) {
     const data::Frame& frame = flight.frames[i];
     // Kept detections and their tracks: track_id, or a fresh id (<= -2) of its own for -1.
@@ -115,6 +139,7 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
       if (m.detection[d] != MatchStatus::kFalsePositive) continue;
       ++fp_;
       fp_tracks_.insert({flight_no, kept[d].track_id});
+      if (truth) ++fp_sources_[fp_source(i, kept[d].box)];
     }
     for (std::size_t t = 0; t < boxes.size(); ++t) {
       const data::Object& o = *objects[t];
@@ -248,6 +273,7 @@ TrackMetrics TrackMetricsCounter::metrics() const {
              ratio(double(tp_above_), double(truth_above_))};
   m.below = {truth_below_, tp_below_, ratio(double(tp_below_), double(tp_below_ + fp_)),
              ratio(double(tp_below_), double(truth_below_))};
+  m.false_positives_by_source = fp_sources_;
   m.are_samples = are_samples_;
   m.are_deg_s = ratio(are_sum_, double(are_samples_));
   if (are_samples_)
@@ -330,6 +356,7 @@ Json to_json(const TrackMetrics& m) {
   j["are_deg_s"] = number_or_null(m.are_deg_s);
   j["are_samples"] = m.are_samples;
   j["are_truth"] = m.are_truth;
+  j["false_positives_by_source"] = m.false_positives_by_source;
   Json bins = Json::array();
   for (const RangeTrackBin& b : m.by_range)
     bins.push_back({{"lo", b.lo},

@@ -52,9 +52,15 @@
 //   the flight has a sidecar; otherwise the ground-truth box motion, deg_per_px times the
 //   centre's displacement from the flight's previous frame over the time between them (an
 //   object absent from the previous frame gives no sample).
+// - False positives by source, for flights with a sidecar: the smallest sidecar distractor
+//   (data/sidecar.hpp DistractorTruth: vehicle, building, mast, cloud_wisp, lens_dust, glare,
+//   hot_pixel, dead_pixel) or unlabelled object ("unlabelled <class>": drawn but too small or
+//   cut by the border to be labelled) whose box, grown by 2 px, holds the FP's centre;
+//   "other" when none does (the scene's own texture: cloud edges, fields, roads).
 
 #include <cstdint>
 #include <limits>
+#include <map>
 #include <set>
 #include <string>
 #include <utility>
@@ -179,6 +185,8 @@ struct TrackMetrics {
   /// Where the true rates came from: "sidecar", "boxes", "sidecar+boxes", "" without samples.
   std::string are_truth;
   std::vector<RangeTrackBin> by_range;  ///< one per bin of range_bins_m
+  /// False positives of flights with a sidecar by what caused them (see the file comment).
+  std::map<std::string, std::int64_t> false_positives_by_source;
   AotMetrics aot;
 };
 
@@ -226,6 +234,7 @@ class TrackMetricsCounter {
   std::vector<std::pair<float, bool>> planned_frames_;  ///< (range, matched by any detection)
   std::vector<std::int64_t> bin_truth_, bin_tracked_;
   std::set<std::pair<std::int64_t, std::string>> objects_;  ///< (flight, id) with a box
+  std::map<std::string, std::int64_t> fp_sources_;
   std::vector<std::set<std::pair<std::int64_t, std::string>>> bin_objects_;
   std::vector<std::vector<float>> bin_range_errors_;
   double are_sum_ = 0;
@@ -238,7 +247,8 @@ class TrackMetricsCounter {
 /// id_switches, encounters, tracked_encounters, score_threshold, horizon: {above, below:
 /// {truth, true_positives, precision, recall}}, aot: {edr_300, edr_300_ci, hfar, fppi, afdr, encounters,
 /// detected_encounters, flights, false_tracks, false_positives, max_encounter_range_m,
-/// afdr_truth, afdr_detected}, are_deg_s, are_samples, are_truth, by_range: [{lo, hi, truth,
+/// afdr_truth, afdr_detected}, are_deg_s, are_samples, are_truth, false_positives_by_source:
+/// {source: count}, by_range: [{lo, hi, truth,
 /// tracked, p_track, p_track_ci, objects, range_samples, median_range_error, mean_range_error}];
 /// an undefined ratio is null, never NaN.
 Json to_json(const TrackMetrics& m);

@@ -1,7 +1,9 @@
 #include "eval/track_report.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <set>
 #include <sstream>
 
 #include "core/fs.hpp"
@@ -62,6 +64,14 @@ const std::vector<Row>& table_rows() {
   return rows;
 }
 
+/// The false-positive sources, most first (ties by name).
+std::vector<std::pair<std::string, std::int64_t>> sources_by_count(const TrackMetrics& m) {
+  std::vector<std::pair<std::string, std::int64_t>> v(m.false_positives_by_source.begin(),
+                                                      m.false_positives_by_source.end());
+  std::stable_sort(v.begin(), v.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  return v;
+}
+
 const cv::Scalar kColors[] = {{200, 80, 0}, {0, 140, 0}, {160, 0, 160}, {0, 120, 220}};
 
 plot::Chart bin_chart(const std::vector<ReportColumn>& columns, const char* title,
@@ -104,6 +114,17 @@ std::string format_track_table(const std::vector<ReportColumn>& columns) {
     for (const auto& c : columns) {
       std::snprintf(line, sizeof line, " %12s", r.value(c.metrics).c_str());
       o << line;
+    }
+    o << "\n";
+  }
+  // What the false positives lie on, where the data's sidecars say.
+  for (const auto& c : columns) {
+    if (c.metrics.false_positives_by_source.empty()) continue;
+    o << "false positives by source (" << c.name << "):";
+    const char* sep = " ";
+    for (const auto& [source, n] : sources_by_count(c.metrics)) {
+      o << sep << source << " " << n;
+      sep = ", ";
     }
     o << "\n";
   }
@@ -190,6 +211,22 @@ std::string markdown_report(const std::string& title,
     for (const auto& c : columns)
       o << " | " << fmt(pick(c.metrics).precision) << " | " << fmt(pick(c.metrics).recall);
     o << " |\n";
+  }
+
+  std::set<std::string> sources;
+  for (const auto& c : columns)
+    for (const auto& [s, n] : c.metrics.false_positives_by_source) sources.insert(s);
+  if (!sources.empty()) {
+    o << "\n## False positives by source (the sidecars' distractors and unlabelled objects)\n\n";
+    header("source", {""});
+    for (const std::string& s : sources) {
+      o << "| " << s;
+      for (const auto& c : columns) {
+        const auto it = c.metrics.false_positives_by_source.find(s);
+        o << " | " << (it == c.metrics.false_positives_by_source.end() ? 0 : it->second);
+      }
+      o << " |\n";
+    }
   }
 
   o << "\n## By range (planned aircraft; ASTM F3442: P(track) >= 0.95, range error <= 15 %)\n\n";

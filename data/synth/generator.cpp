@@ -22,6 +22,7 @@
 #include "core/runtime.hpp"
 #include "data/aot_writer.hpp"
 #include "data/sidecar.hpp"
+#include "data/synth/photo_background.hpp"
 #include "data/synth/render_objects.hpp"
 #include "data/synth/render_scene.hpp"
 
@@ -96,6 +97,23 @@ struct Attitude {
   double yaw, pitch, roll;
 };
 
+/// A false-positive source in the world: a box model at a world position (moving at `v`).
+struct WorldDistractor {
+  std::string cls;  ///< vehicle | building | mast | cloud_wisp
+  Model model;
+  cv::Matx33d R;      ///< body -> world
+  cv::Vec3d p0, v;    ///< world position at t = 0, velocity
+  double contrast;    ///< signed: > 0 brighter than the background around it
+  double softness;    ///< PSF sigma as a share of the projected size (soft cloud edges)
+};
+
+/// A false-positive source fixed in the image: lens dust (amplitude < 0) or glare (> 0).
+struct ImageDistractor {
+  std::string cls;
+  cv::Point2d centre;
+  double radius_px, amplitude;
+};
+
 struct Segment {
   int begin = 0, end = 0;  ///< frames [begin, end)
   Pose pose;               ///< reference camera pose
@@ -116,6 +134,12 @@ struct FlightPlan {
   std::vector<Pose> poses;       ///< per frame, jitter included
   std::vector<ObjectPlan> objects;
   std::vector<Segment> segments;
+  std::vector<WorldDistractor> world_distractors;
+  std::vector<ImageDistractor> image_distractors;
+  std::filesystem::path photo;  ///< the background photo; empty: the procedural scene
+  std::string background = "procedural";  ///< the sidecar's name for it ("photo:<file>")
+
+  bool on_photo() const { return !photo.empty(); }
 
   cv::Vec3d centre(double t) const { return C0 + v_own * t; }
   Attitude smooth(double t) const {
@@ -255,6 +279,85 @@ bool plan_intruder(const GenerateConfig& c, const FlightPlan& f, const PinholeCa
   return false;
 }
 
+/// The flight's false-positive sources (DistractorsConfig), from a random stream of their own so
+/// that their densities leave the rest of the flight as it was.
+void plan_distractors(const GenerateConfig& c, const PinholeCamera& cam, FlightPlan& f) {
+  const DistractorsConfig& dc = c.distractors;
+  Rng rng(mix(f.seed, 0x4000000ull));
+  const int n = c.frames_per_flight;
+  auto contrast = [&] {
+    const double m = rng.uniform(dc.min_contrast, dc.max_contrast);
+    return rng.chance(0.5) ? m : -m;
+  };
+  const int dead =
+      int(std::lround(dc.dead_pixels_per_mp * cam.width() * cam.height() / 1e6));
+  for (int i = 0; i < dead; ++i)
+    f.sensor.dead_pixels.push_back({rng.integer(0, cam.width() - 1), rng.integer(0, cam.height() - 1)});
+  // Ground objects where a ray of some frame meets the ground within 8 km.
+  const int ground = rng.poisson(dc.ground_objects_per_flight);
+  for (int i = 0, tries = 0; i < ground && tries < 20 * ground; ++tries) {
+    const int k = rng.integer(0, n - 1);
+    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(), rng.uniform(0.02, 0.98) * cam.height());
+    const cv::Vec3d d = f.poses[k].R_wc * cam.ray(px);
+    const cv::Vec3d C = f.centre(k / c.fps);
+    if (d[2] < 1e-3 || -C[2] / d[2] > 8000 * cv::norm(d)) continue;
+    const cv::Vec3d P = C + d * (-C[2] / d[2]);
+    WorldDistractor w;
+    const double kind = rng.uniform(0, 1), heading = rng.uniform(0, 2 * kPi);
+    w.R = rotation_zyx(heading, 0, 0);
+    w.v = {0, 0, 0};
+    if (kind < 0.5) {
+      w.cls = "vehicle";
+      w.model = cuboid_model(rng.uniform(3.5, 12), rng.uniform(1.6, 2.5), rng.uniform(1.4, 3.5));
+      if (rng.chance(0.6)) {
+        const double sp = rng.uniform(5, 25);
+        w.v = {sp * std::cos(heading), sp * std::sin(heading), 0};
+      }
+    } else if (kind < 0.85) {
+      w.cls = "building";
+      w.model = cuboid_model(rng.uniform(8, 40), rng.uniform(6, 25), rng.uniform(3, 15));
+    } else {
+      w.cls = "mast";
+      w.model = cuboid_model(rng.uniform(0.4, 1.5), rng.uniform(0.4, 1.5), rng.uniform(15, 60));
+    }
+    w.p0 = P - w.v * (k / c.fps);
+    w.contrast = contrast();
+    w.softness = 0;
+    f.world_distractors.push_back(std::move(w));
+    ++i;
+  }
+  // Cloud wisps: above the horizon, 1.5-5 km away, drifting.
+  const int wisps = rng.poisson(dc.cloud_wisps_per_flight);
+  for (int i = 0, tries = 0; i < wisps && tries < 20 * wisps; ++tries) {
+    const int k = rng.integer(0, n - 1);
+    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(), rng.uniform(0.02, 0.98) * cam.height());
+    const cv::Vec3d d = f.poses[k].R_wc * cam.ray(px);
+    if (d[2] > -0.01 * cv::norm(d)) continue;  // not above the horizon
+    WorldDistractor w;
+    w.cls = "cloud_wisp";
+    const double size = rng.uniform(30, 120), heading = rng.uniform(0, 2 * kPi);
+    w.model = cuboid_model(size, size * rng.uniform(0.4, 0.9), size * rng.uniform(0.15, 0.35));
+    w.R = rotation_zyx(heading, 0, 0);
+    const double wind = rng.uniform(3, 10), wdir = rng.uniform(0, 2 * kPi);
+    w.v = {wind * std::cos(wdir), wind * std::sin(wdir), 0};
+    w.p0 = f.centre(k / c.fps) + d / cv::norm(d) * rng.uniform(1500, 5000) - w.v * (k / c.fps);
+    const double m = rng.uniform(dc.min_contrast, dc.max_contrast);
+    w.contrast = rng.chance(0.7) ? 0.5 * m : -0.3 * m;  // mostly brighter, always faint
+    w.softness = rng.uniform(0.15, 0.35);
+    f.world_distractors.push_back(std::move(w));
+    ++i;
+  }
+  const int dust = rng.poisson(dc.lens_dust_per_flight);
+  for (int i = 0; i < dust; ++i)
+    f.image_distractors.push_back({"lens_dust",
+                                   {rng.uniform(0, cam.width()), rng.uniform(0, cam.height())},
+                                   rng.uniform(3, 12), -rng.uniform(0.04, 0.12)});
+  if (rng.chance(dc.glare_probability))
+    f.image_distractors.push_back({"glare",
+                                   {rng.uniform(0, cam.width()), rng.uniform(0, 0.6 * cam.height())},
+                                   rng.uniform(5, 20), rng.uniform(0.25, 0.6)});
+}
+
 FlightPlan plan_flight(const GenerateConfig& c, std::uint64_t seed, int index,
                        const PinholeCamera& cam) {
   Rng rng(mix(seed, std::uint64_t(index)));
@@ -337,6 +440,7 @@ FlightPlan plan_flight(const GenerateConfig& c, std::uint64_t seed, int index,
     o.id = "Bird" + std::to_string(++counts[o.cls]);
     f.objects.push_back(o);
   }
+  plan_distractors(c, cam, f);
   return f;
 }
 
@@ -369,7 +473,31 @@ cv::Rect2d segment_extent(const FlightPlan& f, const PinholeCamera& cam, int b, 
   return {x0 - 4, y0 - 4, x1 - x0 + 8, y1 - y0 + 8};
 }
 
+/// A photo flight: one canvas for every frame (the photo is at infinity, so the rotation
+/// homography alone maps it), referenced to the middle frame's view.
+void plan_photo_segment(const GenerateConfig& c, const PinholeCamera& cam, FlightPlan& f) {
+  Segment s;
+  s.begin = 0, s.end = c.frames_per_flight;
+  s.pose = f.poses[(s.end - 1) / 2];
+  const cv::Matx33d K = cam.K();
+  double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
+  for (int k = s.begin; k < s.end; ++k) {
+    const cv::Matx33d H = rotation_homography(K, f.poses[k], K, s.pose);
+    for (double u : {0.0, double(cam.width() - 1)})
+      for (double v : {0.0, double(cam.height() - 1)}) {
+        const cv::Point2d q = apply_homography(H, {u, v});
+        x0 = std::min(x0, q.x), y0 = std::min(y0, q.y);
+        x1 = std::max(x1, q.x), y1 = std::max(y1, q.y);
+      }
+  }
+  x0 = std::floor(x0 - 4), y0 = std::floor(y0 - 4);
+  s.K = cv::Matx33d(cam.fx(), 0, cam.cx() - x0, 0, cam.fx(), cam.cy() - y0, 0, 0, 1);
+  s.size = cv::Size(int(std::ceil(x1 + 4 - x0)), int(std::ceil(y1 + 4 - y0)));
+  f.segments = {s};
+}
+
 void plan_segments(const GenerateConfig& c, const PinholeCamera& cam, FlightPlan& f) {
+  if (f.on_photo()) return plan_photo_segment(c, cam, f);
   // A segment spans 30 % of the nearest visible ground distance of travel; its reference is
   // the middle frame's view, so no frame magnifies (or shrinks) the ground by more than ~15 %,
   // which keeps the ground sharp and unaliased.
@@ -405,6 +533,21 @@ void plan_segments(const GenerateConfig& c, const PinholeCamera& cam, FlightPlan
     s.size = cv::Size(int(std::ceil(r.x + r.width - x0)), int(std::ceil(r.y + r.height - y0)));
     f.segments.push_back(s);
   }
+}
+
+/// A photo flight's canvas (CV_16U) for its one segment, and its sensor: the read noise topped
+/// up to the flight's target over the noise the photo already shows in a frame (measured on the
+/// view of frame 0, after the fit and the warp have resampled it).
+cv::Mat photo_reference(FlightPlan& f, const Segment& seg, const PinholeCamera& cam) {
+  cv::Mat reference;
+  photo_canvas(f.photo, seg.size).convertTo(reference, CV_16U, kLevelScale);
+  const cv::Matx33d H = rotation_homography(seg.K, seg.pose, cam.K(), f.poses[0]);
+  cv::Mat frame16, levels;
+  compose_background(reference, H, H, cv::Vec3d(0, 0, 0), cv::Size(cam.width(), cam.height()),
+                     frame16);
+  frame16.convertTo(levels, CV_64F, 1.0 / kLevelScale);
+  f.sensor.read_sigma = topped_up_sigma(f.sensor.read_sigma, estimate_noise_sigma(levels));
+  return reference;
 }
 
 // ---- Frames ----------------------------------------------------------------------------------
@@ -447,6 +590,55 @@ Horizon horizon_label(const cv::Vec3d& l, const Box& b) {
   return below == 0 ? Horizon::kAbove : above == 0 ? Horizon::kBelow : Horizon::kUnclear;
 }
 
+/// A level `contrast` away from `background`: towards white when > 0, towards black when < 0.
+double signed_level(double background, double contrast) {
+  return contrast < 0 ? background * (1 + contrast) : background + contrast * (255 - background);
+}
+
+/// Draws frame k's false-positive sources into `clean` (CV_16U) and records each one in view in
+/// `tr.distractors`, the sensor's hot and dead pixels included.
+void draw_distractors(const GenerateConfig& c, const FlightPlan& f, const PinholeCamera& cam,
+                      int k, cv::Mat& clean, FrameTruth& tr) {
+  const Pose& pose = f.poses[k];
+  const double t = k / c.fps;
+  const cv::Rect2d image(0, 0, cam.width(), cam.height());
+  auto record = [&](const std::string& cls, const cv::Rect2d& box) {
+    const cv::Rect2d b = box & image;
+    if (b.area() > 0) tr.distractors.push_back({cls, {b.x, b.y, b.width, b.height}});
+  };
+  for (const WorldDistractor& w : f.world_distractors) {
+    const cv::Vec3d P = w.p0 + w.v * t;
+    const Silhouette sil = project_model(w.model, w.R, P, cam, pose);
+    if (!sil.in_front || (sil.box & image).area() <= 0) continue;
+    const double range = cv::norm(P - pose.C);
+    const double level = signed_level(local_background(clean, sil.box),
+                                      w.contrast * f.scene.transmission(range));
+    const double psf = std::max(c.noise.psf_sigma_px,
+                                w.softness * std::max(sil.box.width, sil.box.height));
+    draw_silhouette(clean, sil, {0, 0}, level, psf);
+    record(w.cls, sil.box);
+  }
+  for (const ImageDistractor& d : f.image_distractors) {
+    const double r = d.radius_px, s2 = 2 * (0.5 * r) * (0.5 * r);
+    const cv::Rect2d box(d.centre.x - r, d.centre.y - r, 2 * r, 2 * r);
+    const cv::Rect area = cv::Rect(int(std::floor(box.x)), int(std::floor(box.y)),
+                                   int(std::ceil(box.width)) + 1, int(std::ceil(box.height)) + 1) &
+                          cv::Rect(0, 0, clean.cols, clean.rows);
+    for (int y = area.y; y < area.y + area.height; ++y) {
+      auto* row = clean.ptr<std::uint16_t>(y);
+      for (int x = area.x; x < area.x + area.width; ++x) {
+        const double dx = x + 0.5 - d.centre.x, dy = y + 0.5 - d.centre.y;
+        const double g = d.amplitude * std::exp(-(dx * dx + dy * dy) / s2);
+        const double v = g < 0 ? row[x] * (1 + g) : row[x] + g * (255 * kLevelScale - row[x]);
+        row[x] = std::uint16_t(std::clamp(v, 0.0, 255 * kLevelScale));
+      }
+    }
+    record(d.cls, box);
+  }
+  for (const SensorModel::HotPixel& h : f.sensor.hot_pixels) record("hot_pixel", {double(h.x), double(h.y), 1, 1});
+  for (const cv::Point& p : f.sensor.dead_pixels) record("dead_pixel", {double(p.x), double(p.y), 1, 1});
+}
+
 FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Segment& seg,
                          const cv::Mat& reference, const PinholeCamera& cam, int k,
                          const std::filesystem::path& image_dir, Buffers& buf) {
@@ -455,8 +647,12 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
   const double t = k / c.fps;
   const cv::Vec3d hor = horizon_line(K, pose);
   const cv::Size size(cam.width(), cam.height());
-  compose_background(reference, rotation_homography(seg.K, seg.pose, K, pose),
-                     ground_homography(seg.K, seg.pose, K, pose), hor, size, buf.clean);
+  const cv::Matx33d H_sky = rotation_homography(seg.K, seg.pose, K, pose);
+  if (f.on_photo())  // all of it at infinity: one mapping, no horizon split
+    compose_background(reference, H_sky, H_sky, cv::Vec3d(0, 0, 0), size, buf.clean);
+  else
+    compose_background(reference, H_sky, ground_homography(seg.K, seg.pose, K, pose), hor, size,
+                       buf.clean);
 
   FrameResult r;
   r.gt.index = k;
@@ -466,8 +662,9 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
   tr.frame = k;
   tr.time_ns = r.gt.time_ns;
   if (k > 0) {
-    tr.homography = ground_homography(K, f.poses[k - 1], K, pose);
     tr.homography_sky = rotation_homography(K, f.poses[k - 1], K, pose);
+    tr.homography =
+        f.on_photo() ? tr.homography_sky : ground_homography(K, f.poses[k - 1], K, pose);
   }
   tr.horizon = hor;
   tr.ownship_position_m = pose.C;
@@ -494,9 +691,13 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
           f.pose_at(t - half_exposure, k).to_camera(f.object_position(o, t - half_exposure));
       if (qa[2] > 1 && qb[2] > 1) blur = cam.project(qa) - cam.project(qb);
     }
-    // Apparent level: intrinsic contrast against the airlight, attenuated by the haze.
+    // Apparent level: intrinsic contrast against the airlight, attenuated by the haze; on a
+    // photo, against the background around the object (darker on bright, brighter on dark).
     const double airlight = f.scene.horizon_level;
-    const double level = airlight * (1.0 + o.contrast * f.scene.transmission(range));
+    const double level =
+        f.on_photo() ? composite_level(local_background(buf.clean, sil.box),
+                                       std::abs(o.contrast), f.scene.transmission(range))
+                     : airlight * (1.0 + o.contrast * f.scene.transmission(range));
     draw_silhouette(buf.clean, sil, blur, level, c.noise.psf_sigma_px);
 
     ObjectTruth ot;
@@ -521,7 +722,8 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
     ot.box = {sil.box.x, sil.box.y, sil.box.width, sil.box.height};
     const cv::Rect2d clipped = sil.box & image;
     const Box cb{clipped.x, clipped.y, clipped.width, clipped.height};
-    ot.horizon = horizon_label(hor, cb);
+    // A photo's own horizon is not known: its objects are neither above nor below.
+    ot.horizon = f.on_photo() ? Horizon::kUnclear : horizon_label(hor, cb);
     const cv::Point2d centre(sil.box.x + sil.box.width / 2, sil.box.y + sil.box.height / 2);
     ot.labelled = std::max(clipped.width, 1.0) * std::max(clipped.height, 1.0) >=
                       c.intruders.min_box_area_px &&
@@ -538,6 +740,7 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
     tr.objects.push_back(ot);
   }
 
+  draw_distractors(c, f, cam, k, buf.clean, tr);
   apply_sensor(buf.clean, f.sensor, mix(f.seed, 0x2000000ull + std::uint64_t(k)), buf.out8);
   if (!cv::imencode(".png", buf.out8, buf.png,
                     {cv::IMWRITE_PNG_COMPRESSION, c.output.png_compression}))
@@ -604,6 +807,8 @@ void validate(const GenerateConfig& c) {
              "distractors.bird_max_range_m");
   check_pair(d.bird_min_span_m, d.bird_max_span_m, "distractors.bird_min_span_m",
              "distractors.bird_max_span_m");
+  check_pair(d.min_contrast, d.max_contrast, "distractors.min_contrast",
+             "distractors.max_contrast");
   check_pair(c.noise.read_sigma_min, c.noise.read_sigma_max, "noise.read_sigma_min",
              "noise.read_sigma_max");
   if (c.scene.good_weight + c.scene.medium_weight + c.scene.poor_weight <= 0)
@@ -619,10 +824,23 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
   const auto start = std::chrono::steady_clock::now();
   const PinholeCamera cam(c.camera);
   const std::uint64_t seed = std::uint64_t(c.seed);
+  std::vector<std::filesystem::path> photos;
+  if (!c.background.photos.empty())
+    photos = list_photos(c.background.photos, "background.photos");
   std::vector<FlightPlan> plans;
   for (int i = 0; i < c.flights; ++i) {
     plans.push_back(plan_flight(c, seed, i, cam));
-    plan_segments(c, cam, plans.back());
+    FlightPlan& f = plans.back();
+    if (!photos.empty()) {
+      // A stream of its own, so that the procedural flights are the same with or without photos.
+      Rng rng(mix(seed, 0x3000000ull + std::uint64_t(i)));
+      if (rng.chance(c.background.photo_fraction)) {
+        f.photo = photos[std::size_t(rng.integer(0, int(photos.size()) - 1))];
+        f.background =
+            "photo:" + std::filesystem::relative(f.photo, c.background.photos).generic_string();
+      }
+    }
+    plan_segments(c, cam, f);
   }
   prepare_output_dir(out, overwrite, "generate");
   write_resolved_config(out, config::to_json(c));
@@ -632,7 +850,7 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
   GenerateSummary sum;
   std::vector<Flight> flights;
   Progress progress("generate", std::int64_t(c.flights) * c.frames_per_flight, "frames");
-  for (const FlightPlan& f : plans) {
+  for (FlightPlan& f : plans) {
     Flight flight;
     flight.id = f.id;
     flight.image_dir = out / "Images" / f.id;
@@ -644,7 +862,9 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
     if (ec) runtime_error(flight.image_dir.string() + ": cannot create folder: " + ec.message());
     std::vector<FrameResult> results(c.frames_per_flight);
     for (const Segment& seg : f.segments) {
-      const cv::Mat reference = render_reference(f.scene, seg.K, seg.pose, seg.size, threads);
+      const cv::Mat reference = f.on_photo() ? photo_reference(f, seg, cam)
+                                             : render_reference(f.scene, seg.K, seg.pose, seg.size,
+                                                                threads);
       std::atomic<int> next{seg.begin};
       std::exception_ptr error;
       std::mutex error_mutex;
@@ -677,6 +897,7 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
     truth.fps = c.fps;
     truth.visibility = visibility_name(f.scene.visibility);
     truth.visibility_m = f.scene.visibility_m;
+    truth.background = f.background;
     for (FrameResult& r : results) {
       std::sort(r.gt.objects.begin(), r.gt.objects.end(),
                 [](const Object& a, const Object& b) { return a.id < b.id; });

@@ -17,7 +17,9 @@
 //   about 55 % on collision or near-collision courses and 1/5 below the horizon, rendered with
 //   sub-pixel accuracy, motion blur, a PSF and contrast falling with range;
 // - distractors: birds (labelled BirdN without a range, as AOT does), ground clutter, cloud
-//   edges, shot + read noise and hot pixels, so there are false positives to mine.
+//   edges, shot + read noise and hot pixels, so there are false positives to mine;
+// - or, per flight, a real photograph instead of the procedural sky and ground
+//   (BackgroundConfig, data/synth/photo_background.hpp).
 //
 // Deterministic: the same config (seed included) gives byte-identical files whatever the number
 // of threads (every random draw is seeded by flight and frame, never by thread).
@@ -127,6 +129,16 @@ struct DistractorsConfig {
   double bird_min_range_m = 40, bird_max_range_m = 250;
   double bird_min_span_m = 0.3, bird_max_span_m = 1.2;
   double hot_pixels_per_mp = 10;
+  double dead_pixels_per_mp = 4;
+  /// False-positive sources, recorded per frame in the sidecar (`distractors`), never labelled.
+  /// Ground objects in view (Poisson mean per flight): vehicles (60 % of them driving),
+  /// buildings and masts, a few pixels wide at a few km, like aircraft below the horizon.
+  double ground_objects_per_flight = 40;
+  double cloud_wisps_per_flight = 3;  ///< small soft clouds, 30-120 m, drifting with the wind
+  double lens_dust_per_flight = 1.5;  ///< soft dark spots fixed in the image
+  double glare_probability = 0.15;    ///< share of flights with a lens-flare ghost
+  /// Contrast magnitude of ground objects and wisps against the local background.
+  double min_contrast = 0.1, max_contrast = 0.45;
 
   template <class V>
   void fields(V& v) {
@@ -136,6 +148,13 @@ struct DistractorsConfig {
     v("bird_min_span_m", bird_min_span_m, config::in_range(0.05, 5.0));
     v("bird_max_span_m", bird_max_span_m, config::in_range(0.05, 5.0));
     v("hot_pixels_per_mp", hot_pixels_per_mp, config::in_range(0.0, 10000.0));
+    v("dead_pixels_per_mp", dead_pixels_per_mp, config::in_range(0.0, 10000.0));
+    v("ground_objects_per_flight", ground_objects_per_flight, config::in_range(0.0, 10000.0));
+    v("cloud_wisps_per_flight", cloud_wisps_per_flight, config::in_range(0.0, 1000.0));
+    v("lens_dust_per_flight", lens_dust_per_flight, config::in_range(0.0, 1000.0));
+    v("glare_probability", glare_probability, config::in_range(0.0, 1.0));
+    v("min_contrast", min_contrast, config::in_range(0.0, 1.0));
+    v("max_contrast", max_contrast, config::in_range(0.0, 1.0));
   }
 };
 
@@ -155,6 +174,25 @@ struct NoiseConfig {
     v("vignetting", vignetting, config::in_range(0.0, 0.9));
     v("psf_sigma_px", psf_sigma_px, config::in_range(0.0, 10.0));
     v("exposure_ms", exposure_ms, config::in_range(0.0, 100.0));
+  }
+};
+
+/// Real photographs instead of the procedural sky and ground (data/synth/photo_background.hpp).
+/// A photo flight takes one photo, fitted to cover every view of the flight and taken to be at
+/// infinity: its frames are exact rotation homographies of it (the sidecar's `homography` and
+/// `homography_sky` are both that one, its `background` names the photo). Intruders and birds
+/// are drawn into it at physical size with a level taken from the local background, and the
+/// sensor's read noise is topped up to the flight's target over the photo's own noise.
+struct BackgroundConfig {
+  /// A folder of photos (searched recursively, sorted by path); "" = procedural only.
+  std::string photos;
+  /// Share of flights drawn on a photo when `photos` is set (the rest stay procedural).
+  double photo_fraction = 1.0;
+
+  template <class V>
+  void fields(V& v) {
+    v("photos", photos);
+    v("photo_fraction", photo_fraction, config::in_range(0.0, 1.0));
   }
 };
 
@@ -187,6 +225,7 @@ struct GenerateConfig {
   IntrudersConfig intruders;
   DistractorsConfig distractors;
   NoiseConfig noise;
+  BackgroundConfig background;
   GenerateOutputConfig output;
 
   template <class V>
@@ -202,6 +241,7 @@ struct GenerateConfig {
     v("intruders", intruders);
     v("distractors", distractors);
     v("noise", noise);
+    v("background", background);
     v("output", output);
   }
 };

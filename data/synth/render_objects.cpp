@@ -75,6 +75,10 @@ Model drone_model(double s) {
   return m;
 }
 
+Model cuboid_model(double length, double width, double height) {
+  return {box({0, 0, -0.5 * height}, {0.5 * length, 0.5 * width, 0.5 * height})};
+}
+
 Model bird_model(double s, double flap) {
   const double half = 0.25 * s;
   return {

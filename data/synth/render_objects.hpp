@@ -28,6 +28,9 @@ Model helicopter_model(double rotor_m);
 Model drone_model(double span_m);
 /// Bird with wingspan `span_m`, wings raised by `flap_rad` (positive up).
 Model bird_model(double span_m, double flap_rad);
+/// A box `length` x `width` x `height` m standing on the body origin (z down: from 0 up to
+/// -height): vehicles, buildings, masts, and flattened cloud wisps.
+Model cuboid_model(double length, double width, double height);
 
 /// A model's projection: one convex hull per part (pixels) and the tight box of all of them.
 struct Silhouette {

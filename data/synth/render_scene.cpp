@@ -781,6 +781,8 @@ void apply_sensor(const cv::Mat& clean16, const SensorModel& sensor, std::uint64
       auto& p = out8.at<std::uint8_t>(hp.y, hp.x);
       p = std::max(p, hp.level);
     }
+  for (const cv::Point& d : sensor.dead_pixels)
+    if (d.x >= 0 && d.x < W && d.y >= 0 && d.y < H) out8.at<std::uint8_t>(d.y, d.x) = 0;
 }
 
 }  // namespace airtrack::data::synth

@@ -66,7 +66,7 @@ void compose_background(const cv::Mat& reference, const cv::Matx33d& H_sky,
                         cv::Mat& out);
 
 /// The sensor: photon shot noise (variance shot_gain * level) plus Gaussian read noise,
-/// vignetting (relative fall-off at the corners) and hot pixels.
+/// vignetting (relative fall-off at the corners), hot and dead pixels.
 struct SensorModel {
   double read_sigma = 1.5;   ///< gray levels
   double shot_gain = 0.02;   ///< variance per gray level
@@ -75,7 +75,8 @@ struct SensorModel {
     int x, y;
     std::uint8_t level;
   };
-  std::vector<HotPixel> hot_pixels;  ///< fixed per flight (a sensor defect)
+  std::vector<HotPixel> hot_pixels;    ///< fixed per flight (a sensor defect)
+  std::vector<cv::Point> dead_pixels;  ///< fixed per flight: always 0
 };
 
 /// 16-bit clean image -> 8-bit noisy frame. `seed` decides the noise (one per frame).

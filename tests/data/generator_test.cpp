@@ -233,6 +233,7 @@ TEST(Generator, SidecarHomographyAlignsRenderedPixels) {
   c.intruders.min_per_flight = c.intruders.max_per_flight = 0;
   c.distractors.birds_per_flight = 0;
   c.distractors.hot_pixels_per_mp = 0;
+  c.distractors.ground_objects_per_flight = 0;  // a driving vehicle would bias the patch's shift
   c.scene.good_weight = 1, c.scene.medium_weight = c.scene.poor_weight = 0;
   c.output.threads = 2;
   generate_dataset(c, out, false);
@@ -268,6 +269,64 @@ TEST(Generator, SidecarHomographyAlignsRenderedPixels) {
     EXPECT_NEAR(raw.y, moved.y, 0.6);
   }
   fs::remove_all(out);
+}
+
+// The false-positive sources: each class the config asks for is drawn and named in the sidecar,
+// none is in groundtruth.json, and lens dust darkens its box only (two runs that differ only
+// in it: the dust is the stream's last draw but glare, off here).
+TEST(Generator, DistractorsAreDrawnAndRecordedButNeverLabelled) {
+  GenerateConfig c = tiny();
+  c.flights = 1;
+  c.frames_per_flight = 3;
+  c.distractors.ground_objects_per_flight = 300;
+  c.distractors.cloud_wisps_per_flight = 20;
+  c.distractors.glare_probability = 0;
+  c.distractors.hot_pixels_per_mp = 20, c.distractors.dead_pixels_per_mp = 20;
+  c.distractors.lens_dust_per_flight = 0;
+  const fs::path clean = temp_dir("nodust"), dusty = temp_dir("dust");
+  generate_dataset(c, clean, false);
+  c.distractors.lens_dust_per_flight = 6;
+  generate_dataset(c, dusty, false);
+  const Json gt = parse_python_json(read_file(dusty / "ImageSets" / "groundtruth.json"));
+  const std::string fid = gt.at("samples").begin().key();
+  for (const auto& e : gt.at("samples").at(fid).at("entities"))
+    if (e.contains("id")) {
+      const std::string id = e.at("id").get<std::string>();
+      EXPECT_TRUE(id.rfind("Airplane", 0) == 0 || id.rfind("Helicopter", 0) == 0 ||
+                  id.rfind("Drone", 0) == 0 || id.rfind("Bird", 0) == 0)
+          << id;
+    }
+  const FlightTruth t = read_sidecar(sidecar_path(dusty, fid));
+  std::map<std::string, int> classes;
+  for (const FrameTruth& f : t.frames)
+    for (const DistractorTruth& d : f.distractors) ++classes[d.cls];
+  for (const char* k : {"vehicle", "building", "mast", "lens_dust", "hot_pixel", "dead_pixel"})
+    EXPECT_GT(classes[k], 0) << k;
+  // 320 x 256 = 0.082 MP: 20 per MP rounds to 2 hot and 2 dead pixels, in each of 3 frames.
+  EXPECT_EQ(classes["hot_pixel"], 6);
+  EXPECT_EQ(classes["dead_pixel"], 6);
+
+  const auto& ents = gt.at("samples").at(fid).at("entities");
+  const std::string name = ents[0].at("img_name").get<std::string>();
+  const cv::Mat a = cv::imread((clean / "Images" / fid / name).string(), cv::IMREAD_GRAYSCALE);
+  const cv::Mat b = cv::imread((dusty / "Images" / fid / name).string(), cv::IMREAD_GRAYSCALE);
+  cv::Mat in_dust(a.size(), CV_8U, cv::Scalar(0));
+  for (const DistractorTruth& d : t.frames[0].distractors)
+    if (d.cls == "lens_dust")
+      in_dust(cv::Rect(int(d.box.x), int(d.box.y), int(std::ceil(d.box.w)) + 1,
+                       int(std::ceil(d.box.h)) + 1) &
+              cv::Rect(0, 0, a.cols, a.rows)) = 255;
+  int darker_in = 0, changed_out = 0;
+  for (int y = 0; y < a.rows; ++y)
+    for (int x = 0; x < a.cols; ++x) {
+      const int da = a.at<std::uint8_t>(y, x), db = b.at<std::uint8_t>(y, x);
+      if (in_dust.at<std::uint8_t>(y, x)) darker_in += db < da - 2;
+      else changed_out += db != da;
+    }
+  EXPECT_GT(darker_in, 0);
+  EXPECT_EQ(changed_out, 0);
+  fs::remove_all(clean);
+  fs::remove_all(dusty);
 }
 
 }  // namespace

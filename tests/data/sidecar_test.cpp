@@ -41,6 +41,31 @@ TEST(Sidecar, RoundTrips) {
   EXPECT_EQ(to_json(back), j);
 }
 
+TEST(Sidecar, DistractorsAndTheBackgroundRoundTripAndAreOptional) {
+  FlightTruth t = one_frame();
+  t.background = "photo:sky.png";
+  t.frames[0].distractors = {{"vehicle", {10, 20, 4, 3}}, {"hot_pixel", {5, 6, 1, 1}}};
+  const Json j = to_json(t);
+  EXPECT_EQ(j["background"], "photo:sky.png");
+  EXPECT_EQ(j["frames"][0]["distractors"][0]["class"], "vehicle");
+  const FlightTruth back = flight_truth_from_json(j, "s.json");
+  EXPECT_EQ(back.background, "photo:sky.png");
+  ASSERT_EQ(back.frames[0].distractors.size(), 2u);
+  EXPECT_EQ(back.frames[0].distractors[1].cls, "hot_pixel");
+  EXPECT_EQ(back.frames[0].distractors[0].box.w, 4);
+  EXPECT_EQ(to_json(back), j);
+  // A sidecar written before either existed reads as procedural, without distractors.
+  Json old = j;
+  old.erase("background");
+  old["frames"][0].erase("distractors");
+  const FlightTruth o = flight_truth_from_json(old, "s.json");
+  EXPECT_EQ(o.background, "procedural");
+  EXPECT_TRUE(o.frames[0].distractors.empty());
+  Json bad = j;
+  bad["frames"][0]["distractors"][0]["box"] = "x";
+  EXPECT_NE(error_of(bad).find("frames/0/distractors/0/box"), std::string::npos) << error_of(bad);
+}
+
 // Found by fuzz/sidecar.cpp: a width of 1.9e13 was cast to int (undefined behaviour).
 TEST(Sidecar, AnIntegerFieldOutOfRangeOrFractionalIsAnErrorNamingIt) {
   Json j = to_json(one_frame());

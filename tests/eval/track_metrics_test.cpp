@@ -460,5 +460,41 @@ TEST(TrackMetrics, AngularRateErrorFromTheSidecar) {
   EXPECT_NEAR(to_json(m)["are_deg_s"].get<double>(), 0.5, 1e-6);
 }
 
+TEST(TrackMetrics, FalsePositivesAreCountedByTheSourceTheSidecarNamesThere) {
+  // Frame 0: an FP centred (55, 55) inside a vehicle (45, 45, 15, 15) and, grown by 2 px,
+  // a hot pixel (53, 53, 1, 1): the smaller source, the hot pixel, takes it; one on an
+  // unlabelled bird; one on nothing ("other"). Frame 1: an FP centred (53, 55) on the vehicle.
+  data::Flight f = flight("f", {0, 1});
+  data::FlightTruth truth;
+  for (int i = 0; i < 2; ++i) {
+    data::FrameTruth ft;
+    ft.frame = i;
+    ft.distractors = {{"vehicle", {45, 45, 15, 15}}};
+    if (i == 0) {
+      ft.distractors.push_back({"hot_pixel", {53, 53, 1, 1}});
+      data::ObjectTruth bird;
+      bird.id = "Bird1";
+      bird.cls = data::ObjectClass::kBird;
+      bird.labelled = false;
+      bird.box = {200, 200, 10, 10};
+      ft.objects = {bird};
+    }
+    truth.frames.push_back(ft);
+  }
+  TrackMetricsCounter c({});
+  c.add_flight(f, {{det(50, 50, 1), det(200, 200, 2), det(400, 400, 3)}, {det(48, 50, 1)}},
+               &truth);
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.false_positives, 4);
+  EXPECT_EQ(m.false_positives_by_source,
+            (std::map<std::string, std::int64_t>{
+                {"hot_pixel", 1}, {"unlabelled bird", 1}, {"other", 1}, {"vehicle", 1}}));
+  EXPECT_EQ(to_json(m)["false_positives_by_source"]["vehicle"], 1);
+  // Without a sidecar nothing is attributed.
+  TrackMetricsCounter none({});
+  none.add_flight(f, {{det(50, 50, 1)}, {}});
+  EXPECT_TRUE(none.metrics().false_positives_by_source.empty());
+}
+
 }  // namespace
 }  // namespace airtrack::eval

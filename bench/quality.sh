@@ -1,22 +1,28 @@
 #!/usr/bin/env bash
-# The quality benchmark (paper Tables II-III, Figs. 4-5): generate the `default`
-# synthetic set, train the alignment network, the primary detector (and, with SECONDARY=1, a
+# The quality benchmark (paper Tables II-III, Figs. 4-5): generate the `default` synthetic set
+# (training data), train the alignment network, the primary detector (and, with SECONDARY=1, a
 # secondary detector for the cascade) and the classifier with their default presets, mine the
-# detector's train flights, then run the whole chain on the held-out flights with the classifier
-# off and on (`airtrack eval`). Writes docs/bench/quality.md (Table II layout, horizon split,
-# per-range table, wall time of each stage) and its plots under docs/bench/quality/.
-#   bench/quality.sh                 everything (about 1 h on 2 cores; with SECONDARY=1 add the
-#                                    secondary's training: SECONDARY_STEPS x ~3 s)
+# detector's train flights, then run the whole chain (`airtrack eval`, SC off and SC on in one
+# pass) on two held-out TEST sets that no training or threshold ever saw:
+#   - `test`: configs/generate/test.json, its own seed (40 flights x 100 frames, procedural skies);
+#   - `test_photos`: configs/generate/test_photos.json, the same kind of encounters drawn into the
+#     real photographs of the Debian package lomiri-wallpapers-16.04 (scripts/fetch-photos).
+# Thresholds come from training data only: the detector's score threshold is the track preset's
+# (configs/track/default.json, fixed before any test), the classifier's is its run's operating
+# point on its own val flights. Every figure is printed with its 95 % Wilson interval and the
+# objects and encounters behind it. Writes docs/bench/quality.md and plots under
+# docs/bench/quality/.
+#   bench/quality.sh                 everything (hours on 2 cores: the two test sets hold 8,000
+#                                    full frames)
 # Every stage is skipped when its output already exists under $QUALITY_DIR (default
 # /tmp/airtrack_quality), so a killed run picks up where it stopped and a rerun only re-scores.
 # DATA, DETECTOR, CLASSIFIER (paths) reuse a dataset and models made elsewhere instead (a given
 # CLASSIFIER skips mining and its training). ALIGN=0 skips the alignment network. The chain
 # (mining and eval) aligns by CHAIN_ALIGN: auto (default) = FlowNet when `eval align` on the align
 # run's held-out flight puts its median corner error at or below LK + RANSAC's, else LK (both as
-# the onboard Aligner runs them); flownet | lk force one; detector = as the detector was trained
-# (the default detect preset: the generator's truth). ALIGN=0 makes auto mean lk.
-# EVAL_FRAMES_EVERY=N annotates every Nth frame (default 50). QUALITY_NOTE=text is added to the
-# section (e.g. what the machine was doing meanwhile).
+# the onboard Aligner runs them); flownet | lk force one. ALIGN=0 makes auto mean lk.
+# EVAL_FRAMES_EVERY=N annotates every Nth frame (default 200). QUALITY_NOTE=text is added to the
+# report (e.g. what the machine was doing meanwhile).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 make -s build
@@ -69,8 +75,8 @@ sys.exit(0 if r["flownet"]["median_corner_error_px"] <= r["lk"]["median_corner_e
 fi
 case $chain_align in
   flownet) align_flags=(--aligner "$work/align/checkpoints/best.pt") ;;
-  lk | detector) align_flags=(--set alignment="$chain_align") ;;
-  *) echo "CHAIN_ALIGN: expected auto, flownet, lk or detector, got $chain_align" >&2; exit 2 ;;
+  lk) align_flags=(--set alignment=lk) ;;
+  *) echo "CHAIN_ALIGN: expected auto, flownet or lk, got $chain_align" >&2; exit 2 ;;
 esac
 echo "== chain alignment: $chain_align"
 stage detect "$detector" \
@@ -92,55 +98,58 @@ if [ -z "${CLASSIFIER:-}" ]; then
     $bin train classify --config configs/classify/default.json --bank "$work/train.bank" \
     --out "$work/classify"
 fi
-stage eval "$work/eval/report.md" \
-  $bin eval --detector "$detector" "${cascade[@]}" "${align_flags[@]}" --classifier "$classifier" --data "$data" \
-  --split val --out "$work/eval" --set annotate.every="${EVAL_FRAMES_EVERY:-50}" \
-  --json "$work/eval.json"
-# With the cascade, the primary alone as well: what the secondary adds (or costs).
-if [ "${SECONDARY:-0}" = 1 ]; then
-  stage eval_primary "$work/eval_primary/report.md" \
-    $bin eval --detector "$detector" "${align_flags[@]}" --classifier "$classifier" --data "$data" \
-    --split val --out "$work/eval_primary" --set annotate.every=0 --json "$work/eval_primary.json"
-fi
+# The held-out test sets: generated from their own seeds, never trained or tuned on.
+stage test_data "$work/test/ImageSets/groundtruth.json" \
+  $bin generate --config configs/generate/test.json --out "$work/test"
+scripts/fetch-photos lomiri-wallpapers-16.04 "$work/photos/lomiri-wallpapers-16.04"
+stage test_photos_data "$work/test_photos/ImageSets/groundtruth.json" \
+  $bin generate --config configs/generate/test_photos.json --out "$work/test_photos" \
+  --set background.photos="$work/photos/lomiri-wallpapers-16.04"
+for set in test test_photos; do
+  stage "eval_$set" "$work/eval_$set/report.md" \
+    $bin eval --detector "$detector" "${cascade[@]}" "${align_flags[@]}" --classifier "$classifier" \
+    --data "$work/$set" --split all --out "$work/eval_$set" \
+    --set annotate.every="${EVAL_FRAMES_EVERY:-200}" --json "$work/eval_$set.json"
+  # With the cascade, the primary alone as well: what the secondary adds (or costs).
+  if [ "${SECONDARY:-0}" = 1 ]; then
+    stage "eval_${set}_primary" "$work/eval_${set}_primary/report.md" \
+      $bin eval --detector "$detector" "${align_flags[@]}" --classifier "$classifier" \
+      --data "$work/$set" --split all --out "$work/eval_${set}_primary" --set annotate.every=0 \
+      --json "$work/eval_${set}_primary.json"
+  fi
+done
 
 mkdir -p docs/bench/quality
-cp "$work/eval/p_track_vs_range.png" "$work/eval/range_error_vs_range.png" docs/bench/quality/
-if [ -e "$work/eval_primary/report.md" ]; then
-  cp "$work/eval_primary/p_track_vs_range.png" docs/bench/quality/p_track_vs_range_primary.png
-  cp "$work/eval_primary/range_error_vs_range.png" docs/bench/quality/range_error_vs_range_primary.png
-fi
+for d in "$work"/eval_test*/; do
+  name=$(basename "$d")
+  cp "$d/p_track_vs_range.png" "docs/bench/quality/p_track_vs_range_${name#eval_}.png"
+  cp "$d/range_error_vs_range.png" "docs/bench/quality/range_error_vs_range_${name#eval_}.png"
+done
 /usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" "$chain_align" \
   "${QUALITY_NOTE:-}" <<'PY'
 import json, os, sys
 work, times, detector, classifier, secondary, chain_align, note = sys.argv[1:]
-run = json.load(open(f"{work}/eval.json"))
-report = open(f"{work}/eval/report.md").read()
-# The report's tables (everything after its list of facts), plots relinked into docs/bench/.
-body = report[report.index("## Table II"):]
-body = body.replace("](p_track", "](bench/quality/p_track")
-body = body.replace("](range_error", "](bench/quality/range_error")
-ms = run["ms_per_frame"]
 lines = [
-    "# Quality: the whole chain, SC off / SC on (`bench/quality.sh`)",
+    "# Quality: the whole chain on two held-out test sets (`bench/quality.sh`)",
     "",
-    "The `default` synthetic set (generator preset `configs/generate/default.json`), models with "
-    "their default presets (`configs/{align,detect,classify}/default.json`"
+    "Training data: the `default` synthetic set (configs/generate/default.json). Models: their "
+    "default presets (`configs/{align,detect,classify}/default.json`"
     + (", secondary `paper_secondary` sized down" if secondary == "1" else "; no secondary: the "
-       "primary detector alone, as `--secondary` was not trained")
-    + "), mining of the train flights, `airtrack eval --split val` on the held-out flights "
-    f"({run['flights']} flights, {run['frames']} frames). Score threshold "
-    f"{run['sc_off']['score_threshold']}; classifier threshold "
-    f"{run.get('classifier_threshold', '-')} (its run's operating point).",
+       "primary detector alone")
+    + "), the classifier trained on the detector's mined train flights. Test sets, never trained "
+    "or tuned on: `test` (configs/generate/test.json, procedural skies, its own seed) and "
+    "`test_photos` (configs/generate/test_photos.json: the same kind of encounters in the real "
+    "photographs of the Debian package lomiri-wallpapers-16.04). Thresholds from training data "
+    "only: the detector's is the track preset's, the classifier's its run's operating point on "
+    "its own val flights.",
     "",
-    f"Detector `{detector}`, classifier `{classifier}`. Chain alignment (mining and eval): "
+    f"Detector `{detector}`, classifier `{classifier}`. Chain alignment: "
     + {"flownet": f"FlowNet `{work}/align/checkpoints/best.pt`",
-       "lk": "Lucas-Kanade + RANSAC (the Aligner without a network)",
-       "detector": "as the detector was trained"}[chain_align]
-    + ".",
+       "lk": "Lucas-Kanade + RANSAC (the Aligner without a network)"}[chain_align] + ".",
     "",
-    f"Chain speed on this run: {run['frames_per_s']:.2f} frames/s; ms/frame: "
-    + ", ".join(f"{k} {ms[k]:.1f}" for k in ("decode", "align", "detect", "classifier", "tracking"))
-    + f"; peak RSS {run['peak_rss_mb']:.0f} MiB.",
+    "Intervals are 95 % Wilson intervals over frames (P over detections, R and P(track) over "
+    "object frames, EDR over encounters); the frames of one object are not independent, so read "
+    "each beside the number of objects and encounters behind it.",
     "",
 ]
 if note:
@@ -161,25 +170,37 @@ if os.path.exists(align_eval):
                      f"{r['p95_corner_error_px']:.3f} | {r['mean_corner_error_px']:.3f} | "
                      f"{r['ms_per_pair']:.1f} |")
     lines.append("")
-lines += [
-    "| stage | wall time |",
-    "|---|---:|",
-]
+lines += ["| stage | wall time |", "|---|---:|"]
 for row in open(times):
     name, t = row.rstrip("\n").split("\t")
-    if name in ("mine", "classify") and classifier != f"{work}/classify/checkpoints/best.pt":
-        continue
     lines.append(f"| {name} | {t if t == 'reused' else str(int(t) // 60) + ' min ' + str(int(t) % 60) + ' s'} |")
-lines += ["", body]
-primary = f"{work}/eval_primary/report.md"
-if secondary == "1" and os.path.exists(primary):
-    p = open(primary).read()
-    p = p[p.index("## Table II"):]
-    p = p[:p.index("\n## ", 5)] if "\n## " in p[5:] else p
-    lines += ["", "# The same chain with the primary detector alone (no cascade)", "",
-              p.replace("## Table II", "## Table II, primary alone", 1), "",
-              "![P(track) vs range, primary alone](bench/quality/p_track_vs_range_primary.png)", "",
-              "![Range error vs range, primary alone](bench/quality/range_error_vs_range_primary.png)"]
+lines.append("")
+for name, title in (("test", "procedural skies"), ("test_photos", "real photographs")):
+    for suffix, what in (("", "the chain as configured"), ("_primary", "the primary detector alone")):
+        path = f"{work}/eval_{name}{suffix}"
+        if not os.path.exists(f"{path}/report.md"):
+            continue
+        run = json.load(open(f"{path}.json"))
+        report = open(f"{path}/report.md").read()
+        body = report[report.index("## Table II"):]
+        plot = f"bench/quality/p_track_vs_range_{name}{suffix}"
+        body = body.replace("](p_track_vs_range.png", f"]({plot}.png")
+        body = body.replace("](range_error_vs_range.png",
+                            f"](bench/quality/range_error_vs_range_{name}{suffix}.png")
+        body = body.replace("\n## ", "\n### ")
+        ms = run["ms_per_frame"]
+        lines += [
+            f"## Test set `{name}` ({title}): {what}",
+            "",
+            f"{run['flights']} flights, {run['frames']} frames; score threshold "
+            f"{run['sc_off']['score_threshold']}, classifier threshold "
+            f"{run.get('classifier_threshold', '-')}. Speed {run['frames_per_s']:.2f} frames/s; "
+            "ms/frame: " + ", ".join(f"{k} {ms[k]:.1f}" for k in
+                                     ("decode", "align", "detect", "classifier", "tracking")) + ".",
+            "",
+            body.replace("## Table II", "### Table II", 1),
+            "",
+        ]
 open("docs/bench/quality.md", "w").write("\n".join(lines) + "\n")
 print("wrote docs/bench/quality.md")
 PY

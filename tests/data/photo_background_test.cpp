@@ -38,7 +38,8 @@ class PhotoBackground : public ::testing::Test {
   }
 
   /// One flight of `frames` frames at 160x128 on the photos folder, sensor noise off (read noise
-  /// `read_sigma`), no PSF or motion blur, one airplane of contrast 0.5 at 120-150 m.
+  /// `read_sigma`), no PSF or motion blur, no distractors, one airplane of contrast 0.5 at
+  /// 120-150 m.
   GenerateConfig config(int frames, double read_sigma = 0) const {
     GenerateConfig c;
     c.seed = 3;
@@ -51,7 +52,9 @@ class PhotoBackground : public ::testing::Test {
     c.intruders.min_range_m = 120, c.intruders.max_range_m = 150;
     c.intruders.min_contrast = c.intruders.max_contrast = 0.5;
     c.distractors.birds_per_flight = 0;
-    c.distractors.hot_pixels_per_mp = 0;
+    c.distractors.hot_pixels_per_mp = c.distractors.dead_pixels_per_mp = 0;
+    c.distractors.ground_objects_per_flight = c.distractors.cloud_wisps_per_flight = 0;
+    c.distractors.lens_dust_per_flight = c.distractors.glare_probability = 0;
     c.noise.read_sigma_min = c.noise.read_sigma_max = read_sigma;
     c.noise.shot_gain = 0;
     c.noise.vignetting = 0;
@@ -203,15 +206,22 @@ TEST_F(PhotoBackground, SidecarHomographiesReproduceThePhotosMotion) {
   for (std::size_t k = 1; k < f.frames.size(); ++k) {
     const cv::Mat prev = cv::imread(f.image_path(f.frames[k - 1]).string(), cv::IMREAD_GRAYSCALE);
     const cv::Mat cur = cv::imread(f.image_path(f.frames[k]).string(), cv::IMREAD_GRAYSCALE);
-    cv::Mat warped, id_err, h_err;
+    cv::Mat warped;
     cv::warpPerspective(prev, warped, cv::Mat(truth.frames[k].homography), cur.size(),
                         cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
     const cv::Rect inner(12, 12, cur.cols - 24, cur.rows - 24);
-    cv::absdiff(warped(inner), cur(inner), h_err);
-    cv::absdiff(prev(inner), cur(inner), id_err);
-    // Aligned by the sidecar: within resampling error; unaligned: many times that.
-    EXPECT_LT(cv::mean(h_err)[0], 1.0) << "frame " << k;
-    EXPECT_GT(cv::mean(id_err)[0], 3 * cv::mean(h_err)[0]) << "frame " << k;
+    cv::Mat a, b, p;
+    warped(inner).convertTo(a, CV_64F);
+    cur(inner).convertTo(b, CV_64F);
+    prev(inner).convertTo(p, CV_64F);
+    // Aligned by the sidecar, what is left is under 0.05 px (measured: 0.02 at most; the grey
+    // levels differ by resampling only); unaligned, the photo moved by about a pixel or more.
+    const cv::Point2d residual = cv::phaseCorrelate(a, b), raw = cv::phaseCorrelate(p, b);
+    EXPECT_LT(std::hypot(residual.x, residual.y), 0.05) << "frame " << k;
+    EXPECT_GT(std::hypot(raw.x, raw.y), 0.5) << "frame " << k;
+    cv::Mat err;
+    cv::absdiff(warped(inner), cur(inner), err);
+    EXPECT_LT(cv::mean(err)[0], 2.0) << "frame " << k;
   }
 }
 

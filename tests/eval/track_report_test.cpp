@@ -57,7 +57,7 @@ TEST(TrackReport, TableIILayoutHasOneColumnPerBranch) {
   EXPECT_NE(t.find("P(track) by range   objects   frames  SC off               SC on"),
             std::string::npos)
       << t;
-  EXPECT_NE(t.find("0-200 m                   3       10  0.500 [0.24-0.76]  0.300 [0.24-0.76]"),
+  EXPECT_NE(t.find("0-200 m                   3       10  0.500 [0.24-0.76]    0.300 [0.24-0.76]"),
             std::string::npos)
       << t;
   EXPECT_NE(t.find("200-1000 m                0        0  -                    -"),

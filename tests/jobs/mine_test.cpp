@@ -48,7 +48,12 @@ class MineJob : public ::testing::Test {
 fs::path MineJob::root_;
 
 TEST_F(MineJob, BanksLabelledDetectionsWithTheirImagesAndAlignment) {
-  const jobs::MineSummary s = jobs::mine(config(), inputs("a.bank"));
+  // The default aligns as onboard (LK here: the detector trained on truth); asked for the
+  // generator's truth, the recorded warps can be checked against the sidecar exactly.
+  EXPECT_EQ(config().alignment, "onboard");
+  jobs::MineConfig truth = config();
+  truth.alignment = "truth";
+  const jobs::MineSummary s = jobs::mine(truth, inputs("a.bank"));
   // 2 flights x 3 pairs, 5 peaks each.
   EXPECT_EQ(s.frames, 6);
   EXPECT_EQ(s.resumed, 0);
@@ -82,8 +87,8 @@ TEST_F(MineJob, BanksLabelledDetectionsWithTheirImagesAndAlignment) {
     } else {
       EXPECT_LT(best, 0.02);
     }
-    // The detector run aligned with the generator's truth: the recorded warp is the
-    // sidecar's homography of frame t (pairs are consecutive frames).
+    // Aligned with the generator's truth: the recorded warp is the sidecar's homography of
+    // frame t (pairs are consecutive frames).
     const data::FlightTruth side = data::read_sidecar(data::sidecar_path(root_ / "data", f->id));
     for (const data::FrameTruth& ft : side.frames)
       if (ft.frame == frame.index)

@@ -39,7 +39,7 @@ struct In {
     const Json& v = at(j, key, path);
     if (!v.is_number_integer() || v.get<std::int64_t>() < lo || v.get<std::int64_t>() > hi)
       fail(join(path, key), "expected an integer in [" + std::to_string(lo) + ", " +
-                                 std::to_string(hi) + "], got " + v.dump());
+                                std::to_string(hi) + "], got " + v.dump());
     return int(v.get<std::int64_t>());
   }
   std::string str(const Json& j, const char* key, const std::string& path) const {

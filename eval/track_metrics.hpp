@@ -164,7 +164,7 @@ struct AotMetrics {
 struct TrackMetrics {
   double score_threshold = 0;
   std::int64_t frames = 0;
-  std::int64_t truth = 0;  ///< objects with a non-empty box
+  std::int64_t truth = 0;    ///< objects with a non-empty box
   std::int64_t objects = 0;  ///< distinct objects (flight, id) behind `truth`: P's and R's sample
   std::int64_t flights = 0;
   std::int64_t true_positives = 0, false_positives = 0;
@@ -245,8 +245,8 @@ class TrackMetricsCounter {
 /// Keys precision, recall, edr, fppi, idspi, precision_ci, recall_ci, edr_ci ([lo, hi] or null),
 /// frames, flights, truth, objects, true_positives, false_positives,
 /// id_switches, encounters, tracked_encounters, score_threshold, horizon: {above, below:
-/// {truth, true_positives, precision, recall}}, aot: {edr_300, edr_300_ci, hfar, fppi, afdr, encounters,
-/// detected_encounters, flights, false_tracks, false_positives, max_encounter_range_m,
+/// {truth, true_positives, precision, recall}}, aot: {edr_300, edr_300_ci, hfar, fppi, afdr,
+/// encounters, detected_encounters, flights, false_tracks, false_positives, max_encounter_range_m,
 /// afdr_truth, afdr_detected}, are_deg_s, are_samples, are_truth, false_positives_by_source:
 /// {source: count}, by_range: [{lo, hi, truth,
 /// tracked, p_track, p_track_ci, objects, range_samples, median_range_error, mean_range_error}];

@@ -68,7 +68,8 @@ const std::vector<Row>& table_rows() {
 std::vector<std::pair<std::string, std::int64_t>> sources_by_count(const TrackMetrics& m) {
   std::vector<std::pair<std::string, std::int64_t>> v(m.false_positives_by_source.begin(),
                                                       m.false_positives_by_source.end());
-  std::stable_sort(v.begin(), v.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  std::stable_sort(v.begin(), v.end(),
+                   [](const auto& a, const auto& b) { return a.second > b.second; });
   return v;
 }
 

@@ -27,10 +27,11 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   models::CheckpointInfo info;
   models::Detector net = models::load_detector(checkpoint, device, &info);
   const auto config = recipe::config_of<recipe::DetectConfig>(info, checkpoint.string());
-  DetectorData run_data(
-      config, data_root, options.split, {}, options.alignment,
-      options.aligner.empty() ? std::nullopt : std::optional<std::filesystem::path>(options.aligner),
-      config.data.cache_mb, device);
+  DetectorData run_data(config, data_root, options.split, {}, options.alignment,
+                        options.aligner.empty()
+                            ? std::nullopt
+                            : std::optional<std::filesystem::path>(options.aligner),
+                        config.data.cache_mb, device);
   if (run_data.dataset().flights.empty())
     usage_error(data_root.string() + ": the run held out no flights (data.val_fraction " +
                 std::to_string(config.data.val_fraction) + "); use --split all");

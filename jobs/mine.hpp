@@ -60,7 +60,8 @@ struct MineConfig {
     v("split", split, config::one_of({"all", "train", "val"}));
     v("flights", flights);
     v("max_frames", max_frames, config::at_least(0));
-    v("alignment", alignment, config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
+    v("alignment", alignment,
+      config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
     v("cascade", cascade);
     v("match", match);
     v("summary_thresholds", summary_thresholds, config::in_range(0.0, 1.0));
@@ -80,9 +81,9 @@ struct MineInputs {
 };
 
 struct MineSummary {
-  std::string source;        ///< the model id written into the entries
-  std::int64_t frames = 0;   ///< frames mined by this run
-  std::int64_t resumed = 0;  ///< frames skipped: already marked by this model
+  std::string source;               ///< the model id written into the entries
+  std::int64_t frames = 0;          ///< frames mined by this run
+  std::int64_t resumed = 0;         ///< frames skipped: already marked by this model
   std::int64_t skipped_frames = 0;  ///< unreadable frames (reader.missing_images "skip")
   std::int64_t true_positives = 0, false_positives = 0;  ///< found (before deduplication)
   std::int64_t ambiguous = 0;  ///< neither (eIoU between fp_iou and match_iou): not banked

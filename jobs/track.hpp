@@ -84,7 +84,8 @@ struct TrackConfig {
     v("tracker", tracker);
     v("intruder", intruder);
     v("metrics", metrics);
-    v("alignment", alignment, config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
+    v("alignment", alignment,
+      config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
     v("annotate", annotate);
     v("inference", inference);
   }

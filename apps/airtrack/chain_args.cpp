@@ -18,9 +18,10 @@ void ChainArgs::add_to(CLI::App& cmd) {
                  "secondary detector checkpoint: run the cascade (paper III-B)");
   cmd.add_option("--classifier", source.classifier,
                  "`train classify` checkpoint: the SC-on branch (paper III-D)");
-  cmd.add_option("--aligner", source.aligner,
-                 "`train align` checkpoint: FlowNet alignment (default: the alignment setting, onboard: "
-                 "the detector run's FlowNet, else LK)");
+  cmd.add_option(
+      "--aligner", source.aligner,
+      "`train align` checkpoint: FlowNet alignment (default: the alignment setting, onboard: "
+      "the detector run's FlowNet, else LK)");
   // Not ->required(): on `eval` that would also bind its subcommands (checked in require()).
   cmd.add_option("--data", data, "AOT-layout dataset root (required)");
   cmd.add_option("--flight", flight, "only this flight id (default: every flight)");

@@ -23,9 +23,10 @@ void add_mine(CLI::App& app) {
   cmd->add_option("--detector", args->detector, "`train detect` checkpoint (primary)")->required();
   cmd->add_option("--secondary", args->secondary,
                   "secondary detector checkpoint: run the cascade (paper III-B)");
-  cmd->add_option("--aligner", args->aligner,
-                  "`train align` checkpoint: FlowNet alignment (default: the alignment setting, onboard: "
-                  "the detector run's FlowNet, else LK)");
+  cmd->add_option(
+      "--aligner", args->aligner,
+      "`train align` checkpoint: FlowNet alignment (default: the alignment setting, onboard: "
+      "the detector run's FlowNet, else LK)");
   cmd->add_option("--data", args->data, "AOT-layout dataset root")->required();
   cmd->add_option("--out", args->out, "bank file, created or added to")->required();
   cmd->add_option("--json", args->json, "also write the summary as JSON to this file");

@@ -101,10 +101,10 @@ struct Attitude {
 struct WorldDistractor {
   std::string cls;  ///< vehicle | building | mast | cloud_wisp
   Model model;
-  cv::Matx33d R;      ///< body -> world
-  cv::Vec3d p0, v;    ///< world position at t = 0, velocity
-  double contrast;    ///< signed: > 0 brighter than the background around it
-  double softness;    ///< PSF sigma as a share of the projected size (soft cloud edges)
+  cv::Matx33d R;    ///< body -> world
+  cv::Vec3d p0, v;  ///< world position at t = 0, velocity
+  double contrast;  ///< signed: > 0 brighter than the background around it
+  double softness;  ///< PSF sigma as a share of the projected size (soft cloud edges)
 };
 
 /// A false-positive source fixed in the image: lens dust (amplitude < 0) or glare (> 0).
@@ -136,7 +136,7 @@ struct FlightPlan {
   std::vector<Segment> segments;
   std::vector<WorldDistractor> world_distractors;
   std::vector<ImageDistractor> image_distractors;
-  std::filesystem::path photo;  ///< the background photo; empty: the procedural scene
+  std::filesystem::path photo;            ///< the background photo; empty: the procedural scene
   std::string background = "procedural";  ///< the sidecar's name for it ("photo:<file>")
 
   bool on_photo() const { return !photo.empty(); }
@@ -289,15 +289,16 @@ void plan_distractors(const GenerateConfig& c, const PinholeCamera& cam, FlightP
     const double m = rng.uniform(dc.min_contrast, dc.max_contrast);
     return rng.chance(0.5) ? m : -m;
   };
-  const int dead =
-      int(std::lround(dc.dead_pixels_per_mp * cam.width() * cam.height() / 1e6));
+  const int dead = int(std::lround(dc.dead_pixels_per_mp * cam.width() * cam.height() / 1e6));
   for (int i = 0; i < dead; ++i)
-    f.sensor.dead_pixels.push_back({rng.integer(0, cam.width() - 1), rng.integer(0, cam.height() - 1)});
+    f.sensor.dead_pixels.push_back(
+        {rng.integer(0, cam.width() - 1), rng.integer(0, cam.height() - 1)});
   // Ground objects where a ray of some frame meets the ground within 8 km.
   const int ground = rng.poisson(dc.ground_objects_per_flight);
   for (int i = 0, tries = 0; i < ground && tries < 20 * ground; ++tries) {
     const int k = rng.integer(0, n - 1);
-    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(), rng.uniform(0.02, 0.98) * cam.height());
+    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(),
+                         rng.uniform(0.02, 0.98) * cam.height());
     const cv::Vec3d d = f.poses[k].R_wc * cam.ray(px);
     const cv::Vec3d C = f.centre(k / c.fps);
     if (d[2] < 1e-3 || -C[2] / d[2] > 8000 * cv::norm(d)) continue;
@@ -330,7 +331,8 @@ void plan_distractors(const GenerateConfig& c, const PinholeCamera& cam, FlightP
   const int wisps = rng.poisson(dc.cloud_wisps_per_flight);
   for (int i = 0, tries = 0; i < wisps && tries < 20 * wisps; ++tries) {
     const int k = rng.integer(0, n - 1);
-    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(), rng.uniform(0.02, 0.98) * cam.height());
+    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(),
+                         rng.uniform(0.02, 0.98) * cam.height());
     const cv::Vec3d d = f.poses[k].R_wc * cam.ray(px);
     if (d[2] > -0.01 * cv::norm(d)) continue;  // not above the horizon
     WorldDistractor w;
@@ -351,11 +353,14 @@ void plan_distractors(const GenerateConfig& c, const PinholeCamera& cam, FlightP
   for (int i = 0; i < dust; ++i)
     f.image_distractors.push_back({"lens_dust",
                                    {rng.uniform(0, cam.width()), rng.uniform(0, cam.height())},
-                                   rng.uniform(3, 12), -rng.uniform(0.04, 0.12)});
+                                   rng.uniform(3, 12),
+                                   -rng.uniform(0.04, 0.12)});
   if (rng.chance(dc.glare_probability))
-    f.image_distractors.push_back({"glare",
-                                   {rng.uniform(0, cam.width()), rng.uniform(0, 0.6 * cam.height())},
-                                   rng.uniform(5, 20), rng.uniform(0.25, 0.6)});
+    f.image_distractors.push_back(
+        {"glare",
+         {rng.uniform(0, cam.width()), rng.uniform(0, 0.6 * cam.height())},
+         rng.uniform(5, 20),
+         rng.uniform(0.25, 0.6)});
 }
 
 FlightPlan plan_flight(const GenerateConfig& c, std::uint64_t seed, int index,
@@ -597,8 +602,8 @@ double signed_level(double background, double contrast) {
 
 /// Draws frame k's false-positive sources into `clean` (CV_16U) and records each one in view in
 /// `tr.distractors`, the sensor's hot and dead pixels included.
-void draw_distractors(const GenerateConfig& c, const FlightPlan& f, const PinholeCamera& cam,
-                      int k, cv::Mat& clean, FrameTruth& tr) {
+void draw_distractors(const GenerateConfig& c, const FlightPlan& f, const PinholeCamera& cam, int k,
+                      cv::Mat& clean, FrameTruth& tr) {
   const Pose& pose = f.poses[k];
   const double t = k / c.fps;
   const cv::Rect2d image(0, 0, cam.width(), cam.height());
@@ -611,10 +616,10 @@ void draw_distractors(const GenerateConfig& c, const FlightPlan& f, const Pinhol
     const Silhouette sil = project_model(w.model, w.R, P, cam, pose);
     if (!sil.in_front || (sil.box & image).area() <= 0) continue;
     const double range = cv::norm(P - pose.C);
-    const double level = signed_level(local_background(clean, sil.box),
-                                      w.contrast * f.scene.transmission(range));
-    const double psf = std::max(c.noise.psf_sigma_px,
-                                w.softness * std::max(sil.box.width, sil.box.height));
+    const double level =
+        signed_level(local_background(clean, sil.box), w.contrast * f.scene.transmission(range));
+    const double psf =
+        std::max(c.noise.psf_sigma_px, w.softness * std::max(sil.box.width, sil.box.height));
     draw_silhouette(clean, sil, {0, 0}, level, psf);
     record(w.cls, sil.box);
   }
@@ -635,8 +640,10 @@ void draw_distractors(const GenerateConfig& c, const FlightPlan& f, const Pinhol
     }
     record(d.cls, box);
   }
-  for (const SensorModel::HotPixel& h : f.sensor.hot_pixels) record("hot_pixel", {double(h.x), double(h.y), 1, 1});
-  for (const cv::Point& p : f.sensor.dead_pixels) record("dead_pixel", {double(p.x), double(p.y), 1, 1});
+  for (const SensorModel::HotPixel& h : f.sensor.hot_pixels)
+    record("hot_pixel", {double(h.x), double(h.y), 1, 1});
+  for (const cv::Point& p : f.sensor.dead_pixels)
+    record("dead_pixel", {double(p.x), double(p.y), 1, 1});
 }
 
 FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Segment& seg,
@@ -694,10 +701,10 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
     // Apparent level: intrinsic contrast against the airlight, attenuated by the haze; on a
     // photo, against the background around the object (darker on bright, brighter on dark).
     const double airlight = f.scene.horizon_level;
-    const double level =
-        f.on_photo() ? composite_level(local_background(buf.clean, sil.box),
-                                       std::abs(o.contrast), f.scene.transmission(range))
-                     : airlight * (1.0 + o.contrast * f.scene.transmission(range));
+    const double level = f.on_photo()
+                             ? composite_level(local_background(buf.clean, sil.box),
+                                               std::abs(o.contrast), f.scene.transmission(range))
+                             : airlight * (1.0 + o.contrast * f.scene.transmission(range));
     draw_silhouette(buf.clean, sil, blur, level, c.noise.psf_sigma_px);
 
     ObjectTruth ot;
@@ -825,8 +832,7 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
   const PinholeCamera cam(c.camera);
   const std::uint64_t seed = std::uint64_t(c.seed);
   std::vector<std::filesystem::path> photos;
-  if (!c.background.photos.empty())
-    photos = list_photos(c.background.photos, "background.photos");
+  if (!c.background.photos.empty()) photos = list_photos(c.background.photos, "background.photos");
   std::vector<FlightPlan> plans;
   for (int i = 0; i < c.flights; ++i) {
     plans.push_back(plan_flight(c, seed, i, cam));
@@ -862,9 +868,9 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
     if (ec) runtime_error(flight.image_dir.string() + ": cannot create folder: " + ec.message());
     std::vector<FrameResult> results(c.frames_per_flight);
     for (const Segment& seg : f.segments) {
-      const cv::Mat reference = f.on_photo() ? photo_reference(f, seg, cam)
-                                             : render_reference(f.scene, seg.K, seg.pose, seg.size,
-                                                                threads);
+      const cv::Mat reference = f.on_photo()
+                                    ? photo_reference(f, seg, cam)
+                                    : render_reference(f.scene, seg.K, seg.pose, seg.size, threads);
       std::atomic<int> next{seg.begin};
       std::exception_ptr error;
       std::mutex error_mutex;

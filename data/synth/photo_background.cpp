@@ -77,10 +77,9 @@ double local_background(const cv::Mat& clean16, const cv::Rect2d& box) {
                                   int(std::ceil(box.height + 2 * grow)) + 1) &
                          image;
   if (outer.empty()) return 0;
-  const cv::Rect inner =
-      cv::Rect(int(std::floor(box.x)), int(std::floor(box.y)), int(std::ceil(box.width)) + 1,
-               int(std::ceil(box.height)) + 1) &
-      outer;
+  const cv::Rect inner = cv::Rect(int(std::floor(box.x)), int(std::floor(box.y)),
+                                  int(std::ceil(box.width)) + 1, int(std::ceil(box.height)) + 1) &
+                         outer;
   const double all = cv::sum(clean16(outer))[0];
   const double in = inner.empty() ? 0.0 : cv::sum(clean16(inner))[0];
   const double n = double(outer.area()) - double(inner.area());

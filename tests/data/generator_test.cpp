@@ -320,8 +320,10 @@ TEST(Generator, DistractorsAreDrawnAndRecordedButNeverLabelled) {
   for (int y = 0; y < a.rows; ++y)
     for (int x = 0; x < a.cols; ++x) {
       const int da = a.at<std::uint8_t>(y, x), db = b.at<std::uint8_t>(y, x);
-      if (in_dust.at<std::uint8_t>(y, x)) darker_in += db < da - 2;
-      else changed_out += db != da;
+      if (in_dust.at<std::uint8_t>(y, x))
+        darker_in += db < da - 2;
+      else
+        changed_out += db != da;
     }
   EXPECT_GT(darker_in, 0);
   EXPECT_EQ(changed_out, 0);

@@ -172,7 +172,8 @@ TEST_F(PhotoBackground, AircraftIsCompositedWhereItsLabelSaysAndTheHomographiesM
           const bool dark = img.at<std::uint8_t>(y, x) + 40 < blurred.at<std::uint8_t>(y, x);
           const bool in = (inside + cv::Size(2, 2) - cv::Point(1, 1)).contains({x, y});
           if (dark && !in) ++dark_outside;
-          if (inside.contains({x, y})) darkest = std::min(darkest, double(img.at<std::uint8_t>(y, x)));
+          if (inside.contains({x, y}))
+            darkest = std::min(darkest, double(img.at<std::uint8_t>(y, x)));
         }
       EXPECT_EQ(dark_outside, 0) << "frame " << k;
       const double t = std::exp(-3.912 * o.range_m / truth.visibility_m);

@@ -399,7 +399,7 @@ TEST(TrackMetrics, PTrackAndRangeErrorByRange) {
   EXPECT_EQ(m.by_range[0].range_samples, 2);
   EXPECT_NEAR(m.by_range[0].median_range_error, 0.15, 1e-6);
   EXPECT_NEAR(m.by_range[0].mean_range_error, 0.15, 1e-6);
-  EXPECT_EQ(m.by_range[0].objects, 1);  // Airplane1's four frames
+  EXPECT_EQ(m.by_range[0].objects, 1);                      // Airplane1's four frames
   EXPECT_NEAR(m.by_range[0].p_track_ci.lo, 0.15004, 1e-5);  // Wilson of 2 / 4
   EXPECT_NEAR(m.by_range[0].p_track_ci.hi, 0.84996, 1e-5);
   EXPECT_EQ(m.by_range[1].truth, 1);
@@ -482,8 +482,7 @@ TEST(TrackMetrics, FalsePositivesAreCountedByTheSourceTheSidecarNamesThere) {
     truth.frames.push_back(ft);
   }
   TrackMetricsCounter c({});
-  c.add_flight(f, {{det(50, 50, 1), det(200, 200, 2), det(400, 400, 3)}, {det(48, 50, 1)}},
-               &truth);
+  c.add_flight(f, {{det(50, 50, 1), det(200, 200, 2), det(400, 400, 3)}, {det(48, 50, 1)}}, &truth);
   const TrackMetrics m = c.metrics();
   EXPECT_EQ(m.false_positives, 4);
   EXPECT_EQ(m.false_positives_by_source,

@@ -21,8 +21,8 @@ TrackMetrics metrics(double p, double r, double p_track_near, double err_near) {
   m.frames = 40;
   m.above.precision = 0.5;
   m.below.recall = 0.125;
-  RangeTrackBin near_bin{0, 200, 10, 5, p_track_near, 4, err_near, err_near,
-                         wilson_interval(5, 10), 3};
+  RangeTrackBin near_bin{0, 200, 10, 5, p_track_near, 4, err_near, err_near, wilson_interval(5, 10),
+                         3};
   RangeTrackBin far_bin{200, 1000, 0, 0, NAN, 0, NAN, NAN};
   m.by_range = {near_bin, far_bin};
   return m;

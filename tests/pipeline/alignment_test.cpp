@@ -20,7 +20,8 @@ TEST(Alignment, OnboardIsTheRunsFlowNetElseLkNeverTruth) {
   EXPECT_EQ(resolve_alignment(trained("truth"), "onboard", std::nullopt).mode, "lk");
   EXPECT_EQ(resolve_alignment(trained("none"), "onboard", std::nullopt).mode, "lk");
   EXPECT_EQ(resolve_alignment(trained("lk"), "onboard", std::nullopt).mode, "lk");
-  const DetectAlignConfig f = resolve_alignment(trained("flownet", "a.pt"), "onboard", std::nullopt);
+  const DetectAlignConfig f =
+      resolve_alignment(trained("flownet", "a.pt"), "onboard", std::nullopt);
   EXPECT_EQ(f.mode, "flownet");
   EXPECT_EQ(f.checkpoint, "a.pt");
   // --aligner wins over both.

@@ -293,13 +293,18 @@ void plan_distractors(const GenerateConfig& c, const PinholeCamera& cam, FlightP
   for (int i = 0; i < dead; ++i)
     f.sensor.dead_pixels.push_back(
         {rng.integer(0, cam.width() - 1), rng.integer(0, cam.height() - 1)});
+  // The world direction of a random pixel (2 % in from the border) of a random frame `k`.
+  auto random_view_ray = [&](int& k) {
+    k = rng.integer(0, n - 1);
+    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(),
+                         rng.uniform(0.02, 0.98) * cam.height());
+    return cv::Vec3d(f.poses[k].R_wc * cam.ray(px));
+  };
   // Ground objects where a ray of some frame meets the ground within 8 km.
   const int ground = rng.poisson(dc.ground_objects_per_flight);
   for (int i = 0, tries = 0; i < ground && tries < 20 * ground; ++tries) {
-    const int k = rng.integer(0, n - 1);
-    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(),
-                         rng.uniform(0.02, 0.98) * cam.height());
-    const cv::Vec3d d = f.poses[k].R_wc * cam.ray(px);
+    int k = 0;
+    const cv::Vec3d d = random_view_ray(k);
     const cv::Vec3d C = f.centre(k / c.fps);
     if (d[2] < 1e-3 || -C[2] / d[2] > 8000 * cv::norm(d)) continue;
     const cv::Vec3d P = C + d * (-C[2] / d[2]);
@@ -330,10 +335,8 @@ void plan_distractors(const GenerateConfig& c, const PinholeCamera& cam, FlightP
   // Cloud wisps: above the horizon, 1.5-5 km away, drifting.
   const int wisps = rng.poisson(dc.cloud_wisps_per_flight);
   for (int i = 0, tries = 0; i < wisps && tries < 20 * wisps; ++tries) {
-    const int k = rng.integer(0, n - 1);
-    const cv::Point2d px(rng.uniform(0.02, 0.98) * cam.width(),
-                         rng.uniform(0.02, 0.98) * cam.height());
-    const cv::Vec3d d = f.poses[k].R_wc * cam.ray(px);
+    int k = 0;
+    const cv::Vec3d d = random_view_ray(k);
     if (d[2] > -0.01 * cv::norm(d)) continue;  // not above the horizon
     WorldDistractor w;
     w.cls = "cloud_wisp";

@@ -10,6 +10,7 @@
 #include <exception>
 #include <map>
 #include <mutex>
+#include <set>
 #include <thread>
 
 #include <spdlog/spdlog.h>
@@ -851,6 +852,10 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
     }
     plan_segments(c, cam, f);
   }
+  // Every photo a flight takes decodes (an input Error naming it), before anything is written.
+  std::set<std::filesystem::path> used;
+  for (const FlightPlan& f : plans)
+    if (f.on_photo() && used.insert(f.photo).second) photo_canvas(f.photo, {2, 2});
   prepare_output_dir(out, overwrite, "generate");
   write_resolved_config(out, config::to_json(c));
 

@@ -5,6 +5,7 @@
 #include "data/synth/photo_background.hpp"
 
 #include <cmath>
+#include <fstream>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -224,6 +225,20 @@ TEST_F(PhotoBackground, SidecarHomographiesReproduceThePhotosMotion) {
     cv::absdiff(warped(inner), cur(inner), err);
     EXPECT_LT(cv::mean(err)[0], 2.0) << "frame " << k;
   }
+}
+
+TEST_F(PhotoBackground, APhotoThatDoesNotDecodeStopsGenerateBeforeItWritesAnything) {
+  std::ofstream(dir_ / "photos" / "broken.jpg") << "not a jpeg";
+  const fs::path out = dir_ / "never";
+  try {
+    generate_dataset(config(2), out, false);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()), "background photo " +
+                                         (dir_ / "photos" / "broken.jpg").string() +
+                                         ": cannot decode it as an image");
+  }
+  EXPECT_FALSE(fs::exists(out));
 }
 
 TEST_F(PhotoBackground, ReadNoiseIsToppedUpToTheTargetOverThePhotosOwn) {

@@ -7,9 +7,10 @@
 #   - `test`: configs/generate/test.json, its own seed (40 flights x 100 frames, procedural skies);
 #   - `test_photos`: configs/generate/test_photos.json, the same kind of encounters drawn into the
 #     real photographs of the Debian package lomiri-wallpapers-16.04 (scripts/fetch-photos).
-# Thresholds come from training data only: the detector's score threshold is the track preset's
-# (configs/track/default.json, fixed before any test), the classifier's is its run's operating
-# point on its own val flights. Every figure is printed with its 95 % Wilson interval and the
+# Thresholds come from training data only: the chain's score thresholds (SC off, SC on) are chosen
+# by `airtrack eval thresholds` on the detector run's val flights of the training set (the track
+# preset's rule: the highest recall at val precision >= 0.95, else the highest F1), the
+# classifier's is its run's operating point on its own val flights. Every figure is printed with its 95 % Wilson interval and the
 # objects and encounters behind it. Writes docs/bench/quality.md and plots under
 # docs/bench/quality/.
 #   bench/quality.sh                 everything (hours on 2 cores: the two test sets hold 8,000
@@ -98,6 +99,11 @@ if [ -z "${CLASSIFIER:-}" ]; then
     $bin train classify --config configs/classify/default.json --bank "$work/train.bank" \
     --out "$work/classify"
 fi
+# The score thresholds, chosen on the training set's val flights (never a test set).
+thresholds="$work/thresholds/thresholds.json"
+stage thresholds "$thresholds" \
+  $bin eval thresholds --detector "$detector" "${align_flags[@]}" --classifier "$classifier" \
+  --data "$data" --split val --out "$work/thresholds" --overwrite
 # The held-out test sets: generated from their own seeds, never trained or tuned on.
 stage test_data "$work/test/ImageSets/groundtruth.json" \
   $bin generate --config configs/generate/test.json --out "$work/test"
@@ -108,18 +114,20 @@ stage test_photos_data "$work/test_photos/ImageSets/groundtruth.json" \
 for set in test test_photos; do
   stage "eval_$set" "$work/eval_$set/report.md" \
     $bin eval --detector "$detector" "${cascade[@]}" "${align_flags[@]}" --classifier "$classifier" \
-    --data "$work/$set" --split all --out "$work/eval_$set" \
+    --thresholds "$thresholds" --data "$work/$set" --split all --out "$work/eval_$set" \
     --set annotate.every="${EVAL_FRAMES_EVERY:-200}" --json "$work/eval_$set.json"
   # With the cascade, the primary alone as well: what the secondary adds (or costs).
   if [ "${SECONDARY:-0}" = 1 ]; then
     stage "eval_${set}_primary" "$work/eval_${set}_primary/report.md" \
       $bin eval --detector "$detector" "${align_flags[@]}" --classifier "$classifier" \
-      --data "$work/$set" --split all --out "$work/eval_${set}_primary" --set annotate.every=0 \
+      --thresholds "$thresholds" --data "$work/$set" --split all \
+      --out "$work/eval_${set}_primary" --set annotate.every=0 \
       --json "$work/eval_${set}_primary.json"
   fi
 done
 
 mkdir -p docs/bench/quality
+cp "$work/thresholds/threshold_sweep.png" docs/bench/quality/threshold_sweep.png
 for d in "$work"/eval_test*/; do
   name=$(basename "$d")
   cp "$d/p_track_vs_range.png" "docs/bench/quality/p_track_vs_range_${name#eval_}.png"
@@ -140,8 +148,7 @@ lines = [
     "or tuned on: `test` (configs/generate/test.json, procedural skies, its own seed) and "
     "`test_photos` (configs/generate/test_photos.json: the same kind of encounters in the real "
     "photographs of the Debian package lomiri-wallpapers-16.04). Thresholds from training data "
-    "only: the detector's is the track preset's, the classifier's its run's operating point on "
-    "its own val flights.",
+    "only (below), never from a test set.",
     "",
     f"Detector `{detector}`, classifier `{classifier}`. Chain alignment: "
     + {"flownet": f"FlowNet `{work}/align/checkpoints/best.pt`",
@@ -154,6 +161,32 @@ lines = [
 ]
 if note:
     lines += [note, ""]
+th = json.load(open(f"{work}/thresholds/thresholds.json"))
+rule = th["rule"]
+rule_text = (f"the highest recall at precision >= {rule['min_precision']}, else the highest F1"
+             if rule["rule"] == "min_precision" else "the highest F1")
+lines += [
+    f"**Thresholds** (`airtrack eval thresholds`, {th['flights']} val flight(s) of the training "
+    f"set, {th['frames']} frames; rule: {rule_text}, candidates every {rule['step']} up to "
+    f"{rule['max_threshold']}). Classifier threshold "
+    + (f"{th['classifier_threshold']:.3f}" if th["classifier_threshold"] is not None else "-")
+    + " (its run's val operating point).",
+    "",
+    "| column | score threshold | rule met | val P | val R | val FPPI | val TP | val FP |",
+    "|---|---:|---|---:|---:|---:|---:|---:|",
+]
+def cell(v):
+    return "-" if v is None else f"{v:.3f}"
+for col in ("sc_off", "sc_on"):
+    c = th[col]
+    if c is None:
+        continue
+    p = next(q for q in c["sweep"] if abs(q["threshold"] - c["threshold"]) < 1e-9)
+    lines.append(f"| {col.replace('_', ' ').upper()} | {c['threshold']:.2f} | "
+                 f"{'yes' if c['rule_met'] else 'no (highest F1)'} | {cell(p['precision'])} | "
+                 f"{cell(p['recall'])} | {cell(p['fppi'])} | {p['true_positives']} | "
+                 f"{p['false_positives']} |")
+lines += ["", "![threshold sweep](bench/quality/threshold_sweep.png)", ""]
 align_eval = f"{work}/align_eval.json"
 if os.path.exists(align_eval):
     a = json.load(open(align_eval))
@@ -192,8 +225,10 @@ for name, title in (("test", "procedural skies"), ("test_photos", "real photogra
         lines += [
             f"## Test set `{name}` ({title}): {what}",
             "",
-            f"{run['flights']} flights, {run['frames']} frames; score threshold "
-            f"{run['sc_off']['score_threshold']}, classifier threshold "
+            f"{run['flights']} flights, {run['frames']} frames; score threshold SC off "
+            f"{run['sc_off']['score_threshold']:.2f}"
+            + (f", SC on {run['sc_on']['score_threshold']:.2f}" if run["sc_on"] else "")
+            + ", classifier threshold "
             f"{run.get('classifier_threshold', '-')}. Speed {run['frames_per_s']:.2f} frames/s; "
             "ms/frame: " + ", ".join(f"{k} {ms[k]:.1f}" for k in
                                      ("decode", "align", "detect", "classifier", "tracking")) + ".",

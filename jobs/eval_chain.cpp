@@ -8,29 +8,44 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "core/plot.hpp"
 #include "data/aot.hpp"
 #include "data/sidecar.hpp"
 #include "models/checkpoint.hpp"
 
 namespace airtrack::jobs {
 
-eval::TrackMetrics score_results(const std::filesystem::path& results_json,
-                                 const std::filesystem::path& data,
-                                 const eval::TrackMetricsParams& params) {
-  const std::string name = results_json.string();
-  Json results;
+namespace {
+
+/// A JSON file the user gave; an input error naming it when it does not parse.
+Json read_json_input(const std::filesystem::path& file) {
   try {
-    results = Json::parse(read_file(results_json));
+    return Json::parse(read_file(file));
   } catch (const Json::exception& e) {
-    input_error(name + ": not JSON: " + e.what());
+    input_error(file.string() + ": not JSON: " + e.what());
   }
+}
+
+/// An AOT results file read against a dataset: per flight index, the detections of each frame.
+struct LoadedResults {
+  data::Dataset dataset;
+  std::map<int, std::vector<std::vector<Detection>>> per_flight;
+  std::map<int, std::optional<data::FlightTruth>> truth;  ///< the sidecars of those flights
+};
+
+LoadedResults load_results(const std::filesystem::path& results_json,
+                           const std::filesystem::path& data) {
+  const std::string name = results_json.string();
+  const Json results = read_json_input(results_json);
   if (!results.is_array())
     input_error(name + ": expected a list of {img_name, detections}, got " +
                 std::string(results.type_name()));
 
   data::ReaderConfig reader;
   reader.progress = false;
-  const data::Dataset dataset = data::read_aot(data, reader);
+  LoadedResults loaded;
+  loaded.dataset = data::read_aot(data, reader);
+  const data::Dataset& dataset = loaded.dataset;
   // "<flight_id>/<img_name>" and, where unique, the bare AOT img_name -> (flight, frame).
   std::map<std::string, std::pair<int, int>> by_key, by_name;
   std::map<std::string, int> name_count;
@@ -43,7 +58,6 @@ eval::TrackMetrics score_results(const std::filesystem::path& results_json,
     }
   }
 
-  std::map<int, std::vector<std::vector<Detection>>> per_flight;
   std::map<std::pair<int, int>, std::size_t> seen;
   for (std::size_t i = 0; i < results.size(); ++i) {
     const std::string where = name + ": [" + std::to_string(i) + "]";
@@ -64,7 +78,7 @@ eval::TrackMetrics score_results(const std::filesystem::path& results_json,
       input_error(where + "/img_name: " + img + " already listed at [" + std::to_string(s->second) +
                   "]");
     const auto [f, k] = it->second;
-    auto& frames = per_flight[f];
+    auto& frames = loaded.per_flight[f];
     if (frames.empty()) frames.resize(dataset.flights[std::size_t(f)].frames.size());
     const Json dets = entry.value("detections", Json::array());
     if (!dets.is_array()) input_error(where + "/detections: expected a list, got " + dets.dump());
@@ -72,14 +86,74 @@ eval::TrackMetrics score_results(const std::filesystem::path& results_json,
       frames[std::size_t(k)].push_back(
           detection_from_json(dets[d], where + "/detections/" + std::to_string(d)));
   }
+  for (const auto& [f, frames] : loaded.per_flight)
+    loaded.truth[f] = data::read_flight_truth(dataset.flights[std::size_t(f)]);
+  return loaded;
+}
 
+eval::TrackMetrics score(const LoadedResults& loaded, const eval::TrackMetricsParams& params) {
   eval::TrackMetricsCounter counter(params);
-  for (const auto& [f, frames] : per_flight) {
-    const data::Flight& flight = dataset.flights[std::size_t(f)];
-    const std::optional<data::FlightTruth> truth = data::read_flight_truth(flight);
-    counter.add_flight(flight, frames, truth ? &*truth : nullptr);
+  for (const auto& [f, frames] : loaded.per_flight) {
+    const std::optional<data::FlightTruth>& truth = loaded.truth.at(f);
+    counter.add_flight(loaded.dataset.flights[std::size_t(f)], frames, truth ? &*truth : nullptr);
   }
   return counter.metrics();
+}
+
+/// The rule applied to the results file at every candidate threshold from `lowest` up.
+eval::ThresholdChoice sweep_results(const std::filesystem::path& results_json,
+                                    const std::filesystem::path& data,
+                                    const eval::TrackMetricsParams& params,
+                                    const eval::ThresholdRule& rule, double lowest) {
+  const LoadedResults loaded = load_results(results_json, data);
+  std::vector<eval::ThresholdPoint> sweep;
+  for (double t : eval::candidate_thresholds(rule, lowest)) {
+    eval::TrackMetricsParams p = params;
+    p.score_threshold = t;
+    sweep.push_back(eval::threshold_point(score(loaded, p)));
+  }
+  return eval::choose_threshold(std::move(sweep), rule);
+}
+
+plot::Chart sweep_chart(const ThresholdTuning& t) {
+  plot::Chart c;
+  c.title = "Score threshold on the detector run's val flights (chosen: '*' in the log)";
+  c.x_label = "score threshold";
+  c.y_label = "P, R";
+  c.y_min = 0;
+  c.y_max = 1;
+  auto add = [&c](const eval::ThresholdChoice& choice, const std::string& column,
+                  cv::Scalar p_color, cv::Scalar r_color) {
+    plot::Series p, r;
+    char chosen[32];
+    std::snprintf(chosen, sizeof chosen, " (chosen %.2f)", choice.threshold);
+    p.name = "P " + column + chosen;
+    r.name = "R " + column;
+    p.color = p_color;
+    r.color = r_color;
+    for (const eval::ThresholdPoint& q : choice.sweep) {
+      p.points.emplace_back(q.threshold, q.precision);
+      r.points.emplace_back(q.threshold, q.recall);
+    }
+    c.series.push_back(std::move(p));
+    c.series.push_back(std::move(r));
+  };
+  add(t.sc_off, "SC off", {200, 80, 0}, {0, 140, 255});
+  if (t.run.has_sc) add(t.sc_on, "SC on", {120, 30, 120}, {0, 160, 0});
+  if (t.rule.rule == "min_precision") {
+    char label[48];
+    std::snprintf(label, sizeof label, "min precision %.2f", t.rule.min_precision);
+    c.references.push_back({t.rule.min_precision, label, {0, 0, 220}});
+  }
+  return c;
+}
+
+}  // namespace
+
+eval::TrackMetrics score_results(const std::filesystem::path& results_json,
+                                 const std::filesystem::path& data,
+                                 const eval::TrackMetricsParams& params) {
+  return score(load_results(results_json, data), params);
 }
 
 TrackRun evaluate_chain(const TrackConfig& config, const TrackInputs& inputs,
@@ -97,7 +171,9 @@ TrackRun evaluate_chain(const TrackConfig& config, const TrackInputs& inputs,
       {"speed", speed},
       {"backend", r.backend},
       {"inference", r.inference},
-      {"score threshold", std::to_string(config.metrics.score_threshold)}};
+      {"score threshold", r.has_sc ? "SC off " + std::to_string(r.sc_off.score_threshold) +
+                                         ", SC on " + std::to_string(r.sc_on.score_threshold)
+                                   : std::to_string(r.sc_off.score_threshold)}};
   if (inputs.secondary) facts.insert(facts.begin() + 1, {"secondary", inputs.secondary->string()});
   if (inputs.classifier)
     facts.insert(facts.begin() + 1,
@@ -118,6 +194,81 @@ eval::TrackMetrics evaluate_results(const std::filesystem::path& results_json,
                            {{"results", results_json.string()}, {"data", data.string()}},
                            {{"results", m}});
   return m;
+}
+
+ThresholdTuning tune_thresholds(const TrackConfig& config, const TrackInputs& inputs,
+                                const std::filesystem::path& out, bool overwrite,
+                                c10::Device device, const ChainModels* models) {
+  ThresholdTuning t;
+  t.rule = config.thresholds;
+  t.run = track(config, inputs, out, overwrite, device, models);
+  // The results hold every tracked detection over the decode threshold: the lowest candidate.
+  const double lowest = config.decode.threshold;
+  t.sc_off =
+      sweep_results(out / "results_sc_off.json", inputs.data, config.metrics, t.rule, lowest);
+  if (t.run.has_sc)
+    t.sc_on = sweep_results(out / "results.json", inputs.data, config.metrics, t.rule, lowest);
+  Json j = to_json(t);
+  j["detector"] = inputs.detector.string();
+  j["classifier"] = inputs.classifier ? Json(inputs.classifier->string()) : Json();
+  j["data"] = inputs.data.string();
+  j["split"] = inputs.split;
+  write_json_atomic(out / kThresholdsFile, j);
+  write_file_atomic(out / kThresholdSweepPlot, plot::render_png(sweep_chart(t)));
+  return t;
+}
+
+Json to_json(const ThresholdTuning& t) {
+  return {{"rule", config::to_json(t.rule)},
+          {"flights", t.run.flights},
+          {"frames", t.run.frames},
+          {"classifier_threshold", t.run.has_sc ? Json(t.run.classifier_threshold) : Json()},
+          {"sc_off", eval::to_json(t.sc_off)},
+          {"sc_on", t.run.has_sc ? eval::to_json(t.sc_on) : Json()}};
+}
+
+std::string format_tuning(const ThresholdTuning& t) {
+  char head[200];
+  std::snprintf(head, sizeof head, "%lld flights, %lld frames; rule %s", (long long)t.run.flights,
+                (long long)t.run.frames, t.rule.rule.c_str());
+  std::string out = head;
+  if (t.rule.rule == "min_precision") {
+    char p[48];
+    std::snprintf(p, sizeof p, " (P >= %.3f, the highest R)", t.rule.min_precision);
+    out += p;
+  }
+  out += "\n";
+  auto column = [&out](const char* name, const eval::ThresholdChoice& c) {
+    char line[160];
+    std::snprintf(line, sizeof line, "%s: threshold %.2f%s\n", name, c.threshold,
+                  c.rule_met ? "" : " (rule not met on these flights: the highest F1 instead)");
+    out += line + eval::format_sweep(c);
+  };
+  column("SC off", t.sc_off);
+  if (t.run.has_sc) column("SC on", t.sc_on);
+  return out;
+}
+
+void apply_thresholds(const std::filesystem::path& file, TrackConfig& config) {
+  const std::string name = file.string();
+  const Json j = read_json_input(file);
+  auto threshold_of = [&](const char* column) -> std::optional<double> {
+    if (!j.is_object() || !j.contains(column)) input_error(name + ": no field " + column);
+    const Json& c = j[column];
+    if (c.is_null()) return std::nullopt;
+    if (!c.is_object() || !c.contains("threshold") || !c["threshold"].is_number())
+      input_error(name + ": " + column + "/threshold: expected a number, got " +
+                  (c.is_object() && c.contains("threshold") ? c["threshold"].dump() : c.dump()));
+    const double t = c["threshold"].get<double>();
+    if (!(t >= 0 && t <= 1))
+      input_error(name + ": " + column + "/threshold: expected a value in [0, 1], got " +
+                  c["threshold"].dump());
+    return t;
+  };
+  const std::optional<double> off = threshold_of("sc_off");
+  if (!off) input_error(name + ": sc_off: expected {threshold, ...}, got null");
+  config.metrics.score_threshold = *off;
+  config.sc_on_score_threshold = threshold_of("sc_on").value_or(-1);
 }
 
 }  // namespace airtrack::jobs

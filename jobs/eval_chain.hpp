@@ -1,13 +1,17 @@
 #pragma once
-// `airtrack eval` (the chain run by `track`, then its report: paper Table II) and `airtrack eval
+// `airtrack eval` (the chain run by `track`, then its report: paper Table II), `airtrack eval
 // results` / `eval --results F` (a results file in the AOT challenge format scored against a
-// dataset's ground truth).
+// dataset's ground truth) and `airtrack eval thresholds` (the score thresholds chosen by a rule on
+// the detector run's val flights, eval/threshold_choice.hpp).
 
 #include <filesystem>
+#include <string>
 #include <vector>
 
 #include <c10/core/Device.h>
 
+#include "core/config.hpp"
+#include "eval/threshold_choice.hpp"
 #include "eval/track_metrics.hpp"
 #include "eval/track_report.hpp"
 #include "jobs/track.hpp"
@@ -37,5 +41,35 @@ eval::TrackMetrics evaluate_results(const std::filesystem::path& results_json,
                                     const std::filesystem::path& data,
                                     const eval::TrackMetricsParams& params,
                                     const std::filesystem::path& out, bool overwrite = false);
+
+inline constexpr const char* kThresholdsFile = "thresholds.json";
+inline constexpr const char* kThresholdSweepPlot = "threshold_sweep.png";
+
+struct ThresholdTuning {
+  eval::ThresholdRule rule;
+  TrackRun run;                         ///< the chain on the flights of inputs.split
+  eval::ThresholdChoice sc_off, sc_on;  ///< sc_on: with a classifier only
+};
+
+/// `airtrack eval thresholds`: track() into `out` (normally on the detector run's val flights:
+/// inputs.split "val"), then config.thresholds applied to its results at every candidate from
+/// the decode threshold up, SC off and SC on separately. Writes `thresholds.json` (to_json plus
+/// detector, classifier, data, split) and `threshold_sweep.png` (P and R vs threshold) beside
+/// the chain's outputs.
+ThresholdTuning tune_thresholds(const TrackConfig& config, const TrackInputs& inputs,
+                                const std::filesystem::path& out, bool overwrite = false,
+                                c10::Device device = c10::Device(c10::kCPU),
+                                const ChainModels* models = nullptr);
+
+/// {rule, flights, frames, classifier_threshold (null without SC), sc_off, sc_on (null without
+/// SC): eval::to_json(ThresholdChoice)}.
+Json to_json(const ThresholdTuning& t);
+/// The choice per column and its sweep table.
+std::string format_tuning(const ThresholdTuning& t);
+
+/// Sets config.metrics.score_threshold from a thresholds file's sc_off/threshold and
+/// config.sc_on_score_threshold from its sc_on/threshold (-1 when it has none). An input error
+/// naming the file and the field for a file that is not one.
+void apply_thresholds(const std::filesystem::path& file, TrackConfig& config);
 
 }  // namespace airtrack::jobs

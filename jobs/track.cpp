@@ -123,6 +123,15 @@ void validate(const TrackConfig& config) {
   if (config.classifier_threshold < 0 && config.classifier_threshold != -1)
     config_error("classifier_threshold: -1 (the classifier run's) or in [0, 1], got " +
                  std::to_string(config.classifier_threshold));
+  if (config.sc_on_score_threshold < 0 && config.sc_on_score_threshold != -1)
+    config_error("sc_on_score_threshold: -1 (metrics.score_threshold) or in [0, 1], got " +
+                 std::to_string(config.sc_on_score_threshold));
+}
+
+eval::TrackMetricsParams sc_on_metrics(const TrackConfig& config) {
+  eval::TrackMetricsParams params = config.metrics;
+  if (config.sc_on_score_threshold >= 0) params.score_threshold = config.sc_on_score_threshold;
+  return params;
 }
 
 TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
@@ -163,7 +172,7 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   run.inference = loaded.inference;
   run.has_sc = classifier != nullptr;
   if (classifier) run.classifier_threshold = classifier->threshold();
-  eval::TrackMetricsCounter off_counter(config.metrics), on_counter(config.metrics);
+  eval::TrackMetricsCounter off_counter(config.metrics), on_counter(sc_on_metrics(config));
   Json results_off = Json::array(), results_on = Json::array(), tracks = Json::array();
   // The detector run's missing-image policy: under "skip" an unreadable frame gets no
   // detections (a miss for the metrics), the next frame starts a new alignment, and it is counted.

@@ -41,6 +41,7 @@
 
 #include "core/config.hpp"
 #include "data/dataset.hpp"
+#include "eval/threshold_choice.hpp"
 #include "eval/track_metrics.hpp"
 #include "eval/track_report.hpp"
 #include "models/decode.hpp"
@@ -65,7 +66,14 @@ struct TrackConfig {
   double classifier_threshold = -1;
   pipeline::OffsetTrackerParams tracker;
   pipeline::IntruderStateParams intruder;
+  /// How the results are scored; metrics.score_threshold is the SC-off column's threshold.
   eval::TrackMetricsParams metrics;
+  /// The SC-on column's score threshold; -1: metrics.score_threshold. `eval thresholds` chooses
+  /// both on the detector run's val flights (`--thresholds` applies its file).
+  double sc_on_score_threshold = -1;
+  /// The rule `airtrack eval thresholds` chooses the score thresholds by
+  /// (eval/threshold_choice.hpp).
+  eval::ThresholdRule thresholds;
   /// How frame t-1 is aligned (pipeline::resolve_alignment): "onboard" (the default: the
   /// detector run's FlowNet, else LK), "detector" (as the detector was trained, which may be the
   /// generator's truth), or a mode of pipeline::DetectAlignConfig; `--aligner` selects
@@ -84,6 +92,8 @@ struct TrackConfig {
     v("tracker", tracker);
     v("intruder", intruder);
     v("metrics", metrics);
+    v("sc_on_score_threshold", sc_on_score_threshold, config::in_range(-1.0, 1.0));
+    v("thresholds", thresholds);
     v("alignment", alignment,
       config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
     v("annotate", annotate);
@@ -91,9 +101,12 @@ struct TrackConfig {
   }
 };
 
-/// Cross-field checks (the match parameters, a classifier threshold of -1 or in [0, 1]); a
-/// config Error naming the field.
+/// Cross-field checks (the match parameters, a classifier threshold and sc_on_score_threshold
+/// of -1 or in [0, 1]); a config Error naming the field.
 void validate(const TrackConfig& config);
+
+/// The metrics parameters of the SC-on column: config.metrics at sc_on_score_threshold.
+eval::TrackMetricsParams sc_on_metrics(const TrackConfig& config);
 
 struct TrackInputs {
   std::filesystem::path detector;                   ///< `train detect` checkpoint (primary)

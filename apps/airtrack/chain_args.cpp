@@ -4,7 +4,7 @@
 
 namespace airtrack::cli {
 
-void ChainArgs::add_to(CLI::App& cmd) {
+void ChainArgs::add_to(CLI::App& cmd, bool with_thresholds) {
   config.add_to(cmd, "configs/track/default.json");
   cmd.add_option("--models", source.models,
                  "a bundle (`airtrack export --run`) or a run folder with detect/ [secondary/] "
@@ -25,12 +25,23 @@ void ChainArgs::add_to(CLI::App& cmd) {
   // Not ->required(): on `eval` that would also bind its subcommands (checked in require()).
   cmd.add_option("--data", data, "AOT-layout dataset root (required)");
   cmd.add_option("--flight", flight, "only this flight id (default: every flight)");
+  if (with_thresholds)
+    cmd.add_option("--thresholds", thresholds,
+                   "a thresholds.json of `airtrack eval thresholds`: the SC-off and SC-on score "
+                   "thresholds chosen on the detector run's val flights (replaces "
+                   "metrics.score_threshold and sc_on_score_threshold)");
   cmd.add_option("--split", split, "all, or the detector run's train or val flights")
       ->check(CLI::IsMember({"all", "train", "val"}))
       ->capture_default_str();
   cmd.add_option("--out", out, "output folder, empty or new (required)");
   cmd.add_option("--json", json, "also write the run summary as JSON to this file");
   cmd.add_flag("--overwrite", overwrite, "write into a non-empty output folder");
+}
+
+jobs::TrackConfig ChainArgs::load_config() const {
+  auto c = config.load<jobs::TrackConfig>();
+  if (!thresholds.empty()) jobs::apply_thresholds(thresholds, c);
+  return c;
 }
 
 void ChainArgs::require() const {

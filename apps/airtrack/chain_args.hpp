@@ -9,6 +9,7 @@
 
 #include "apps/airtrack/cli.hpp"
 #include "jobs/chain.hpp"
+#include "jobs/eval_chain.hpp"
 #include "jobs/track.hpp"
 
 namespace airtrack::cli {
@@ -18,9 +19,14 @@ struct ChainArgs {
   jobs::ChainSource source;
   std::string data, flight, out, json;
   std::string split = "all";
+  std::string thresholds;  ///< a thresholds.json of `eval thresholds`
   bool overwrite = false;
 
-  void add_to(CLI::App& cmd);
+  /// The options on `cmd` (the current `split` is --split's default); `with_thresholds` adds
+  /// --thresholds.
+  void add_to(CLI::App& cmd, bool with_thresholds = true);
+  /// The config (--config, --set), then the score thresholds of --thresholds when given.
+  jobs::TrackConfig load_config() const;
   /// Usage errors for a missing --data or --out.
   void require() const;
   /// The run's inputs and, for a bundle, its networks (jobs::resolve_chain).

@@ -1,4 +1,4 @@
-// `airtrack eval` and its subcommands `align`, `detect`, `classify`, `results`.
+// `airtrack eval` and its subcommands `align`, `detect`, `classify`, `results`, `thresholds`.
 #include <filesystem>
 #include <iostream>
 
@@ -151,7 +151,7 @@ void setup_eval(CLI::App& cmd) {
   cmd.add_option("--results", args->results,
                  "score this AOT results file instead of running the chain");
   on_run(cmd, [args]() {
-    const auto config = args->chain.config.load<jobs::TrackConfig>();
+    const jobs::TrackConfig config = args->chain.load_config();
     if (!args->results.empty()) {
       args->chain.require();
       validate(config);
@@ -170,6 +170,37 @@ void setup_eval(CLI::App& cmd) {
     }
     std::cout << "report: " << (std::filesystem::path(args->chain.out) / eval::kReportFile).string()
               << "\n";
+    return 0;
+  });
+}
+
+/// `airtrack eval thresholds`: the chain on the detector run's val flights, its score
+/// thresholds chosen by the config's rule.
+void add_eval_thresholds(CLI::App& eval) {
+  auto args = std::make_shared<ChainArgs>();
+  args->split = "val";
+  CLI::App* cmd = eval.add_subcommand(
+      "thresholds",
+      "choose the chain's score thresholds (SC off, SC on) by a rule on the detector run's val "
+      "flights, never a test set");
+  cmd->footer(
+      "Runs the chain as `airtrack eval` does on --split (default val: the flights the detector "
+      "run held out) into --out, scores its results at every threshold from decode.threshold "
+      "to thresholds.max_threshold by thresholds.step and applies thresholds.rule (min_precision: "
+      "the highest recall with P >= thresholds.min_precision, else the highest F1; max_f1). "
+      "Writes thresholds.json and threshold_sweep.png; `airtrack eval --thresholds "
+      "OUT/thresholds.json` (and `track`) then score at the chosen thresholds.");
+  args->add_to(*cmd, false);
+  on_run(*cmd, [args]() {
+    const jobs::TrackConfig config = args->load_config();
+    const c10::Device device = parse_device(runtime_options().device);
+    const jobs::ResolvedChain chain = args->resolve(config, device);
+    const jobs::ThresholdTuning t =
+        jobs::tune_thresholds(config, chain.inputs, args->out, args->overwrite, device,
+                              chain.models ? &*chain.models : nullptr);
+    std::cout << jobs::format_tuning(t) << "thresholds: "
+              << (std::filesystem::path(args->out) / jobs::kThresholdsFile).string() << "\n";
+    if (!args->json.empty()) write_json_atomic(args->json, to_json(t));
     return 0;
   });
 }
@@ -212,6 +243,7 @@ void add_eval_commands(CLI::App& app) {
   add_eval_detect(*eval);
   add_eval_classify(*eval);
   add_eval_results(*eval);
+  add_eval_thresholds(*eval);
 }
 
 }  // namespace airtrack::cli

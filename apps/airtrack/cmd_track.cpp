@@ -23,7 +23,7 @@ void add_track(CLI::App& app) {
       "--models takes a bundle of `airtrack export --run` (TorchScript backend) or a run folder.");
   args->add_to(*cmd);
   on_run(*cmd, [args]() {
-    const auto config = args->config.load<jobs::TrackConfig>();
+    const jobs::TrackConfig config = args->load_config();
     const c10::Device device = parse_device(runtime_options().device);
     const jobs::ResolvedChain chain = args->resolve(config, device);
     const jobs::TrackRun r = jobs::track(config, chain.inputs, args->out, args->overwrite, device,

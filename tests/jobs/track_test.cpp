@@ -164,6 +164,81 @@ TEST_F(TrackJob, ARejectingClassifierEmptiesScOnOnly) {
             metrics["sc_off"]);
 }
 
+TEST_F(TrackJob, TunedThresholdsAreTheRuleOnTheRescoredResultsAndApplyToEval) {
+  jobs::TrackConfig c = config();
+  c.thresholds.rule = "max_f1";
+  c.thresholds.step = 0.25;
+  c.thresholds.max_threshold = 0.75;
+  jobs::TrackInputs in = inputs();
+  in.classifier = root_ / "reject.pt";
+  const fs::path out = root_ / "tune";
+  const jobs::ThresholdTuning t = jobs::tune_thresholds(c, in, out);
+  EXPECT_TRUE(fs::exists(out / "threshold_sweep.png"));
+  const Json file = read(out / "thresholds.json");
+  EXPECT_EQ(file["split"], "all");
+  EXPECT_EQ(file["rule"]["rule"], "max_f1");
+  EXPECT_EQ(file["sc_off"], eval::to_json(t.sc_off));
+  // SC off: the candidates 0, 0.25, 0.5, 0.75, each the written results scored there, and the
+  // chosen one of the highest F1.
+  ASSERT_EQ(t.sc_off.sweep.size(), 4u);
+  double best_f1 = -1;
+  for (std::size_t i = 0; i < 4; ++i) {
+    const eval::ThresholdPoint& p = t.sc_off.sweep[i];
+    EXPECT_DOUBLE_EQ(p.threshold, 0.25 * double(i));
+    eval::TrackMetricsParams params = c.metrics;
+    params.score_threshold = p.threshold;
+    const eval::TrackMetrics m =
+        jobs::score_results(out / "results_sc_off.json", root_ / "data", params);
+    EXPECT_EQ(p.true_positives, m.true_positives);
+    EXPECT_EQ(p.false_positives, m.false_positives);
+    if (std::isfinite(p.f1)) best_f1 = std::max(best_f1, p.f1);
+  }
+  // The run itself scored at the config's threshold 0: the first candidate.
+  EXPECT_EQ(t.sc_off.sweep[0].true_positives, t.run.sc_off.true_positives);
+  EXPECT_EQ(t.sc_off.sweep[0].false_positives, t.run.sc_off.false_positives);
+  ASSERT_GE(best_f1, 0);  // the two-step detector finds some of the tiny flights' aircraft
+  EXPECT_TRUE(t.sc_off.rule_met);
+  for (const eval::ThresholdPoint& p : t.sc_off.sweep) {
+    if (p.threshold == t.sc_off.threshold) {
+      EXPECT_DOUBLE_EQ(p.f1, best_f1);
+    }
+  }
+  // SC on: the classifier rejects everything, so no candidate has a precision or an F1: the
+  // rule is not met and the lowest candidate stands.
+  EXPECT_FALSE(t.sc_on.rule_met);
+  EXPECT_DOUBLE_EQ(t.sc_on.threshold, 0.0);
+  for (const eval::ThresholdPoint& p : t.sc_on.sweep) EXPECT_TRUE(std::isnan(p.precision));
+
+  // The file applied: SC off and SC on thresholds, which track() scores each column at.
+  jobs::TrackConfig applied = config();
+  jobs::apply_thresholds(out / "thresholds.json", applied);
+  EXPECT_DOUBLE_EQ(applied.metrics.score_threshold, t.sc_off.threshold);
+  EXPECT_DOUBLE_EQ(applied.sc_on_score_threshold, 0.0);
+  applied.metrics.score_threshold = 0.5;
+  applied.sc_on_score_threshold = 0.25;
+  const jobs::TrackRun r = jobs::track(applied, in, root_ / "applied");
+  EXPECT_DOUBLE_EQ(r.sc_off.score_threshold, 0.5);
+  EXPECT_DOUBLE_EQ(r.sc_on.score_threshold, 0.25);
+
+  // A file that is not one: an input error naming the file and the field.
+  const fs::path bad = root_ / "bad_thresholds.json";
+  for (const auto& [text, field] : std::vector<std::pair<std::string, std::string>>{
+           {R"({"sc_off": {"threshold": 2}, "sc_on": null})", "sc_off/threshold"},
+           {R"({"sc_on": null})", "sc_off"},
+           {R"({"sc_off": {"threshold": 0.5}, "sc_on": {"threshold": "x"}})", "sc_on/threshold"},
+           {"[", "not JSON"}}) {
+    write_file_atomic(bad, text);
+    try {
+      jobs::apply_thresholds(bad, applied);
+      FAIL() << text;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::kInput);
+      EXPECT_NE(std::string(e.what()).find(bad.string() + ": "), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST_F(TrackJob, EvalWritesTheReportPlotsAndAnnotatedFrames) {
   jobs::TrackConfig c = config();
   c.annotate.every = 2;  // frames 0 and 2 of each 4-frame flight

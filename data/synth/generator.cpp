@@ -10,6 +10,7 @@
 #include <exception>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <thread>
 
@@ -21,8 +22,10 @@
 #include "core/fs.hpp"
 #include "core/progress.hpp"
 #include "core/runtime.hpp"
+#include "data/aot.hpp"
 #include "data/aot_writer.hpp"
 #include "data/sidecar.hpp"
+#include "data/synth/footage_background.hpp"
 #include "data/synth/photo_background.hpp"
 #include "data/synth/render_objects.hpp"
 #include "data/synth/render_scene.hpp"
@@ -137,10 +140,15 @@ struct FlightPlan {
   std::vector<Segment> segments;
   std::vector<WorldDistractor> world_distractors;
   std::vector<ImageDistractor> image_distractors;
-  std::filesystem::path photo;            ///< the background photo; empty: the procedural scene
-  std::string background = "procedural";  ///< the sidecar's name for it ("photo:<file>")
+  std::filesystem::path photo;         ///< the background photo; empty: the procedural scene
+  std::optional<FootageClip> footage;  ///< the background footage
+  /// The sidecar's name for the background ("photo:<file>", "footage:<flight>@<frame>").
+  std::string background = "procedural";
 
   bool on_photo() const { return !photo.empty(); }
+  bool on_footage() const { return footage.has_value(); }
+  /// A photo or footage: the whole background moves as points at infinity, its horizon unknown.
+  bool at_infinity() const { return on_photo() || on_footage(); }
 
   cv::Vec3d centre(double t) const { return C0 + v_own * t; }
   Attitude smooth(double t) const {
@@ -150,6 +158,11 @@ struct FlightPlan {
   }
   /// The camera pose at time t with frame k's vibration (sub-frame times for motion blur).
   Pose pose_at(double t, int k) const {
+    if (footage) {  // the footage's own rotation, frame k's all through its exposure
+      Pose p = poses[std::size_t(k)];
+      p.C = centre(t);
+      return p;
+    }
     const Attitude a = smooth(t), j = jitter[k];
     return Pose::from_attitude(a.yaw + j.yaw, a.pitch + j.pitch, a.roll + j.roll, centre(t));
   }
@@ -367,8 +380,10 @@ void plan_distractors(const GenerateConfig& c, const PinholeCamera& cam, FlightP
          rng.uniform(0.25, 0.6)});
 }
 
+/// Flight `index`; on `footage` (when given) the camera turns as the footage's did, from the
+/// planned attitude of frame 0, before anything is placed in view.
 FlightPlan plan_flight(const GenerateConfig& c, std::uint64_t seed, int index,
-                       const PinholeCamera& cam) {
+                       const PinholeCamera& cam, const FootageClip* footage = nullptr) {
   Rng rng(mix(seed, std::uint64_t(index)));
   FlightPlan f;
   f.seed = mix(seed, 0x1000000ull + std::uint64_t(index));
@@ -394,11 +409,19 @@ FlightPlan plan_flight(const GenerateConfig& c, std::uint64_t seed, int index,
     f.jitter.push_back({j * rng.normal(), j * rng.normal(), j * rng.normal()});
   }
   for (int k = 0; k < n; ++k) f.poses.push_back(f.pose_at(k / c.fps, k));
+  if (footage) {
+    for (int k = 1; k < n; ++k)
+      f.poses[std::size_t(k)].R_wc =
+          f.poses[std::size_t(k - 1)].R_wc * footage->rotations[std::size_t(k)].t();
+    f.footage = *footage;
+    f.background = footage->name();
+  }
 
   // Sensor, fixed per flight.
   f.sensor.read_sigma = rng.uniform(c.noise.read_sigma_min, c.noise.read_sigma_max);
   f.sensor.shot_gain = c.noise.shot_gain;
-  f.sensor.vignetting = c.noise.vignetting;
+  f.sensor.vignetting = footage ? 0.0 : c.noise.vignetting;  // footage has its own
+  if (footage) f.sensor.read_sigma = topped_up_sigma(f.sensor.read_sigma, footage->noise_sigma);
   const int hot =
       int(std::lround(c.distractors.hot_pixels_per_mp * cam.width() * cam.height() / 1e6));
   for (int i = 0; i < hot; ++i)
@@ -413,7 +436,9 @@ FlightPlan plan_flight(const GenerateConfig& c, std::uint64_t seed, int index,
     ObjectPlan o;
     o.cls = pick_class(c.intruders, rng);
     if (!plan_intruder(c, f, cam, o.cls, rng, o)) continue;
-    o.id = std::string(class_name(o.cls)) + std::to_string(++counts[o.cls]);
+    // On footage, "Synth..." never collides with the ids of the source's own labels.
+    o.id =
+        std::string(footage ? "Synth" : "") + class_name(o.cls) + std::to_string(++counts[o.cls]);
     o.planned = o.cls != ObjectClass::kDrone || c.intruders.drones_planned;
     o.size_m = o.cls == ObjectClass::kAirplane     ? rng.uniform(9, 18)
                : o.cls == ObjectClass::kHelicopter ? rng.uniform(8, 14)
@@ -446,10 +471,12 @@ FlightPlan plan_flight(const GenerateConfig& c, std::uint64_t seed, int index,
     o.flap_phase = rng.uniform(0, 2 * kPi);
     o.bank = rng.uniform(-20, 20) * kDeg;
     if (-(f.centre(ts)[2] + d[2] * r) < 5) continue;
-    o.id = "Bird" + std::to_string(++counts[o.cls]);
+    o.id = std::string(footage ? "Synth" : "") + "Bird" + std::to_string(++counts[o.cls]);
     f.objects.push_back(o);
   }
   plan_distractors(c, cam, f);
+  // Ground objects and cloud wisps would slide over real ground and clouds: footage has its own.
+  if (footage) f.world_distractors.clear();
   return f;
 }
 
@@ -506,7 +533,7 @@ void plan_photo_segment(const GenerateConfig& c, const PinholeCamera& cam, Fligh
 }
 
 void plan_segments(const GenerateConfig& c, const PinholeCamera& cam, FlightPlan& f) {
-  if (f.on_photo()) return plan_photo_segment(c, cam, f);
+  if (f.at_infinity()) return plan_photo_segment(c, cam, f);
   // A segment spans 30 % of the nearest visible ground distance of travel; its reference is
   // the middle frame's view, so no frame magnifies (or shrinks) the ground by more than ~15 %,
   // which keeps the ground sharp and unaliased.
@@ -659,7 +686,9 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
   const cv::Vec3d hor = horizon_line(K, pose);
   const cv::Size size(cam.width(), cam.height());
   const cv::Matx33d H_sky = rotation_homography(seg.K, seg.pose, K, pose);
-  if (f.on_photo())  // all of it at infinity: one mapping, no horizon split
+  if (f.on_footage())  // the footage's own frame
+    footage_frame(*f.footage, k, size).convertTo(buf.clean, CV_16U, kLevelScale);
+  else if (f.on_photo())  // all of it at infinity: one mapping, no horizon split
     compose_background(reference, H_sky, H_sky, cv::Vec3d(0, 0, 0), size, buf.clean);
   else
     compose_background(reference, H_sky, ground_homography(seg.K, seg.pose, K, pose), hor, size,
@@ -674,8 +703,9 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
   tr.time_ns = r.gt.time_ns;
   if (k > 0) {
     tr.homography_sky = rotation_homography(K, f.poses[k - 1], K, pose);
-    tr.homography =
-        f.on_photo() ? tr.homography_sky : ground_homography(K, f.poses[k - 1], K, pose);
+    tr.homography = f.on_footage() ? f.footage->motions[std::size_t(k)]
+                    : f.on_photo() ? tr.homography_sky
+                                   : ground_homography(K, f.poses[k - 1], K, pose);
   }
   tr.horizon = hor;
   tr.ownship_position_m = pose.C;
@@ -685,12 +715,27 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
   tr.roll_deg = (a.roll + j.roll) / kDeg;
 
   const cv::Rect2d image(0, 0, cam.width(), cam.height());
+  // The footage's own labels, through the fit; a new object touching one is not drawn there.
+  std::vector<cv::Rect2d> source_boxes;
+  if (f.on_footage()) {
+    const FootageClip& clip = *f.footage;
+    for (const Object& so : clip.flight->frames[std::size_t(clip.start + k)].objects) {
+      Object o = so;
+      o.box = fit_box(so.box, clip.fit, size);
+      if (o.box.w <= 0 || o.box.h <= 0) continue;
+      r.gt.objects.push_back(o);
+      source_boxes.emplace_back(o.box.x - 2, o.box.y - 2, o.box.w + 4, o.box.h + 4);
+    }
+  }
   const double half_exposure = 0.5e-3 * c.noise.exposure_ms;
   for (const ObjectPlan& o : f.objects) {
     const cv::Vec3d P = f.object_position(o, t);
     const cv::Matx33d R = body_rotation(o);
     const Silhouette sil = project_model(object_model(o, t), R, P, cam, pose);
     if (!sil.in_front || (sil.box & image).area() <= 0) continue;
+    if (std::any_of(source_boxes.begin(), source_boxes.end(),
+                    [&](const cv::Rect2d& b) { return (b & sil.box).area() > 0; }))
+      continue;
     const cv::Vec3d p_rel = P - pose.C;
     const double range = cv::norm(p_rel);
     // Motion blur: where the object's centre moves in the image during the exposure.
@@ -705,7 +750,7 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
     // Apparent level: intrinsic contrast against the airlight, attenuated by the haze; on a
     // photo, against the background around the object (darker on bright, brighter on dark).
     const double airlight = f.scene.horizon_level;
-    const double level = f.on_photo()
+    const double level = f.at_infinity()
                              ? composite_level(local_background(buf.clean, sil.box),
                                                std::abs(o.contrast), f.scene.transmission(range))
                              : airlight * (1.0 + o.contrast * f.scene.transmission(range));
@@ -734,7 +779,7 @@ FrameResult render_frame(const GenerateConfig& c, const FlightPlan& f, const Seg
     const cv::Rect2d clipped = sil.box & image;
     const Box cb{clipped.x, clipped.y, clipped.width, clipped.height};
     // A photo's own horizon is not known: its objects are neither above nor below.
-    ot.horizon = f.on_photo() ? Horizon::kUnclear : horizon_label(hor, cb);
+    ot.horizon = f.at_infinity() ? Horizon::kUnclear : horizon_label(hor, cb);
     const cv::Point2d centre(sil.box.x + sil.box.width / 2, sil.box.y + sil.box.height / 2);
     ot.labelled = std::max(clipped.width, 1.0) * std::max(clipped.height, 1.0) >=
                       c.intruders.min_box_area_px &&
@@ -837,11 +882,44 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
   const std::uint64_t seed = std::uint64_t(c.seed);
   std::vector<std::filesystem::path> photos;
   if (!c.background.photos.empty()) photos = list_photos(c.background.photos, "background.photos");
+  // The footage: every clip a flight takes is read (and its motion estimated) now, before
+  // anything is written; a frame that does not decode is an input Error naming it.
+  Dataset footage;
+  std::vector<const Flight*> sources;
+  if (!c.background.footage.empty()) {
+    // Writing into the footage's own folder would overwrite what it reads.
+    const auto root = std::filesystem::weakly_canonical(c.background.footage);
+    const auto target = std::filesystem::weakly_canonical(out);
+    const auto rel = root.lexically_relative(target);
+    if (!rel.empty() && *rel.begin() != "..")
+      config_error("background.footage: " + c.background.footage + " is inside --out " +
+                   out.string() + ": generate into another folder");
+    ReaderConfig reader;
+    reader.progress = false;
+    footage = read_aot(c.background.footage, reader);
+    sources = footage_flights(footage, c.frames_per_flight, "background.footage");
+  }
   std::vector<FlightPlan> plans;
   for (int i = 0; i < c.flights; ++i) {
-    plans.push_back(plan_flight(c, seed, i, cam));
+    std::optional<FootageClip> clip;
+    if (!sources.empty()) {
+      // A stream of its own, so that the other flights are the same with or without footage.
+      Rng rng(mix(seed, 0x5000000ull + std::uint64_t(i)));
+      if (rng.chance(c.background.footage_fraction)) {
+        const Flight& src = *sources[std::size_t(rng.integer(0, int(sources.size()) - 1))];
+        const int start = rng.integer(0, int(src.frames.size()) - c.frames_per_flight);
+        clip = read_footage_clip(src, start, c.frames_per_flight, {cam.width(), cam.height()},
+                                 cam.K(), c.background.footage_lk);
+        if (clip->lk_failures)
+          spdlog::warn(
+              "generate: footage {}: no motion estimate for {} of {} frame pairs "
+              "(taken as still)",
+              clip->name(), clip->lk_failures, c.frames_per_flight - 1);
+      }
+    }
+    plans.push_back(plan_flight(c, seed, i, cam, clip ? &*clip : nullptr));
     FlightPlan& f = plans.back();
-    if (!photos.empty()) {
+    if (!photos.empty() && !f.on_footage()) {
       // A stream of its own, so that the procedural flights are the same with or without photos.
       Rng rng(mix(seed, 0x3000000ull + std::uint64_t(i)));
       if (rng.chance(c.background.photo_fraction)) {
@@ -876,7 +954,8 @@ GenerateSummary generate_dataset(const GenerateConfig& c, const std::filesystem:
     if (ec) runtime_error(flight.image_dir.string() + ": cannot create folder: " + ec.message());
     std::vector<FrameResult> results(c.frames_per_flight);
     for (const Segment& seg : f.segments) {
-      const cv::Mat reference = f.on_photo()
+      const cv::Mat reference = f.on_footage() ? cv::Mat()
+                                : f.on_photo()
                                     ? photo_reference(f, seg, cam)
                                     : render_reference(f.scene, seg.K, seg.pose, seg.size, threads);
       std::atomic<int> next{seg.begin};

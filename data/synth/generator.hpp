@@ -29,6 +29,7 @@
 #include <string>
 
 #include "core/config.hpp"
+#include "data/align_samples.hpp"
 #include "data/camera.hpp"
 
 namespace airtrack::data::synth {
@@ -177,22 +178,44 @@ struct NoiseConfig {
   }
 };
 
-/// Real photographs instead of the procedural sky and ground (data/synth/photo_background.hpp).
-/// A photo flight takes one photo, fitted to cover every view of the flight and taken to be at
-/// infinity: its frames are exact rotation homographies of it (the sidecar's `homography` and
-/// `homography_sky` are both that one, its `background` names the photo). Intruders and birds
-/// are drawn into it at physical size with a level taken from the local background, and the
-/// sensor's read noise is topped up to the flight's target over the photo's own noise.
+/// Real imagery instead of the procedural sky and ground.
+///
+/// Photographs (data/synth/photo_background.hpp): a photo flight takes one photo, fitted to
+/// cover every view of the flight and taken to be at infinity: its frames are exact rotation
+/// homographies of it (the sidecar's `homography` and `homography_sky` are both that one, its
+/// `background` names the photo). Intruders and birds are drawn into it at physical size with a
+/// level taken from the local background, and the sensor's read noise is topped up to the
+/// flight's target over the photo's own noise.
+///
+/// Footage (data/synth/footage_background.hpp): the frames of real flights in the AOT layout,
+/// e.g. hours of intruder-free footage of your own. A footage flight takes frames_per_flight
+/// consecutive frames of a source flight (chosen at random among those long enough), fitted to
+/// the camera; the camera's motion is the footage's own (LK + RANSAC between consecutive frames,
+/// read as a rotation with the camera's K: set camera.hfov_deg to the footage's over the crop),
+/// so the new intruders move with the background and the sidecar's homographies are that
+/// motion; the source's labelled objects are kept (boxes through the fit) beside the new ones,
+/// whose ids begin with "Synth". No ground objects or cloud wisps are added (the footage has
+/// its own clutter; the image-fixed and sensor distractors are), no vignetting is added, and
+/// the read noise is topped up over the footage's own.
 struct BackgroundConfig {
-  /// A folder of photos (searched recursively, sorted by path); "" = procedural only.
+  /// A folder of photos (searched recursively, sorted by path); "" = no photos.
   std::string photos;
   /// Share of flights drawn on a photo when `photos` is set (the rest stay procedural).
   double photo_fraction = 1.0;
+  /// An AOT-layout dataset root whose flights are the footage; "" = no footage.
+  std::string footage;
+  /// Share of flights drawn on footage when `footage` is set (before photos are drawn for the
+  /// rest).
+  double footage_fraction = 1.0;
+  LkParams footage_lk;  ///< how the footage's motion is estimated
 
   template <class V>
   void fields(V& v) {
     v("photos", photos);
     v("photo_fraction", photo_fraction, config::in_range(0.0, 1.0));
+    v("footage", footage);
+    v("footage_fraction", footage_fraction, config::in_range(0.0, 1.0));
+    v("footage_lk", footage_lk);
   }
 };
 

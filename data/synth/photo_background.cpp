@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
+#include "data/synth/footage_background.hpp"
 
 namespace airtrack::data::synth {
 
@@ -39,17 +40,7 @@ cv::Mat photo_canvas(const fs::path& path, cv::Size size) {
   const cv::Mat photo = cv::imread(path.string(), cv::IMREAD_GRAYSCALE);
   if (photo.empty() || photo.cols < 2 || photo.rows < 2)
     input_error("background photo " + path.string() + ": cannot decode it as an image");
-  const double s = std::max(double(size.width) / photo.cols, double(size.height) / photo.rows);
-  const cv::Size scaled(std::max(size.width, int(std::ceil(photo.cols * s - 1e-9))),
-                        std::max(size.height, int(std::ceil(photo.rows * s - 1e-9))));
-  cv::Mat resized;
-  if (scaled == photo.size())
-    resized = photo;
-  else
-    cv::resize(photo, resized, scaled, 0, 0, s < 1 ? cv::INTER_AREA : cv::INTER_CUBIC);
-  const cv::Rect crop((scaled.width - size.width) / 2, (scaled.height - size.height) / 2,
-                      size.width, size.height);
-  return resized(crop).clone();
+  return apply_fit(photo, cover_fit(photo.size(), size), size);
 }
 
 double estimate_noise_sigma(const cv::Mat& gray) {

@@ -136,15 +136,32 @@ FlowNetOutput FlowNetImpl::forward(const torch::Tensor& x) {
   TORCH_CHECK(x.dim() == 4 && x.size(1) == 2, "FlowNet: expected [N, 2, H, W], got ", x.sizes());
   TORCH_CHECK(x.size(2) % 32 == 0 && x.size(3) % 32 == 0,
               "FlowNet: H and W must be multiples of 32, got ", x.sizes());
-  const torch::Tensor normalised = normalise(x);
   if (options.matching == "stack") {
-    const torch::Tensor f = trunk(normalised);
+    const torch::Tensor f = trunk(normalise(x));
     return {flow_head->forward(f) * options.flow_scale, confidence_head->forward(f)};
   }
   // Each frame alone through the shared trunk (two calls, not one batch of 2N: the exported
   // graph then needs no batch slicing).
-  const torch::Tensor prev = match_features(normalised.slice(1, 1, 2));
-  const torch::Tensor cur = match_features(normalised.slice(1, 0, 1));
+  if (has_frame_features())
+    return forward_features(frame_features(x.slice(1, 1, 2)), frame_features(x.slice(1, 0, 1)));
+  const torch::Tensor normalised = normalise(x);  // per_sample: over both frames
+  return forward_features(match_features(normalised.slice(1, 1, 2)),
+                          match_features(normalised.slice(1, 0, 1)));
+}
+
+bool FlowNetImpl::has_frame_features() const {
+  return options.matching == "correlation" && options.input_norm != "per_sample";
+}
+
+torch::Tensor FlowNetImpl::frame_features(const torch::Tensor& frame) {
+  TORCH_CHECK(has_frame_features(),
+              "FlowNet: frame features need correlation matching and input_norm fixed or local");
+  TORCH_CHECK(frame.dim() == 4 && frame.size(1) == 1, "FlowNet: expected [N, 1, H, W], got ",
+              frame.sizes());
+  return match_features(normalise(frame));  // fixed and local normalise each channel alone
+}
+
+FlowNetOutput FlowNetImpl::forward_features(const torch::Tensor& prev, const torch::Tensor& cur) {
   const torch::Tensor cost = cost_volume(prev, cur, options.max_displacement, channel_mean_);
   // Soft-argmax: the expected displacement under softmax(temperature x cosine), per 1/8 cell;
   // the mean of the 4 x 4 of them in each 1/32 cell is the base flow.

@@ -89,6 +89,17 @@ class FlowNetImpl : public torch::nn::Module {
   /// of 32. Returns flow and confidence logits at [N, *, H/32, W/32].
   FlowNetOutput forward(const torch::Tensor& x);
 
+  /// Whether a frame's matching features depend on that frame alone (correlation matching,
+  /// input_norm fixed or local), so that frame t's can serve again as frame t+1's previous ones.
+  bool has_frame_features() const;
+  /// With has_frame_features(): one frame's matching features [N, C, H/8, W/8] from [N, 1, H, W]
+  /// in [0, 1], the features forward computes for each frame of the stack.
+  torch::Tensor frame_features(const torch::Tensor& frame);
+  /// The rest of forward from frame_features of I_{t-1} (`prev`) and I_t (`cur`):
+  /// forward(stack(I_t, I_{t-1})) == forward_features(frame_features(I_{t-1}),
+  /// frame_features(I_t)).
+  FlowNetOutput forward_features(const torch::Tensor& prev, const torch::Tensor& cur);
+
   /// correlation: the cost volume [N, (2d+1)^2, h, w] of two feature maps [N, C, h, w]:
   /// channel (dy + d) (2d + 1) + (dx + d) = sum over c of channel_mean[0, c] prev(p)
   /// cur(p + (dx, dy)) (channel_mean = 1 / C: the mean over channels), zero outside cur.

@@ -45,14 +45,21 @@ Aligner::Aligner(AlignerParams params, models::FlowNet net, models::Inference in
   if (!net_.is_empty()) models::prepare(*net_, inference_);
 }
 
-std::optional<cv::Matx23d> Aligner::net_pass(const cv::Mat& cur, const cv::Mat& prev,
-                                             int* support) const {
-  auto to_t = [](const cv::Mat& m) {
-    return torch::from_blob(m.data, {m.rows, m.cols}, torch::kUInt8).to(torch::kFloat) / 255.0;
-  };
-  const torch::Tensor x = torch::stack({to_t(cur), to_t(prev)}).unsqueeze(0);
-  const models::FlowNetOutput out = models::infer(
-      inference_, [this](const torch::Tensor& in) { return net_->forward(in); }, x);
+namespace {
+
+torch::Tensor to_tensor(const cv::Mat& m) {
+  return torch::from_blob(m.data, {m.rows, m.cols}, torch::kUInt8).to(torch::kFloat) / 255.0;
+}
+
+bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
+  return !a.empty() && a.size() == b.size() && a.type() == b.type() && a.isContinuous() &&
+         b.isContinuous() && std::memcmp(a.data, b.data, a.total() * a.elemSize()) == 0;
+}
+
+}  // namespace
+
+std::optional<cv::Matx23d> Aligner::fit_cells(const models::FlowNetOutput& out,
+                                              int* support) const {
   // [1, 2, h, w] -> CV_32FC2 [h, w]; [1, 1, h, w] -> sigmoid CV_32FC1 [h, w].
   const torch::Tensor f =
       out.flow[0].permute({1, 2, 0}).contiguous().to(torch::kCPU).to(torch::kFloat);
@@ -65,6 +72,54 @@ std::optional<cv::Matx23d> Aligner::net_pass(const cv::Mat& cur, const cv::Mat& 
                                        params_.ransac_threshold_px, params_.min_cells, support);
 }
 
+std::optional<cv::Matx23d> Aligner::net_pass(const cv::Mat& cur, const cv::Mat& prev,
+                                             int* support) const {
+  const torch::Tensor x = torch::stack({to_tensor(cur), to_tensor(prev)}).unsqueeze(0);
+  models::FlowNetOutput out;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    out = models::infer(
+        inference_, [this](const torch::Tensor& in) { return net_->forward(in); }, x);
+  }
+  return fit_cells(out, support);
+}
+
+torch::Tensor Aligner::crop_features(const cv::Mat& crop, bool reuse) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (reuse && same_pixels(kept_crop_, crop)) {
+    ++feature_reuses_;
+    return kept_features_;
+  }
+  ++feature_passes_;
+  return models::infer(
+      inference_, [this](const torch::Tensor& in) { return net_->frame_features(in); },
+      to_tensor(crop).unsqueeze(0).unsqueeze(0));
+}
+
+std::optional<cv::Matx23d> Aligner::feature_pass(const torch::Tensor& cur,
+                                                 const torch::Tensor& prev, int* support) const {
+  models::FlowNetOutput out;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    torch::NoGradGuard no_grad;
+    const torch::Tensor c = models::prepare_input(cur, inference_);
+    out = models::infer(
+        inference_, [this, &c](const torch::Tensor& p) { return net_->forward_features(p, c); },
+        prev);
+  }
+  return fit_cells(out, support);
+}
+
+std::int64_t Aligner::feature_passes() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return feature_passes_;
+}
+
+std::int64_t Aligner::feature_reuses() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return feature_reuses_;
+}
+
 std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv::Mat& cur,
                                                    int* support) const {
   check_pair(prev, cur);
@@ -72,7 +127,22 @@ std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv
   if (net_.is_empty()) return std::nullopt;
   const cv::Rect crop = data::alignment_crop(prev.cols, prev.rows);
   const cv::Mat c = cur(crop).clone();
-  std::optional<cv::Matx23d> a = net_pass(c, prev(crop).clone(), support);
+  const bool reuse = net_->has_frame_features();
+  torch::Tensor cur_features;
+  std::optional<cv::Matx23d> a;
+  if (reuse) {
+    const cv::Mat p = prev(crop).clone();
+    const torch::Tensor prev_features = crop_features(p, /*reuse=*/true);
+    cur_features = crop_features(c, /*reuse=*/false);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      kept_crop_ = c;
+      kept_features_ = cur_features;
+    }
+    a = feature_pass(cur_features, prev_features, support);
+  } else {
+    a = net_pass(c, prev(crop).clone(), support);
+  }
   if (!a) return std::nullopt;
   for (int pass = 1; pass < params_.passes; ++pass) {
     // I_{t-1} warped by the estimate so far (the whole frame, so the crop's borders see image
@@ -81,7 +151,10 @@ std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv
     cv::warpAffine(prev, warped, crop_to_frame(*a, crop.tl()), prev.size(), cv::INTER_LINEAR,
                    cv::BORDER_REPLICATE);
     int residual_support = 0;
-    const std::optional<cv::Matx23d> r = net_pass(c, warped(crop).clone(), &residual_support);
+    const cv::Mat w = warped(crop).clone();
+    const std::optional<cv::Matx23d> r =
+        reuse ? feature_pass(cur_features, crop_features(w, /*reuse=*/false), &residual_support)
+              : net_pass(c, w, &residual_support);
     if (!r) break;  // keep the coarser estimate
     const cv::Matx33d h = data::to_homography(*r) * data::to_homography(*a);
     a = cv::Matx23d(h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2));

@@ -5,10 +5,13 @@
 // adding the residual), I_{t-1} warped onto I_t. Falls back to the Lucas-Kanade + RANSAC
 // affine, then to identity, and says which it used. Conventions: data/align_samples.hpp.
 
+#include <cstdint>
+#include <mutex>
 #include <optional>
 #include <string>
 
 #include <c10/core/Device.h>
+#include <torch/types.h>
 #include <opencv2/core.hpp>
 
 #include "core/config.hpp"
@@ -51,6 +54,11 @@ struct AlignResult {
   cv::Mat warped_prev;  ///< I_{t-1} warped onto I_t (CV_8UC1, frame size); only from `align`
 };
 
+/// Thread-safe. Frame t's features are computed once: when the network's matching features
+/// depend on one frame alone (models::FlowNetImpl::has_frame_features), the Aligner keeps the
+/// last I_t crop with its features, and a later pair whose I_{t-1} crop has the same pixels
+/// (the next frame of a sequence) starts from them; the second pass reuses I_t's as well. The
+/// flow is the same as without the reuse (tests/pipeline/aligner_test.cpp).
 class Aligner {
  public:
   /// `net` may be empty (`models::FlowNet(nullptr)`): then LK, then identity. The net is
@@ -74,14 +82,29 @@ class Aligner {
 
   const AlignerParams& params() const { return params_; }
   bool has_net() const { return !net_.is_empty(); }
+  /// Trunk passes (frame features computed) and reuses of kept ones so far: two passes per
+  /// frame of a sequence with `passes` 2, against four without the reuse.
+  std::int64_t feature_passes() const;
+  std::int64_t feature_reuses() const;
 
  private:
   /// One FlowNet pass on crops (I_t, I_{t-1}): the crop-pixel affine t-1 -> t.
   std::optional<cv::Matx23d> net_pass(const cv::Mat& cur, const cv::Mat& prev, int* support) const;
+  /// The same from frame features (see the class comment).
+  std::optional<cv::Matx23d> feature_pass(const torch::Tensor& cur, const torch::Tensor& prev,
+                                          int* support) const;
+  /// The features of a crop: the kept ones when `reuse` and the crop's pixels are the kept
+  /// crop's, else computed.
+  torch::Tensor crop_features(const cv::Mat& crop, bool reuse) const;
+  std::optional<cv::Matx23d> fit_cells(const models::FlowNetOutput& out, int* support) const;
 
   AlignerParams params_;
   mutable models::FlowNet net_;  // forward is not const; inference does not change it
   models::Inference inference_;
+  mutable std::mutex mutex_;  ///< guards net_ calls and the kept features
+  mutable cv::Mat kept_crop_;
+  mutable torch::Tensor kept_features_;
+  mutable std::int64_t feature_passes_ = 0, feature_reuses_ = 0;
 };
 
 }  // namespace airtrack::pipeline

@@ -90,10 +90,11 @@ TEST_F(MineJob, BanksLabelledDetectionsWithTheirImagesAndAlignment) {
     // Aligned with the generator's truth: the recorded warp is the sidecar's homography of
     // frame t (pairs are consecutive frames).
     const data::FlightTruth side = data::read_sidecar(data::sidecar_path(root_ / "data", f->id));
-    for (const data::FrameTruth& ft : side.frames)
-      if (ft.frame == frame.index)
-        for (int k = 0; k < 9; ++k)
-          EXPECT_NEAR(e.prev_to_cur[std::size_t(k)], ft.homography.val[k], 1e-9);
+    for (const data::FrameTruth& ft : side.frames) {
+      if (ft.frame != frame.index) continue;
+      for (int k = 0; k < 9; ++k)
+        EXPECT_NEAR(e.prev_to_cur[std::size_t(k)], ft.homography.val[k], 1e-9);
+    }
   }
   EXPECT_LE(tp, s.true_positives);  // duplicates of one object collapse in the bank
 }

@@ -88,6 +88,74 @@ TEST(Aligner, LaterPassesAddTheResidualOfTheWarpedFrame) {
   }
 }
 
+TEST(Aligner, FrameFeaturesAreComputedOncePerFrameAndGiveTheSameFlow) {
+  // A correlation net (its matching features depend on one frame alone), every cell confident,
+  // over a sequence of 4 frames drifting by (1.5, -1) px a frame: one Aligner run along the
+  // sequence keeps frame t's features for pair t+1; a fresh Aligner per pair computes all.
+  models::FlowNetOptions o;
+  o.matching = "correlation";
+  o.input_norm = "local";
+  o.trunk.blocks = {1, 1, 1, 1};
+  o.trunk.widths = {4, 8, 8, 8};
+  o.trunk.stem_channels = 4;
+  o.feature_channels = 8;
+  o.max_displacement = 2;
+  o.head_channels = 8;
+  torch::manual_seed(0);
+  models::FlowNet net(o);
+  ASSERT_TRUE(net->has_frame_features());
+  {
+    torch::NoGradGuard g;
+    auto conf = net->confidence_head->ptr(2)->as<torch::nn::Conv2d>();
+    conf->weight.zero_();
+    conf->bias.fill_(10.0);
+  }
+  std::vector<cv::Mat> frames = {textured(320, 256)};
+  for (int k = 1; k < 4; ++k) {
+    cv::Mat next;
+    cv::warpAffine(frames.back(), next, cv::Matx23d(1, 0, 1.5, 0, 1, -1), frames.back().size(),
+                   cv::INTER_LINEAR, cv::BORDER_REFLECT);
+    frames.push_back(next);
+  }
+  const Aligner along(AlignerParams{}, net);  // 2 passes
+  for (int k = 1; k < 4; ++k) {
+    const AlignResult r = along.estimate(frames[k - 1], frames[k]);
+    const Aligner fresh(AlignerParams{}, net);
+    const AlignResult ref = fresh.estimate(frames[k - 1], frames[k]);
+    ASSERT_EQ(r.method, AlignMethod::kFlowNet);
+    EXPECT_EQ(ref.method, AlignMethod::kFlowNet);
+    EXPECT_EQ(r.support, ref.support);
+    for (int i = 0; i < 2; ++i)
+      for (int j = 0; j < 3; ++j) EXPECT_NEAR(r.affine(i, j), ref.affine(i, j), 1e-5) << k;
+    EXPECT_EQ(fresh.feature_passes(), 3);  // I_{t-1}, I_t and the warped I_{t-1}
+    EXPECT_EQ(fresh.feature_reuses(), 0);
+  }
+  // Three per pair without the reuse (four with a two-frame forward per pass), one less per
+  // pair after the first with it.
+  EXPECT_EQ(along.feature_passes(), 3 + 2 + 2);
+  EXPECT_EQ(along.feature_reuses(), 2);
+  // A pair whose I_{t-1} is not the last I_t computes its features: the same answer as at first.
+  const AlignResult again = along.estimate(frames[0], frames[1]);
+  EXPECT_EQ(along.feature_passes(), 7 + 3);
+  EXPECT_EQ(along.feature_reuses(), 2);
+  const AlignResult first = Aligner(AlignerParams{}, net).estimate(frames[0], frames[1]);
+  for (int i = 0; i < 2; ++i)
+    for (int j = 0; j < 3; ++j) EXPECT_NEAR(again.affine(i, j), first.affine(i, j), 1e-5);
+  // The two-frame forward of the stack and the features' forward agree (fp32).
+  torch::NoGradGuard g;
+  auto t = [](const cv::Mat& m) {
+    return torch::from_blob(m.data, {1, 1, m.rows, m.cols}, torch::kUInt8).to(torch::kFloat) /
+           255.0;
+  };
+  const cv::Rect crop(0, 0, 256, 256);
+  const cv::Mat a = frames[0](crop).clone(), b = frames[1](crop).clone();
+  const models::FlowNetOutput stacked = net->forward(torch::cat({t(b), t(a)}, 1));
+  const models::FlowNetOutput split =
+      net->forward_features(net->frame_features(t(a)), net->frame_features(t(b)));
+  EXPECT_LE((stacked.flow - split.flow).abs().max().item<double>(), 1e-5);
+  EXPECT_LE((stacked.confidence - split.confidence).abs().max().item<double>(), 1e-5);
+}
+
 TEST(Aligner, UnconfidentNetFallsBackToLucasKanade) {
   const auto [prev, cur] = shifted_pair(2.5, 1.5);
   models::FlowNet net = tiny_net();

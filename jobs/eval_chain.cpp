@@ -117,17 +117,22 @@ eval::ThresholdChoice sweep_results(const std::filesystem::path& results_json,
 
 plot::Chart sweep_chart(const ThresholdTuning& t) {
   plot::Chart c;
-  c.title = "Score threshold on the detector run's val flights (chosen: '*' in the log)";
-  c.x_label = "score threshold";
+  // Short legend entries: the chart's title row holds them.
+  c.title = "Val flights: P, R vs score threshold";
+  char chosen[96];
+  if (t.run.has_sc)
+    std::snprintf(chosen, sizeof chosen, "score threshold (chosen: SC off %.2f, SC on %.2f)",
+                  t.sc_off.threshold, t.sc_on.threshold);
+  else
+    std::snprintf(chosen, sizeof chosen, "score threshold (chosen: %.2f)", t.sc_off.threshold);
+  c.x_label = chosen;
   c.y_label = "P, R";
   c.y_min = 0;
   c.y_max = 1;
   auto add = [&c](const eval::ThresholdChoice& choice, const std::string& column,
                   cv::Scalar p_color, cv::Scalar r_color) {
     plot::Series p, r;
-    char chosen[32];
-    std::snprintf(chosen, sizeof chosen, " (chosen %.2f)", choice.threshold);
-    p.name = "P " + column + chosen;
+    p.name = "P " + column;
     r.name = "R " + column;
     p.color = p_color;
     r.color = r_color;
@@ -138,8 +143,8 @@ plot::Chart sweep_chart(const ThresholdTuning& t) {
     c.series.push_back(std::move(p));
     c.series.push_back(std::move(r));
   };
-  add(t.sc_off, "SC off", {200, 80, 0}, {0, 140, 255});
-  if (t.run.has_sc) add(t.sc_on, "SC on", {120, 30, 120}, {0, 160, 0});
+  add(t.sc_off, "off", {200, 80, 0}, {0, 140, 255});
+  if (t.run.has_sc) add(t.sc_on, "on", {120, 30, 120}, {0, 160, 0});
   if (t.rule.rule == "min_precision") {
     char label[48];
     std::snprintf(label, sizeof label, "min precision %.2f", t.rule.min_precision);

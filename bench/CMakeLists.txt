@@ -18,3 +18,8 @@ add_executable(inference_bench inference_bench.cpp)
 airtrack_target_setup(inference_bench TORCH)
 target_link_libraries(inference_bench PRIVATE airtrack_export airtrack_models airtrack_core)
 set_target_properties(inference_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+
+add_executable(flownet_bench flownet_bench.cpp)
+airtrack_target_setup(flownet_bench TORCH)
+target_link_libraries(flownet_bench PRIVATE airtrack_models airtrack_core)
+set_target_properties(flownet_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)

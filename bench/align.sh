@@ -22,6 +22,7 @@ for f in "$checkpoint" "$data/ImageSets/groundtruth.json"; do
   [ -e "$f" ] || { echo "bench/align.sh: $f is missing: run bench/quality.sh first (or set ALIGN_CHECKPOINT and DATA)" >&2; exit 2; }
 done
 bin="$build/airtrack"
+if [ -f "$build/build.ninja" ]; then ninja -C "$build" airtrack flownet_bench >/dev/null; fi
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
@@ -32,6 +33,12 @@ load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
   --set camera.height=2048 >/dev/null 2>&1
 "$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$tmp/full" --split all \
   --max-pairs "$pairs" --json "$tmp/full.json" >/dev/null
+# The same at bf16 (autocast + channels-last), and where the time goes per stage.
+"$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$data" --split val --max-pairs 0 \
+  --precision bf16 --json "$tmp/heldout_bf16.json" >/dev/null
+"$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$tmp/full" --split all \
+  --max-pairs "$pairs" --precision bf16 --json "$tmp/full_bf16.json" >/dev/null
+"$build/bench/flownet_bench" --checkpoint "$checkpoint" --threads 2 >"$tmp/stages.json"
 load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
 train_s=${ALIGN_TRAIN_S:-$(awk -F'\t' '$1 == "align" { print $2 }' "$work/times.tsv" 2>/dev/null || true)}
 
@@ -40,6 +47,9 @@ import json, os, sys
 tmp, checkpoint, pairs, train_s, load_before, load_after = sys.argv[1:]
 held = json.load(open(f"{tmp}/heldout.json"))
 full = json.load(open(f"{tmp}/full.json"))
+held_bf = json.load(open(f"{tmp}/heldout_bf16.json"))["flownet"]
+full_bf = json.load(open(f"{tmp}/full_bf16.json"))["flownet"]
+stages = json.load(open(f"{tmp}/stages.json"))
 cpu = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
 fn, lk, ident = held["flownet"], held["lk"], held["identity"]
 median = fn["median_corner_error_px"]
@@ -62,8 +72,8 @@ out = [
     "| method | vs identity (median) | pairs | failed | median px | p95 px | mean px | ms/pair |",
     "|---|---:|---:|---:|---:|---:|---:|---:|",
 ]
-for name in ("flownet", "lk", "identity"):
-    r = held[name]
+for name, r in (("flownet", held["flownet"]), ("flownet, bf16", held_bf), ("lk", held["lk"]),
+                ("identity", held["identity"])):
     ratio = ident["median_corner_error_px"] / max(r["median_corner_error_px"], 1e-9)
     out.append(f"| {name} | **{ratio:.1f}x** | {r['pairs']} | {r['failed']} | "
                f"{r['median_corner_error_px']:.3f} | {r['p95_corner_error_px']:.3f} | "
@@ -82,9 +92,29 @@ out += [
     f"**{full['lk']['ms_per_pair'] / max(full['flownet']['ms_per_pair'], 1e-9):.2f}x** | "
     f"{full['flownet']['ms_per_pair']:.0f} | {full['lk']['ms_per_pair']:.0f} | "
     f"{full['flownet']['median_corner_error_px']:.2f} | {full['lk']['median_corner_error_px']:.2f} |",
+    f"| the same, FlowNet bf16 | **{full['lk']['ms_per_pair'] / max(full_bf['ms_per_pair'], 1e-9):.2f}x** | "
+    f"{full_bf['ms_per_pair']:.0f} | {full['lk']['ms_per_pair']:.0f} | "
+    f"{full_bf['median_corner_error_px']:.2f} | {full['lk']['median_corner_error_px']:.2f} |",
+    "",
+    "Where a pair's time goes (`bench/flownet_bench`, the same network on random 2048x1280 "
+    "frames, ms; a pair of a sequence = 2 frame_features + 2 forward_features, the Aligner's 2 "
+    "passes with frame t's features kept):",
+    "",
+    "| precision | frame_features | forward_features | of which cost volume | cost volume, ATen "
+    "formulation | pair |",
+    "|---|---:|---:|---:|---:|---:|",
+] + [f"| {stages[p]['inference']} | {stages[p]['frame_features_ms']:.0f} | "
+     f"{stages[p]['forward_features_ms']:.0f} | {stages[p]['cost_volume_ms']:.0f} | "
+     f"{stages[p]['cost_volume_aten_ms']:.0f} | {stages[p]['pair_ms']:.0f} |"
+     for p in ("fp32", "bf16") if p in stages] + [
+    "",
+    "The cost volume runs as models/correlation.hpp's one-pass CPU kernel at inference (one "
+    "task per output row, the products never stored); the ATen formulation (one product and one "
+    "channel reduction per displacement, 81 of each) is what training, tracing and other devices "
+    "run.",
     "",
     "FlowNet vs LK (time) = LK ms / FlowNet ms (above 1: FlowNet faster). FlowNet runs as the "
-    "Aligner does by default (pipeline/aligner.cpp): fp32, batch norm folded, 2 passes (the second "
+    "Aligner does (pipeline/aligner.cpp): batch norm folded, 2 passes (the second "
     "on I_{t-1} warped by the first estimate); both on 2 threads. Machine: " + cpu + f"; load "
     f"{load_before} before, {load_after} after.",
 ]

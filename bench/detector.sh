@@ -16,6 +16,8 @@ build="${1:-$root/build}"
 threads="${2:-2}"
 steps="${3:-4}"
 py=/usr/bin/python3
+. "$root/bench/lib/python_best.sh"
+py_alloc_install
 ninja -C "$build" airtrack detector_bench >/dev/null
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
@@ -45,24 +47,34 @@ loader="$("$build/airtrack" --threads "$threads" --log-level warn train detect \
   --set crops.height=512 --set batch_size=8 --loader-only $((2 * steps)) |
   sed -n 's/.*: \([0-9.]*\) samples\/s.*/\1/p')"
 
-pyrun() {  # extra args; prints crops/s
-  "$py" "$root/bench/python/detector_train.py" --data "$data" --crop 512 --batch 8 \
-    --threads "$threads" --workers 1 --steps "$steps" --warmup "$steps" --json "$tmp/py.json" \
-    "$@" >/dev/null
-  jq1 "$tmp/py.json" crops_per_s
+# Python at its best (bench/lib/python_best.sh): the better of tcmalloc and tuned jemalloc
+# preloaded, and for the best settings also the fastest DataLoader worker count on these cores.
+pyrun() {  # name, extra args; writes $tmp/py_NAME.json, prints "crops/s allocator"
+  py_best "$tmp/py_$1.json" crops_per_s max "$py" "$root/bench/python/detector_train.py" \
+    --data "$data" --crop 512 --batch 8 --threads "$threads" --steps "$steps" --warmup "$steps" \
+    --json '{json}' "${@:2}" >/dev/null
+  "$py" -c 'import json,sys; j=json.load(open(sys.argv[1])); print(j["crops_per_s"], j["allocator"])' "$tmp/py_$1.json"
 }
-python_best="$(pyrun --channels-last --bf16)"
-python_cl="$(pyrun --channels-last)"
-python_default="$(pyrun)"
+best_w=
+for w in 0 1 2; do
+  read -r r a <<<"$(pyrun "best_w$w" --channels-last --bf16 --workers "$w")"
+  if [ -z "$best_w" ] || awk -v r="$r" -v b="$python_best" 'BEGIN {exit !(r > b)}'; then
+    python_best=$r python_best_alloc=$a best_w=$w
+  fi
+  workers_sweep="${workers_sweep:+$workers_sweep, }$w workers $(printf %.2f "$r") ($a)"
+done
+python_glibc="$(PY_ALLOCATORS=glibc pyrun glibc --channels-last --bf16 --workers "$best_w" | cut -d' ' -f1)"
+read -r python_cl python_cl_alloc <<<"$(pyrun cl --channels-last --workers "$best_w")"
+read -r python_default python_default_alloc <<<"$(pyrun default --workers "$best_w")"
 "$py" "$root/bench/python/detector_train.py" --data "$data" --crop 512 --batch 8 --count-flops \
   --json "$tmp/flops.json" >/dev/null
 gflop="$(jq1 "$tmp/flops.json" forward_gflop)"
 
-net() {  # extra args; prints "crops_per_s conv_peak_gflops"
+net() {  # extra args; prints "crops_per_s conv_peak_gflops conv_peak_gflops_bf16_cl"
   "$build/bench/detector_bench" --crop 512 --batch 8 --threads "$threads" --steps 2 --warmup 1 "$@" |
-    "$py" -c 'import json,sys; j=json.loads(sys.stdin.read()); print(j["crops_per_s"], j["conv_peak_gflops"])'
+    "$py" -c 'import json,sys; j=json.loads(sys.stdin.read()); print(j["crops_per_s"], j["conv_peak_gflops"], j["conv_peak_gflops_bf16_cl"])'
 }
-read -r net_bf_cl peak <<<"$(net --precision bf16 --channels-last)"
+read -r net_bf_cl peak peak_bf16 <<<"$(net --precision bf16 --channels-last)"
 read -r net_bf _ <<<"$(net --precision bf16)"
 read -r net_tuned _ <<<"$(net)"
 read -r net_cl _ <<<"$(net --channels-last)"
@@ -72,27 +84,33 @@ cpu="$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')"
 bf16_flag="$(grep -o -m1 -w 'avx512_bf16\|amx_bf16' /proc/cpuinfo | sort -u | tr '\n' ' ')"
 
 table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait" -v ld="$loader" \
-  -v pb="$python_best" -v pcl="$python_cl" -v p="$python_default" \
+  -v pb="$python_best" -v pcl="$python_cl" -v p="$python_default" -v pg="$python_glibc" \
+  -v pba="$python_best_alloc" -v pcla="$python_cl_alloc" -v pa="$python_default_alloc" \
+  -v bw="$best_w" -v sweep="$workers_sweep" \
   -v nbc="$net_bf_cl" -v nb="$net_bf" -v nt="$net_tuned" -v ncl="$net_cl" -v nd="$net_default" \
-  -v g="$gflop" -v peak="$peak" -v t="$threads" -v s="$steps" -v cpu="$cpu" -v n="$(nproc)" \
+  -v g="$gflop" -v peak="$peak" -v peakb="$peak_bf16" -v t="$threads" -v s="$steps" -v cpu="$cpu" -v n="$(nproc)" \
   -v l0="$load_before" -v l1="$load_after" -v pr="$precision" -v bf="$bf16_flag" 'BEGIN {
   # A training step costs about 3x the forward FLOPs (forward, input gradients, weight gradients).
   achieved = 3 * g / 8 * c;
   printf "| | vs Python bf16 + channels-last | vs airtrack fp32 | crops/s | waiting for data |\n|---|---|---|---|---|\n";
   printf "| **airtrack train detect**, default (bf16 autocast + channels-last) | **%.2fx** | **%.2fx** | %.2f | %.1f %% |\n", c / pb, c / c32, c, 100 * cw;
   printf "| airtrack train detect, fp32 NCHW | %.2fx | 1.00x | %.2f | %.1f %% |\n", c32 / pb, c32, 100 * c32w;
-  printf "| Python, bf16 autocast + channels-last (its best) | 1.00x | %.2fx | %.2f | |\n", pb / c32, pb;
-  printf "| Python, channels-last fp32 | %.2fx | %.2fx | %.2f | |\n", pcl / pb, pcl / c32, pcl;
-  printf "| Python, fp32 NCHW (PyTorch defaults) | %.2fx | %.2fx | %.2f | |\n", p / pb, p / c32, p;
+  printf "| Python, bf16 autocast + channels-last, %s, %d DataLoader workers (its best) | 1.00x | %.2fx | %.2f | |\n", pba, bw, pb / c32, pb;
+  printf "| Python, bf16 autocast + channels-last, glibc malloc (no preload) | %.2fx | %.2fx | %.2f | |\n", pg / pb, pg / c32, pg;
+  printf "| Python, channels-last fp32, %s | %.2fx | %.2fx | %.2f | |\n", pcla, pcl / pb, pcl / c32, pcl;
+  printf "| Python, fp32 NCHW, %s | %.2fx | %.2fx | %.2f | |\n", pa, p / pb, p / c32, p;
   printf "| network only, C++, bf16 + channels-last | %.2fx | %.2fx | %.2f | |\n", nbc / pb, nbc / c32, nbc;
   printf "| network only, C++, bf16 NCHW | %.2fx | %.2fx | %.2f | |\n", nb / pb, nb / c32, nb;
   printf "| network only, C++, fp32 NCHW | %.2fx | %.2fx | %.2f | |\n", nt / pb, nt / c32, nt;
   printf "| network only, C++, fp32 channels-last | %.2fx | %.2fx | %.2f | |\n", ncl / pb, ncl / c32, ncl;
   printf "| network only, C++, fp32, glibc default allocator | %.2fx | %.2fx | %.2f | |\n", nd / pb, nd / c32, nd;
   printf "| the loader alone (`train detect --loader-only`, 1 thread) | | | %.2f | |\n", ld;
+  printf "\nPython rows: the better of tcmalloc and tuned jemalloc preloaded (bench/lib/python_best.sh),\n";
+  printf "with the DataLoader worker count that was fastest for bf16 + channels-last: %s.\n", sweep;
   printf "\nForward: %.1f GFLOP per batch of 8 512x512 crops (torch.profiler); training at %.2f crops/s\n", g, c;
-  printf "achieves about %.0f GFLOP/s (3x forward), against a measured fp32 3x3-conv forward peak of %.0f GFLOP/s\n", achieved, peak;
-  printf "(64->64 channels, 8x128x128, NCHW, %d threads).\n", t;
+  printf "achieves about %.0f GFLOP/s (3x forward): %.0f %% of this CPU'"'"'s measured bf16 3x3-conv forward peak\n", achieved, 100 * achieved / peakb;
+  printf "of %.0f GFLOP/s (channels-last; fp32 NCHW: %.0f GFLOP/s, 64->64 channels, 8x128x128, %d threads);\n", peakb, peak, t;
+  printf "airtrack fp32 at %.2f crops/s: %.0f GFLOP/s, %.0f %% of the fp32 peak.\n", c32, 3 * g / 8 * c32, 100 * 3 * g / 8 * c32 / peak;
   printf "\nHRNet-W18-small-v2 + five heads, 4.64 M parameters, batch 8, 512x512, SGD; %d threads;\n", t;
   printf "%d warm-up + %d timed steps each (network only: 1 + 2). The default run resolved %s\n", s, s, pr;
   printf "(this CPU: %s). Waiting for data: the share of the timed window the step spent in the\n", bf;
@@ -104,16 +122,20 @@ mkdir -p "$root/docs/bench"
   echo "# Detector training throughput"
   echo
   echo "Command: \`bench/detector.sh BUILD $threads $steps\` ($(date -u +%Y-%m-%d)). Targets: at least"
-  echo "1.1x PyTorch for Python at its best settings (bf16 autocast + channels-last), data loading"
-  echo "included, and at least 2.5x airtrack's own fp32; the step waits for data under 5 % of its time."
+  echo "1.2x PyTorch for Python at its best (bf16 autocast + channels-last, tcmalloc or tuned jemalloc"
+  echo "preloaded, its DataLoader at the fastest worker count), data loading included; the step waits"
+  echo "for data under 5 % of its time."
   echo
   echo "$table"
   echo
-  echo "Where the difference from Python comes from: HRNet's thin layers are memory bound (in the"
-  echo "Python profile batch norm, ReLU and add take 63 % of the fp32 forward, convolutions 32 %), and"
-  echo "glibc serves every activation over its mmap threshold with a fresh mmap, so each step"
-  echo "page-faults its activations again. \`airtrack\` installs a caching CPU allocator that reuses"
-  echo "them (core/runtime.cpp); the loader threads build batches with OpenCV and plain copies, never"
-  echo "ATen operators, so they do not start a second OpenMP team beside the training step"
-  echo "(train/detect_job.cpp). bf16 autocast halves the convolutions' and the activations' bytes."
+  echo "Where Python stands: on glibc's malloc it page-faults every activation again each step (glibc"
+  echo "serves each one over its mmap threshold with a fresh mmap); preloading tcmalloc or a tuned"
+  echo "jemalloc, as PyTorch's CPU guide says, removes that, and then the same LibTorch kernels run at"
+  echo "the same speed on both sides: training is level with Python at its best (the ratio in the first"
+  echo "row). What is left is in the kernels: HRNet's thin layers are memory bound (in the Python profile"
+  echo "batch norm, ReLU and add take 63 % of the fp32 forward, convolutions 32 %), which is why the step"
+  echo "reaches only the share of the conv peak above. \`airtrack\` installs its caching allocator"
+  echo "itself (core/runtime.cpp: no preload to remember), and its loader threads build batches with"
+  echo "OpenCV and plain copies, never ATen operators, so they do not start a second OpenMP team beside"
+  echo "the step (train/detect_job.cpp); the share of the step spent waiting for data is in the table."
 } > "$root/docs/bench/detector.md"

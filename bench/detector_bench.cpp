@@ -5,10 +5,12 @@
 //
 //   detector_bench [--preset w18_small_v2] [--batch 8] [--crop 512] [--steps 5] [--warmup 2]
 //                  [--threads 2] [--channels-last] [--default-malloc] [--precision fp32|bf16]
-//                  [--profile TRACE.json]
-// Prints one JSON line; --profile also writes the timed steps' operators (chrome://tracing).
+//                  [--profile TRACE.json] [--peak-only]
+// Prints one JSON line; --profile also writes the timed steps' operators (chrome://tracing);
+// --peak-only prints the conv peaks alone.
 #include <chrono>
 #include <iostream>
+#include <sstream>
 #include <string>
 
 #include <torch/csrc/autograd/profiler_legacy.h>
@@ -28,11 +30,13 @@ double seconds_since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
 
-/// Forward FLOPs of one 3x3 conv (2 per MAC), and the time of forward + backward.
-double conv_peak_gflops(int threads) {
+/// The achieved GFLOP/s (2 per MAC) of a 3x3 conv forward, 64 -> 64 channels on 8x128x128, in
+/// the given dtype and memory format: the dense-convolution peak HRNet's layers are held against.
+double conv_peak_gflops(torch::Dtype dtype, bool channels_last) {
   torch::NoGradGuard no_grad;
-  const torch::Tensor x = torch::randn({8, 64, 128, 128});
-  const torch::Tensor w = torch::randn({64, 64, 3, 3});
+  const auto format = channels_last ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
+  const torch::Tensor x = torch::randn({8, 64, 128, 128}).to(dtype).contiguous(format);
+  const torch::Tensor w = torch::randn({64, 64, 3, 3}).to(dtype).contiguous(format);
   for (int i = 0; i < 2; ++i) torch::conv2d(x, w, {}, 1, 1);
   const int reps = 5;
   const auto t = Clock::now();
@@ -41,12 +45,21 @@ double conv_peak_gflops(int threads) {
   return flops / seconds_since(t) / 1e9;
 }
 
+/// The peaks as JSON fields: fp32 NCHW, fp32 channels-last, bf16 channels-last.
+std::string conv_peaks_json() {
+  std::ostringstream s;
+  s << "\"conv_peak_gflops\": " << conv_peak_gflops(torch::kFloat32, false)
+    << ", \"conv_peak_gflops_fp32_cl\": " << conv_peak_gflops(torch::kFloat32, true)
+    << ", \"conv_peak_gflops_bf16_cl\": " << conv_peak_gflops(torch::kBFloat16, true);
+  return s.str();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   std::string preset = "w18_small_v2";
   int batch = 8, crop = 512, steps = 5, warmup = 2, threads = 2;
-  bool channels_last = false, default_malloc = false;
+  bool channels_last = false, default_malloc = false, peak_only = false;
   std::string precision = "fp32", profile;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -71,6 +84,8 @@ int main(int argc, char** argv) {
       channels_last = true;
     else if (a == "--default-malloc")
       default_malloc = true;
+    else if (a == "--peak-only")
+      peak_only = true;
     else {
       std::cerr << "detector_bench: unknown argument " << a << "\n";
       return 2;
@@ -80,6 +95,10 @@ int main(int argc, char** argv) {
   if (!default_malloc) airtrack::configure_allocator();
   torch::set_num_threads(threads);
   torch::manual_seed(0);
+  if (peak_only) {
+    std::cout << "{\"threads\": " << threads << ", " << conv_peaks_json() << "}\n";
+    return 0;
+  }
   airtrack::models::DetectorOptions o;
   o.backbone.preset = preset;
   airtrack::models::Detector net(o);
@@ -130,6 +149,6 @@ int main(int argc, char** argv) {
             << ", \"precision\": \"" << airtrack::precision_name(p) << "\""
             << ", \"crops_per_s\": " << double(batch * steps) / total_s
             << ", \"forward_s\": " << forward_s / steps << ", \"step_s\": " << total_s / steps
-            << ", \"conv_peak_gflops\": " << conv_peak_gflops(threads) << "}\n";
+            << ", " << conv_peaks_json() << "}\n";
   return 0;
 }

@@ -15,7 +15,9 @@ build="${1:-$root/build}"
 threads="${2:-2}"
 reps="${3:-2}"
 py=/usr/bin/python3
-ninja -C "$build" inference_bench >/dev/null
+. "$root/bench/lib/python_best.sh"
+py_alloc_install
+ninja -C "$build" inference_bench detector_bench >/dev/null
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
@@ -23,11 +25,18 @@ modes=eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,frozen,fro
 for net in primary classifier; do
   "$build/bench/inference_bench" --net "$net" --threads "$threads" --reps "$reps" --warmup 1 \
     --modes "$modes" >"$tmp/cpp_$net.json"
+  # Python at its best: the better of tcmalloc and tuned jemalloc (bench/lib/python_best.sh);
+  # bf16 + channels-last also on glibc's malloc, for reference.
   for mode in fp32 cl bf16_cl; do
-    "$py" "$root/bench/python/inference.py" --net "$net" --mode "$mode" --threads "$threads" \
-      --reps "$reps" --warmup 1 >"$tmp/py_${net}_$mode.json"
+    py_best "$tmp/py_${net}_$mode.json" seconds min "$py" "$root/bench/python/inference.py" \
+      --net "$net" --mode "$mode" --threads "$threads" --reps "$reps" --warmup 1 --json '{json}' >/dev/null
   done
+  PY_ALLOCATORS=glibc py_best "$tmp/py_${net}_bf16_cl_glibc.json" seconds min "$py" \
+    "$root/bench/python/inference.py" --net "$net" --mode bf16_cl --threads "$threads" \
+    --reps "$reps" --warmup 1 --json '{json}' >/dev/null
+  "$py" "$root/bench/python/inference.py" --net "$net" --count-flops --json "$tmp/flops_$net.json" >/dev/null
 done
+"$build/bench/detector_bench" --peak-only --threads "$threads" >"$tmp/peak.json"
 load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
 cpu="$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')"
 bf16_flag="$(grep -o -m1 -w 'avx512_bf16\|amx_bf16' /proc/cpuinfo | sort -u | tr '\n' ' ')"
@@ -49,21 +58,49 @@ cpp_rows = [("eager", "LibTorch eager, fp32 NCHW"),
              "**LibTorch eager, bf16 autocast + channels-last, BN folded** (`airtrack track`)"),
             ("frozen", "frozen TorchScript (BN folded), fp32"),
             ("frozen_bf16_cl", "frozen TorchScript (BN folded), bf16 weights + channels-last")]
-py_rows = [("bf16_cl", "Python, bf16 autocast + channels-last (its best)"),
-           ("cl", "Python, channels-last fp32"), ("fp32", "Python, fp32 NCHW (PyTorch defaults)")]
-print("| network | runtime | vs Python best | vs C++ fp32 | s per forward | max rel. diff vs fp32 |")
-print("|---|---|---|---|---|---|")
+def by_allocator(d, net):  # "bf16_cl: tcmalloc 1.325 s, jemalloc 1.417 s; cl: ..."
+    return "; ".join("%s: %s" % (m, ", ".join(
+        "%s %.3f s" % a for a in json.load(open("%s/py_%s_%s.json" % (d, net, m)))["by_allocator"].items()))
+        for m in ("bf16_cl", "cl", "fp32"))
+
+
+py_rows = [("bf16_cl", "Python, bf16 autocast + channels-last, %s (its best)"),
+           ("bf16_cl_glibc", "Python, bf16 autocast + channels-last, %s malloc (no preload)"),
+           ("cl", "Python, channels-last fp32, %s"), ("fp32", "Python, fp32 NCHW, %s")]
+peak = json.load(open("%s/peak.json" % d))
+print("| network | runtime | vs Python best | vs C++ fp32 | s per forward | GFLOP/s (% of peak) "
+      "| max rel. diff vs fp32 |")
+print("|---|---|---|---|---|---|---|")
 for net in ("primary", "classifier"):
     cpp = json.load(open("%s/cpp_%s.json" % (d, net)))
     py = {m: json.load(open("%s/py_%s_%s.json" % (d, net, m))) for m, _ in py_rows}
+    gflop = json.load(open("%s/flops_%s.json" % (d, net)))["forward_gflop"]
     best, base = py["bf16_cl"]["seconds"], cpp["eager"]["seconds"]
+
+    def rate(m, s):  # achieved GFLOP/s and its share of the matching conv peak
+        p = peak["conv_peak_gflops_bf16_cl"] if "bf16" in m or "autocast" in m else (
+            peak["conv_peak_gflops_fp32_cl"] if m.endswith("cl") else peak["conv_peak_gflops"])
+        return "%.0f (%.0f %%)" % (gflop / s, 100 * gflop / s / p)
+
     for m, label in cpp_rows:
         s = cpp[m]["seconds"]
-        print("| %s | %s | **%.2fx** | %.2fx | %.3f | %.1e |" % (
-            names[net], label, best / s, base / s, s, cpp[m]["max_rel_diff_vs_fp32"]))
+        print("| %s | %s | **%.2fx** | %.2fx | %.3f | %s | %.1e |" % (
+            names[net], label, best / s, base / s, s, rate(m, s), cpp[m]["max_rel_diff_vs_fp32"]))
     for m, label in py_rows:
         s = py[m]["seconds"]
-        print("| %s | %s | %.2fx | %.2fx | %.3f | |" % (names[net], label, best / s, base / s, s))
+        print("| %s | %s | %.2fx | %.2fx | %.3f | %s | |" % (
+            names[net], label % py[m]["allocator"], best / s, base / s, s, rate(m, s)))
+print()
+print("Forward FLOPs (torch.profiler, 2 per MAC): primary %.0f GFLOP per 2448x2048 pair, classifier "
+      "%.1f GFLOP per 50 crops. Conv peaks measured in the same run (3x3, 64->64 channels, "
+      "8x128x128, bench/detector_bench --peak-only): bf16 channels-last %.0f GFLOP/s, fp32 "
+      "channels-last %.0f, fp32 NCHW %.0f; each row is held against the peak of its own precision "
+      "and format (frozen bf16 rows against bf16). Python per allocator, primary: %s; classifier: %s." % (
+          json.load(open("%s/flops_primary.json" % d))["forward_gflop"],
+          json.load(open("%s/flops_classifier.json" % d))["forward_gflop"],
+          peak["conv_peak_gflops_bf16_cl"], peak["conv_peak_gflops_fp32_cl"],
+          peak["conv_peak_gflops"],
+          by_allocator(d, "primary"), by_allocator(d, "classifier")))
 PY
 )"
 echo "$table"
@@ -72,11 +109,12 @@ mkdir -p "$root/docs/bench"
   echo "# Inference per precision and memory format"
   echo
   echo "Command: \`bench/inference.sh BUILD $threads $reps\` ($(date -u +%Y-%m-%d)). Target: the full-frame primary"
-  echo "at least 1.1x PyTorch for Python at its best settings (bf16 autocast + channels-last)."
+  echo "at least 1.1x PyTorch for Python at its best (bf16 autocast + channels-last, tcmalloc or tuned"
+  echo "jemalloc preloaded, bench/lib/python_best.sh)."
   echo
   echo "$table"
   echo
-  echo "vs Python best = Python bf16 + channels-last seconds / this row's seconds (above 1: faster);"
+  echo "vs Python best = Python bf16 + channels-last (best allocator) seconds / this row's seconds (above 1: faster);"
   echo "vs C++ fp32 = LibTorch eager fp32 NCHW seconds / this row's. Max rel. diff: the largest"
   echo "difference from the fp32 NCHW outputs over max(1, max |fp32 output|), random weights (bf16"
   echo "keeps 8 significant bits). One warm-up and $reps timed forwards each, eval mode, no"

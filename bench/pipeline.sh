@@ -26,6 +26,8 @@ mem_frames="${PIPE_MEM_FRAMES:-1200}"
 mem_w="${PIPE_MEM_WIDTH:-612}"
 mem_h="${PIPE_MEM_HEIGHT:-512}"
 py=/usr/bin/python3
+. "$root/bench/lib/python_best.sh"
+py_alloc_install
 at="$build/airtrack"
 if [ -f "$build/build.ninja" ]; then ninja -C "$build" airtrack >/dev/null; fi  # else: a prebuilt airtrack
 if [ -n "${PIPE_KEEP:-}" ]; then
@@ -104,15 +106,15 @@ cpprun() {  # name (track folder and JSON), extra --set args
 }
 cpprun track  # the default inference: auto (bf16 + channels-last on a CPU with native bf16)
 cpprun track_fp32 --set inference.precision=fp32 --set inference.channels_last=false
+# Python at its best: the better of tcmalloc and tuned jemalloc (bench/lib/python_best.sh).
 pyrun() {  # name, extra args
-  rm -f "$tmp/py_$1.json"
-  if "$py" "$root/bench/python/pipeline.py" --data "$tmp/full" --threads "$threads" --top-k 50 \
-    --threshold 0 --detector "$tmp/det/checkpoints/last.pt" \
-    --classifier "$tmp/cls/checkpoints/last.pt" --json "$tmp/py_$1.json" "${@:2}" \
-    >/dev/null 2>"$tmp/py_$1.log"; then
+  if py_best "$tmp/py_$1.json" frames_per_s max "$py" "$root/bench/python/pipeline.py" \
+    --data "$tmp/full" --threads "$threads" --top-k 50 --threshold 0 \
+    --detector "$tmp/det/checkpoints/last.pt" --classifier "$tmp/cls/checkpoints/last.pt" \
+    --json '{json}' "${@:2}" >/dev/null 2>"$tmp/py_$1.log"; then
     stamp "Python $1 done"
-  else  # the report says which run is missing; the log says why
-    stamp "Python $1 FAILED: $(tail -1 "$tmp/py_$1.log")"
+  else  # the report says which run is missing; the logs say why
+    stamp "Python $1 FAILED: $(tail -1 "$tmp/py_$1.log") (see $tmp/py_$1.json.*.log)"
   fi
 }
 pyrun fp32
@@ -131,8 +133,8 @@ import json, sys
 d, threads, frames, mem_frames, mem_size, cpu, ncpu, l0, l1, day, wall, par = sys.argv[1:]
 c = json.load(open(d + "/track.json"))
 c32 = json.load(open(d + "/track_fp32.json"))
-runs = [("Python, fp32 NCHW (PyTorch default)", "fp32"), ("Python, channels-last fp32", "cl"),
-        ("Python, channels-last + bf16 autocast", "bf16")]
+runs = [("Python, fp32 NCHW, %s", "fp32"), ("Python, channels-last fp32, %s", "cl"),
+        ("Python, channels-last + bf16 autocast, %s", "bf16")]
 import os
 py = {k: json.load(open("%s/py_%s.json" % (d, k))) for _, k in runs
       if os.path.exists("%s/py_%s.json" % (d, k))}
@@ -147,8 +149,8 @@ print("# Onboard chain speed and memory")
 print()
 print("Command: `PIPE_FRAMES=%s bench/pipeline.sh BUILD %s` (%s; %s s). Target: the C++ chain at least"
       % (frames, threads, day, wall))
-print("1.2x the same chain in PyTorch for Python on the same frames; resident memory flat over a")
-print("long flight.")
+print("1.3x the same chain in PyTorch for Python at its best (tcmalloc or tuned jemalloc preloaded,")
+print("bench/lib/python_best.sh) on the same frames; resident memory flat over a long flight.")
 print()
 print("## Speed: %s frames of 2448x2048, %s threads" % (frames, threads))
 print()
@@ -162,10 +164,11 @@ row("airtrack track, `inference.precision=fp32`, NCHW", c32["ms_per_frame"], c32
     "%.2fx" % (cfps / c32fps))
 for name, k in runs:
     if k not in py:
-        print("| %s | (run failed: see py_%s.log) |" % (name, k) + " |" * (len(stages) + 1))
+        print("| %s | (run failed: see py_%s.log) |" % (name % "", k) + " |" * (len(stages) + 1))
         continue
     p = py[k]
-    row(name, p["ms_per_frame"], p["frames_per_s"], "**%.2fx**" % (cfps / p["frames_per_s"]))
+    row(name % p["allocator"], p["ms_per_frame"], p["frames_per_s"],
+        "**%.2fx**" % (cfps / p["frames_per_s"]))
 print()
 print("ms per frame: each stage's time summed over every frame, divided by the %d frames (warm-up"
       % c["frames"])
@@ -175,6 +178,9 @@ print("writing results.json / tracks.json / metrics.json included: %.3f (%.1f s)
       (c["frames_per_s"], c["seconds"]))
 after = ["%.0f %s" % (py[k]["ms_per_frame_after_first_pair"]["total"], k) for _, k in runs if k in py]
 print("Python without the first pair (the cold first forward), ms per frame: %s." % ", ".join(after))
+print("Python frames/s per allocator: %s." % "; ".join(
+    "%s %s" % (k, ", ".join("%s %.3f" % a for a in py[k]["by_allocator"].items()))
+    for _, k in runs if k in py))
 print()
 p = py.get("fp32") or next(iter(py.values()), {"detections": 0, "frames": 1, "mean_window_px": 0})
 print("Same work on both sides: decode.threshold = 0, so top_k = 50 detections per frame with a")

@@ -13,6 +13,8 @@ repeats=${REPEATS:-3}
 entities=${ENTITIES:-1000000}
 data=${AIRTRACK_BENCH_DIR:-/tmp/airtrack_bench_reader}/part-$entities
 python=/usr/bin/python3
+. bench/lib/python_best.sh
+py_alloc_install
 
 [ -f "$build/build.ninja" ] || [ -f "$build/Makefile" ] || cmake -S . -B "$build" -G Ninja >/dev/null
 cmake --build "$build" --target airtrack >/dev/null
@@ -38,12 +40,26 @@ median() { sort -n -k"$2" "$1" | awk -v k="$2" '{v[NR] = $k} END {print v[int((N
 for _ in $(seq "$repeats"); do
   run ours "$bin" --threads 1 --log-level debug data stats "$data" --json "$tmp/stats.json"
   grep -o 'objects in [0-9.]* s' "$tmp/ours.err" | awk '{print $3}' >>"$tmp/ours_parse"
-  run python "$python" bench/reader_python.py "$gt"
-  awk '{print $1}' "$tmp/python.out" >>"$tmp/python_parse"
+  # Python at its best: glibc, tcmalloc and tuned jemalloc preloaded; the fastest median counts.
+  run python_glibc "$python" bench/reader_python.py "$gt"
+  awk '{print $1}' "$tmp/python_glibc.out" >>"$tmp/python_glibc_parse"
+  run python_tcmalloc env LD_PRELOAD="$PY_TCMALLOC" "$python" bench/reader_python.py "$gt"
+  awk '{print $1}' "$tmp/python_tcmalloc.out" >>"$tmp/python_tcmalloc_parse"
+  run python_jemalloc env LD_PRELOAD="$PY_JEMALLOC" MALLOC_CONF="$PY_JEMALLOC_CONF" \
+    "$python" bench/reader_python.py "$gt"
+  awk '{print $1}' "$tmp/python_jemalloc.out" >>"$tmp/python_jemalloc_parse"
   run startup "$bin" --version
 done
 
 ours_s=$(median "$tmp/ours" 1); ours_kb=$(median "$tmp/ours" 2)
+py_alloc=glibc
+for a in tcmalloc jemalloc; do
+  awk -v x="$(median "$tmp/python_$a" 1)" -v b="$(median "$tmp/python_$py_alloc" 1)" \
+    'BEGIN {exit !(x < b)}' && py_alloc=$a
+done
+by_alloc=$(for a in glibc tcmalloc jemalloc; do printf '%s %s s, ' "$a" "$(median "$tmp/python_$a" 1)"; done)
+cp "$tmp/python_$py_alloc" "$tmp/python"
+cp "$tmp/python_${py_alloc}_parse" "$tmp/python_parse"
 py_s=$(median "$tmp/python" 1); py_kb=$(median "$tmp/python" 2)
 start_s=$(median "$tmp/startup" 1); start_kb=$(median "$tmp/startup" 2)
 ours_parse=$(median "$tmp/ours_parse" 1); py_parse=$(median "$tmp/python_parse" 1)
@@ -58,7 +74,8 @@ section=$(cat <<MD
 \`json.load\` of the same file (what the challenge's starter kit does), same machine, same run,
 warm page cache, median of $repeats runs each. File: $size_mb MB, $entities entities
 ($counts), written by \`bench/reader_make_groundtruth.py\` in the real files' shape (bare \`NaN\`,
-missing ranges, entities unsorted).
+missing ranges, entities unsorted). Python at its best allocator: $py_alloc (whole process:
+${by_alloc%, }).
 
 | measure | ratio | airtrack data stats | Python json.load |
 |---|---|---|---|

@@ -1,10 +1,13 @@
 #include "models/flownet.hpp"
 
+#include <torch/csrc/jit/frontend/tracer.h>
 #include <torch/nn/functional/conv.h>
 #include <torch/nn/functional/padding.h>
 #include <torch/nn/init.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/conv.h>
+
+#include "models/correlation.hpp"
 
 namespace airtrack::models {
 
@@ -18,10 +21,30 @@ nn::Sequential make_head(std::int64_t in, std::int64_t mid, std::int64_t out) {
 }
 
 /// Box mean over k x k px, the divisor the number of pixels inside the image (separable).
+/// Each pass pools image rows as channels ([N, C H, 1, W], then the transpose): ATen runs
+/// avg_pool2d in parallel over channels, and a frame is one channel. The same values as pooling
+/// [N, C, H, W] directly, which tracing keeps (the exported graphs).
 torch::Tensor box_mean(const torch::Tensor& x, std::int64_t k) {
   const std::int64_t p = k / 2;
-  const torch::Tensor r = torch::avg_pool2d(x, {1, k}, {1, 1}, {0, p}, false, false);
-  return torch::avg_pool2d(r, {k, 1}, {1, 1}, {p, 0}, false, false);
+  if (torch::jit::tracer::isTracing()) {
+    const torch::Tensor r = torch::avg_pool2d(x, {1, k}, {1, 1}, {0, p}, false, false);
+    return torch::avg_pool2d(r, {k, 1}, {1, 1}, {p, 0}, false, false);
+  }
+  const std::int64_t n = x.size(0), c = x.size(1), h = x.size(2), w = x.size(3);
+  auto pool_rows = [&](const torch::Tensor& rows) {  // [N, C R, 1, L]: along L
+    return torch::avg_pool2d(rows, {1, k}, {1, 1}, {0, p}, false, false);
+  };
+  const torch::Tensor r = pool_rows(x.reshape({n, c * h, 1, w})).reshape({n, c, h, w});
+  const torch::Tensor t = r.transpose(2, 3).contiguous().reshape({n, c * w, 1, h});
+  return pool_rows(t).reshape({n, c, w, h}).transpose(2, 3).contiguous();
+}
+
+void check_cost_volume(const torch::Tensor& prev, const torch::Tensor& cur,
+                       const torch::Tensor& channel_mean) {
+  TORCH_CHECK(prev.sizes() == cur.sizes() && prev.dim() == 4, "FlowNet: cost volume of ",
+              prev.sizes(), " and ", cur.sizes());
+  TORCH_CHECK(channel_mean.dim() == 4 && channel_mean.size(1) == prev.size(1),
+              "FlowNet: cost volume: channel_mean ", channel_mean.sizes(), " for ", prev.sizes());
 }
 
 }  // namespace
@@ -117,10 +140,20 @@ torch::Tensor FlowNetImpl::match_features(const torch::Tensor& frame) {
 
 torch::Tensor FlowNetImpl::cost_volume(const torch::Tensor& prev, const torch::Tensor& cur,
                                        std::int64_t d, const torch::Tensor& channel_mean) {
-  TORCH_CHECK(prev.sizes() == cur.sizes() && prev.dim() == 4, "FlowNet: cost volume of ",
-              prev.sizes(), " and ", cur.sizes());
-  TORCH_CHECK(channel_mean.dim() == 4 && channel_mean.size(1) == prev.size(1),
-              "FlowNet: cost volume: channel_mean ", channel_mean.sizes(), " for ", prev.sizes());
+  // Inference on the CPU: the one-pass kernel; gradients, tracing and other devices: ATen.
+  if (prev.device().is_cpu() && cur.device().is_cpu() && !torch::GradMode::is_enabled() &&
+      !torch::jit::tracer::isTracing()) {
+    check_cost_volume(prev, cur, channel_mean);
+    return correlation_cpu(prev, cur, d, channel_mean.flatten())
+        .to(prev.scalar_type())
+        .contiguous(prev.suggest_memory_format());
+  }
+  return cost_volume_aten(prev, cur, d, channel_mean);
+}
+
+torch::Tensor FlowNetImpl::cost_volume_aten(const torch::Tensor& prev, const torch::Tensor& cur,
+                                            std::int64_t d, const torch::Tensor& channel_mean) {
+  check_cost_volume(prev, cur, channel_mean);
   const std::int64_t h = prev.size(2), w = prev.size(3);
   const torch::Tensor padded = torch::constant_pad_nd(cur, {d, d, d, d}, 0.0);
   std::vector<torch::Tensor> costs;

@@ -103,8 +103,14 @@ class FlowNetImpl : public torch::nn::Module {
   /// correlation: the cost volume [N, (2d+1)^2, h, w] of two feature maps [N, C, h, w]:
   /// channel (dy + d) (2d + 1) + (dx + d) = sum over c of channel_mean[0, c] prev(p)
   /// cur(p + (dx, dy)) (channel_mean = 1 / C: the mean over channels), zero outside cur.
+  /// Without gradients on the CPU (and not tracing): models/correlation.hpp's one-pass kernel;
+  /// else cost_volume_aten.
   static torch::Tensor cost_volume(const torch::Tensor& prev, const torch::Tensor& cur,
                                    std::int64_t d, const torch::Tensor& channel_mean);
+  /// The same in ATen operators, one product and one 1x1 conv per displacement: differentiable,
+  /// traceable, on any device.
+  static torch::Tensor cost_volume_aten(const torch::Tensor& prev, const torch::Tensor& cur,
+                                        std::int64_t d, const torch::Tensor& channel_mean);
 
   FlowNetOptions options;
   ResNet trunk{nullptr};  ///< stack: the ResNet-34; correlation: its stem + 2 stages

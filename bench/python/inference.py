@@ -7,8 +7,9 @@ under fp32 NCHW (PyTorch's defaults), channels-last, or bf16 autocast + channels
 
 Usage (torch 1.13 on /usr/bin/python3):
   bench/python/inference.py --net primary|classifier --mode fp32|cl|bf16_cl [--threads 2]
-      [--reps 2] [--warmup 1] [--shape N,C,H,W]
-Prints one JSON line: {net, mode, shape, threads, seconds (mean over reps)}.
+      [--reps 2] [--warmup 1] [--shape N,C,H,W] [--json OUT] [--count-flops]
+Prints one JSON line: {net, mode, shape, threads, seconds (mean over reps)}, also to --json;
+--count-flops instead times nothing and reports the forward's GFLOP (torch.profiler, fp32).
 """
 import argparse
 import json
@@ -31,6 +32,8 @@ def main():
     ap.add_argument("--reps", type=int, default=2)
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--shape", help="N,C,H,W (default: 1,2,2048,2448 / 50,2,64,64)")
+    ap.add_argument("--json", help="also write the JSON line here")
+    ap.add_argument("--count-flops", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -40,6 +43,12 @@ def main():
     net = (Detector() if args.net == "primary" else SecondaryClassifier()).eval()
     net = net.to(memory_format=fmt)
     x = torch.rand(shape).contiguous(memory_format=fmt)
+    if args.count_flops:
+        with torch.inference_mode(), torch.profiler.profile(with_flops=True) as prof:
+            net(x)
+        result = {"net": args.net, "shape": shape,
+                  "forward_gflop": sum(e.flops for e in prof.key_averages()) / 1e9}
+        return emit(result, args.json)
     with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16,
                                                 enabled=args.mode == "bf16_cl"):
         for _ in range(args.warmup):
@@ -48,8 +57,16 @@ def main():
         for _ in range(args.reps):
             net(x)
         seconds = (time.perf_counter() - t) / args.reps
-    print(json.dumps({"net": args.net, "mode": args.mode, "shape": shape, "threads": args.threads,
-                      "seconds": seconds}))
+    return emit({"net": args.net, "mode": args.mode, "shape": shape, "threads": args.threads,
+                 "seconds": seconds}, args.json)
+
+
+def emit(result, path):
+    print(json.dumps(result))
+    if path:
+        with open(path, "w") as f:
+            json.dump(result, f)
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,9 +1,13 @@
 // FlowNet (paper III-A) and its ResNet trunk: shapes, parameter counts, gradients; the
-// correlation variant's cost volume and soft-argmax by hand.
+// correlation variant's cost volume (ATen and the CPU kernel) and soft-argmax by hand.
 #include "models/flownet.hpp"
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
+
+#include <torch/csrc/jit/frontend/tracer.h>
+
+#include "models/correlation.hpp"
 
 namespace airtrack::models {
 namespace {
@@ -59,15 +63,46 @@ TEST(FlowNet, CostVolumeByHand) {
   cur[0][0][1][1] = 1.0;
   cur[0][1][1][1] = 3.0;
   const torch::Tensor mean = torch::full({1, 2, 1, 1}, 0.5);
-  const torch::Tensor c = FlowNetImpl::cost_volume(prev, cur, 1, mean);
-  ASSERT_EQ(c.sizes(), (std::vector<std::int64_t>{1, 9, 3, 3}));
-  EXPECT_DOUBLE_EQ(c.sum().item<double>(), 9 * 2.0);    // every p sees (1, 1) once
-  EXPECT_DOUBLE_EQ(c[0][8][0][0].item<double>(), 2.0);  // p (0, 0), d (+1, +1)
-  EXPECT_DOUBLE_EQ(c[0][4][1][1].item<double>(), 2.0);  // p (1, 1), d (0, 0)
-  EXPECT_DOUBLE_EQ(c[0][0][2][2].item<double>(), 2.0);  // p (2, 2), d (-1, -1)
-  EXPECT_DOUBLE_EQ(c[0][5][1][0].item<double>(), 2.0);  // p (x 0, y 1), d (+1, 0)
-  EXPECT_DOUBLE_EQ(c[0][7][0][1].item<double>(), 2.0);  // p (x 1, y 0), d (0, +1)
-  EXPECT_DOUBLE_EQ(c[0][4][0][0].item<double>(), 0.0);
+  // With gradients: the ATen formulation; without: the CPU kernel (models/correlation.hpp).
+  for (const bool grad : {true, false}) {
+    SCOPED_TRACE(grad ? "ATen" : "CPU kernel");
+    torch::AutoGradMode mode(grad);
+    const torch::Tensor c = FlowNetImpl::cost_volume(prev, cur, 1, mean);
+    ASSERT_EQ(c.sizes(), (std::vector<std::int64_t>{1, 9, 3, 3}));
+    EXPECT_DOUBLE_EQ(c.sum().item<double>(), 9 * 2.0);    // every p sees (1, 1) once
+    EXPECT_DOUBLE_EQ(c[0][8][0][0].item<double>(), 2.0);  // p (0, 0), d (+1, +1)
+    EXPECT_DOUBLE_EQ(c[0][4][1][1].item<double>(), 2.0);  // p (1, 1), d (0, 0)
+    EXPECT_DOUBLE_EQ(c[0][0][2][2].item<double>(), 2.0);  // p (2, 2), d (-1, -1)
+    EXPECT_DOUBLE_EQ(c[0][5][1][0].item<double>(), 2.0);  // p (x 0, y 1), d (+1, 0)
+    EXPECT_DOUBLE_EQ(c[0][7][0][1].item<double>(), 2.0);  // p (x 1, y 0), d (0, +1)
+    EXPECT_DOUBLE_EQ(c[0][4][0][0].item<double>(), 0.0);
+  }
+}
+
+TEST(FlowNet, CostVolumeKernelEqualsTheAtenFormulation) {
+  // Two images, 5 channels, uneven weights, d = 2 on a 6 x 11 map (every border case), in fp32
+  // NCHW, channels-last and bf16 inputs (the kernel computes in fp32).
+  torch::manual_seed(4);
+  const torch::Tensor prev = torch::randn({2, 5, 6, 11}), cur = torch::randn({2, 5, 6, 11});
+  const torch::Tensor weight = torch::rand({1, 5, 1, 1});
+  const torch::Tensor ref = FlowNetImpl::cost_volume_aten(prev, cur, 2, weight);
+  torch::NoGradGuard no_grad;
+  const torch::Tensor c = FlowNetImpl::cost_volume(prev, cur, 2, weight);
+  ASSERT_EQ(c.sizes(), ref.sizes());
+  EXPECT_LT((c - ref).abs().max().item<double>(), 1e-5);
+  const auto cl = at::MemoryFormat::ChannelsLast;
+  const torch::Tensor c_cl =
+      FlowNetImpl::cost_volume(prev.contiguous(cl), cur.contiguous(cl), 2, weight);
+  EXPECT_TRUE(c_cl.is_contiguous(cl));  // the inputs' layout
+  EXPECT_LT((c_cl - ref).abs().max().item<double>(), 1e-5);
+  const torch::Tensor pb = prev.to(torch::kBFloat16), cb = cur.to(torch::kBFloat16);
+  const torch::Tensor c_bf = correlation_cpu(pb, cb, 2, weight.flatten());
+  EXPECT_EQ(c_bf.scalar_type(), torch::kFloat);
+  const torch::Tensor ref_bf =
+      FlowNetImpl::cost_volume_aten(pb.to(torch::kFloat), cb.to(torch::kFloat), 2, weight);
+  EXPECT_LT((c_bf - ref_bf).abs().max().item<double>(), 1e-5);
+  EXPECT_THROW(correlation_cpu(prev, cur.slice(3, 1), 2, weight.flatten()), c10::Error);
+  EXPECT_THROW(correlation_cpu(prev, cur, 2, weight.flatten().slice(0, 1)), c10::Error);
 }
 
 TEST(FlowNet, UntrainedCorrelationFindsAWholeCellShift) {
@@ -91,6 +126,32 @@ TEST(FlowNet, UntrainedCorrelationFindsAWholeCellShift) {
   const torch::Tensor inner = out.flow.slice(2, 2, 6).slice(3, 2, 6);
   EXPECT_NEAR(inner[0][0].median().item<double>(), 8.0, 0.5);
   EXPECT_NEAR(inner[0][1].median().item<double>(), -8.0, 0.5);
+}
+
+TEST(FlowNet, LocalContrastNormalisationIsTheTracedGraphs) {
+  // box_mean pools rows as channels in eager mode and [N, C, H, W] directly when tracing (the
+  // exported graphs): the two give the same frame features.
+  torch::manual_seed(5);
+  FlowNet net(tiny_correlation());
+  net->eval();
+  for (auto& p : net->parameters()) p.set_requires_grad(false);  // constants of the trace
+  torch::NoGradGuard g;
+  const torch::Tensor frame = torch::rand({2, 1, 64, 96});
+  const torch::Tensor eager = net->frame_features(frame);
+  struct Features : torch::nn::Module {
+    explicit Features(FlowNet n) : net(register_module("net", n)) {}
+    torch::Tensor forward(const torch::Tensor& x) { return net->frame_features(x); }
+    FlowNet net;
+  };
+  auto module = std::make_shared<Features>(net);
+  torch::jit::Stack inputs{frame};
+  auto fn = [&](torch::jit::Stack in) {
+    return torch::jit::Stack{module->forward(in[0].toTensor())};
+  };
+  const auto traced = torch::jit::tracer::trace(
+      inputs, fn, [](const torch::Tensor&) { return std::string(); }, false);
+  const torch::Tensor in_trace = std::get<1>(traced)[0].toTensor();
+  EXPECT_LT((in_trace - eager).abs().max().item<double>(), 1e-6);
 }
 
 TEST(FlowNet, LocalContrastNormalisationIgnoresExposurePerFrame) {

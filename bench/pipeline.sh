@@ -128,9 +128,10 @@ cpu="$(lscpu | sed -n 's/^Model name: *//p' | head -1)"
 mkdir -p "$root/docs/bench"
 "$py" - "$tmp" "$threads" "$frames" "$mem_frames" "${mem_w}x${mem_h}" "$cpu" "$(nproc)" \
   "$load_before" "$load_after" "$(date -u +%Y-%m-%d)" "$((SECONDS - t_start))" "$mem_parallel" \
+  "$(case "$(ldd "$at")" in *libjemalloc*) echo 1 ;; *) echo 0 ;; esac)" \
   >"$root/docs/bench/pipeline.md" <<'EOF'
 import json, sys
-d, threads, frames, mem_frames, mem_size, cpu, ncpu, l0, l1, day, wall, par = sys.argv[1:]
+d, threads, frames, mem_frames, mem_size, cpu, ncpu, l0, l1, day, wall, par, jemalloc = sys.argv[1:]
 c = json.load(open(d + "/track.json"))
 c32 = json.load(open(d + "/track_fp32.json"))
 runs = [("Python, fp32 NCHW, %s", "fp32"), ("Python, channels-last fp32, %s", "cl"),
@@ -178,6 +179,9 @@ print("writing results.json / tracks.json / metrics.json included: %.3f (%.1f s)
       (c["frames_per_s"], c["seconds"]))
 after = ["%.0f %s" % (py[k]["ms_per_frame_after_first_pair"]["total"], k) for _, k in runs if k in py]
 print("Python without the first pair (the cold first forward), ms per frame: %s." % ", ".join(after))
+print("airtrack's own malloc: jemalloc, linked in with the same settings (apps/airtrack/"
+      "jemalloc_conf.cpp; `ldd airtrack`: %s), tensors through its caching allocator." %
+      ("yes" if jemalloc == "1" else "NO, glibc malloc"))
 print("Python frames/s per allocator: %s." % "; ".join(
     "%s %s" % (k, ", ".join("%s %.3f" % a for a in py[k]["by_allocator"].items()))
     for _, k in runs if k in py))

@@ -1,0 +1,11 @@
+// jemalloc's settings for the airtrack command, read by jemalloc at its start from this global
+// (jemalloc's documented `malloc_conf`; the MALLOC_CONF environment variable still overrides):
+// those of PyTorch's CPU performance guide. apps/airtrack/CMakeLists.txt links jemalloc when
+// Debian's libjemalloc2 is there; without it this string is unused. What it gives on this CPU:
+// docs/bench/pipeline.md.
+extern "C" {
+extern const char* malloc_conf;
+const char* malloc_conf =
+    "oversize_threshold:1,background_thread:true,metadata_thp:auto,dirty_decay_ms:-1,"
+    "muzzy_decay_ms:-1";
+}

@@ -1,8 +1,5 @@
 #include "models/correlation.hpp"
 
-#include <algorithm>
-#include <vector>
-
 #include <ATen/Parallel.h>
 #include <c10/util/Exception.h>
 #include <torch/torch.h>

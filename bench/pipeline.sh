@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Onboard-chain speed and memory: `airtrack track` (decode -> LK alignment
+# Onboard-chain speed and memory: `airtrack track` (decode -> LK or FlowNet alignment
 # -> HRNet-W18-small-v2 detector -> ResNet-18 secondary classifier -> offset trackers and
 # intruder states, SC off and SC on) against the same chain in PyTorch for Python
 # (bench/python/pipeline.py) on the same full-size 2448x2048 frames, same run, same threads.
@@ -7,7 +7,11 @@
 # weights; speed does not depend on them as long as the work is the same), which Python loads from
 # the C++ checkpoints, so both compute the same boxes; decode.threshold is 0 and every frame sends
 # top_k = 50 detections to the classifier on both sides. Warm-up included on both sides: every frame is counted (the first of the flight
-# has no pair, so decode and tracking only, on both sides).
+# has no pair, so decode and tracking only, on both sides). Each chain runs with LK alignment and
+# with FlowNet (configs/align/default.json's correlation FlowNet: PIPE_ALIGNER, else one trained
+# here for PIPE_ALIGN_STEPS steps on the small set, so that its cells pass the confidence
+# threshold and both sides do the FlowNet work, not the LK fallback), and the C++ chain also with
+# its two stages overlapped (`overlap=true`).
 # Then the memory check: resident MiB every 100 frames of a PIPE_MEM_FRAMES-frame flight through
 # the C++ chain, with the tiny `smoke` detector and a smaller camera (PIPE_MEM_WIDTH x
 # PIPE_MEM_HEIGHT) so that generating and running it fits in minutes.
@@ -16,7 +20,8 @@
 #   env: PIPE_FRAMES (full-size frames, default 4), PIPE_MEM_FRAMES (1200),
 #        PIPE_MEM_WIDTH / PIPE_MEM_HEIGHT (612 x 512), PIPE_KEEP=DIR (work folder, kept; models
 #        and datasets already there are reused), PIPE_BANK (bank for `train classify`),
-#        PIPE_MEM_PARALLEL=1 (the memory run beside the speed runs)
+#        PIPE_MEM_PARALLEL=1 (the memory run beside the speed runs), PIPE_ALIGNER (a `train
+#        align` checkpoint), PIPE_ALIGN_STEPS (300)
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$root/build}"
@@ -76,6 +81,25 @@ fi
     --set trainer.steps=1 --set trainer.steps_per_epoch=1 --set batch_size=8 \
     --set data.cache_mb=64 --set data.loader_threads=1 --set trainer.progress=false >/dev/null
 
+# FlowNet: the given checkpoint, else a short training of the default recipe on the small set.
+steps="${PIPE_ALIGN_STEPS:-300}"
+if [ -n "${PIPE_ALIGNER:-}" ]; then
+  aligner="$PIPE_ALIGNER"
+  [ -f "$aligner" ] || { echo "bench/pipeline.sh: PIPE_ALIGNER $aligner is missing" >&2; exit 2; }
+  aligner_note="${PIPE_ALIGNER_NOTE:-the checkpoint $aligner}"
+else
+  aligner="$tmp/align/checkpoints/best.pt"
+  if [ ! -f "$aligner" ]; then
+    [ -f "$tmp/small/ImageSets/groundtruth.json" ] || gen "$tmp/small" 2 30 612 512
+    "$at" --threads "$threads" --log-level warn train align \
+      --config "$root/configs/align/default.json" --data "$tmp/small" --out "$tmp/align" \
+      --set trainer.steps="$steps" --set trainer.steps_per_epoch="$steps" \
+      --set trainer.progress=false >/dev/null
+  fi
+  aligner_note="\`train align --config configs/align/default.json\` for $steps steps on the small set"
+fi
+stamp "aligner ready"
+
 # ---- Memory: a long flight (a function: PIPE_MEM_PARALLEL=1 runs it beside the speed part) ----
 mem_part() {
   stamp "memory: $mem_frames frames at ${mem_w}x${mem_h}"
@@ -97,7 +121,7 @@ fi
 stamp "speed: $frames frames at 2448x2048"
 [ -f "$tmp/full/ImageSets/groundtruth.json" ] || gen "$tmp/full" 1 "$frames" 2448 2048
 load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
-cpprun() {  # name (track folder and JSON), extra --set args
+cpprun() {  # name (track folder and JSON), extra args (--aligner CKPT: FlowNet)
   rm -rf "$tmp/$1"
   "$at" --threads "$threads" --log-level warn track --detector "$tmp/det/checkpoints/last.pt" \
     --classifier "$tmp/cls/checkpoints/last.pt" --data "$tmp/full" --out "$tmp/$1" \
@@ -106,6 +130,9 @@ cpprun() {  # name (track folder and JSON), extra --set args
 }
 cpprun track  # the default inference: auto (bf16 + channels-last on a CPU with native bf16)
 cpprun track_fp32 --set inference.precision=fp32 --set inference.channels_last=false
+cpprun track_overlap --set overlap=true
+cpprun fn_track --aligner "$aligner"
+cpprun fn_track_overlap --aligner "$aligner" --set overlap=true
 # Python at its best: the better of tcmalloc and tuned jemalloc (bench/lib/python_best.sh).
 pyrun() {  # name, extra args
   if py_best "$tmp/py_$1.json" frames_per_s max "$py" "$root/bench/python/pipeline.py" \
@@ -120,6 +147,8 @@ pyrun() {  # name, extra args
 pyrun fp32
 pyrun cl --channels-last
 pyrun bf16 --channels-last --bf16
+pyrun fn_cl --channels-last --aligner "$aligner"
+pyrun fn_bf16 --channels-last --bf16 --aligner "$aligner"
 load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
 
 if [ "$mem_parallel" = 1 ]; then wait "$mem_pid"; else mem_part; fi
@@ -128,23 +157,29 @@ cpu="$(lscpu | sed -n 's/^Model name: *//p' | head -1)"
 mkdir -p "$root/docs/bench"
 "$py" - "$tmp" "$threads" "$frames" "$mem_frames" "${mem_w}x${mem_h}" "$cpu" "$(nproc)" \
   "$load_before" "$load_after" "$(date -u +%Y-%m-%d)" "$((SECONDS - t_start))" "$mem_parallel" \
-  "$(case "$(ldd "$at")" in *libjemalloc*) echo 1 ;; *) echo 0 ;; esac)" \
+  "$(case "$(ldd "$at")" in *libjemalloc*) echo 1 ;; *) echo 0 ;; esac)" "$aligner_note" \
   >"$root/docs/bench/pipeline.md" <<'EOF'
 import json, sys
-d, threads, frames, mem_frames, mem_size, cpu, ncpu, l0, l1, day, wall, par, jemalloc = sys.argv[1:]
-c = json.load(open(d + "/track.json"))
-c32 = json.load(open(d + "/track_fp32.json"))
+d, threads, frames, mem_frames, mem_size, cpu, ncpu, l0, l1, day, wall, par, jemalloc, aligner_note = sys.argv[1:]
+import os
+load = lambda name: json.load(open("%s/%s.json" % (d, name)))
+c, c32 = load("track"), load("track_fp32")
+cpp = {k: load(k) for k in ("track", "track_fp32", "track_overlap", "fn_track", "fn_track_overlap")
+       if os.path.exists("%s/%s.json" % (d, k))}
 runs = [("Python, fp32 NCHW, %s", "fp32"), ("Python, channels-last fp32, %s", "cl"),
         ("Python, channels-last + bf16 autocast, %s", "bf16")]
-import os
-py = {k: json.load(open("%s/py_%s.json" % (d, k))) for _, k in runs
+fn_runs = [("Python, channels-last fp32, %s", "fn_cl"),
+           ("Python, channels-last + bf16 autocast, %s", "fn_bf16")]
+py = {k: json.load(open("%s/py_%s.json" % (d, k))) for _, k in runs + fn_runs
       if os.path.exists("%s/py_%s.json" % (d, k))}
 stages = ["decode", "align", "detect", "classifier", "tracking", "total"]
-cfps = 1e3 / c["ms_per_frame"]["total"]
+fps = lambda r: r["loop_frames_per_s"]
+cfps = fps(c)
 res = json.load(open(d + "/track/results_sc_off.json"))
 boxes = [x for e in res for x in e["detections"]]
 pairs = sum(1 for e in res if e["detections"])
 cwin = sum(max(24.0, 3 * max(b["w"], b["h"])) for b in boxes) / max(len(boxes), 1)
+methods = lambda r: ", ".join("%s %d" % m for m in sorted(r.get("align_methods", {}).items())) or "-"
 
 print("# Onboard chain speed and memory")
 print()
@@ -155,29 +190,49 @@ print("bench/lib/python_best.sh) on the same frames; resident memory flat over a
 print()
 print("## Speed: %s frames of 2448x2048, %s threads" % (frames, threads))
 print()
-print("| chain | airtrack (default) vs it | frames/s | " + " | ".join(s + " ms" for s in stages) + " |")
-print("|---|---|---|" + "---|" * len(stages))
-def row(name, ms, fps, ratio):
-    print("| %s | %s | %.3f | %s |" % (name, ratio, fps, " | ".join("%.0f" % ms[s] for s in stages)))
-row("**airtrack track**, default (%s)" % c.get("inference", "?"), c["ms_per_frame"], cfps, "")
-c32fps = 1e3 / c32["ms_per_frame"]["total"]
-row("airtrack track, `inference.precision=fp32`, NCHW", c32["ms_per_frame"], c32fps,
-    "%.2fx" % (cfps / c32fps))
-for name, k in runs:
-    if k not in py:
-        print("| %s | (run failed: see py_%s.log) |" % (name % "", k) + " |" * (len(stages) + 1))
-        continue
-    p = py[k]
-    row(name % p["allocator"], p["ms_per_frame"], p["frames_per_s"],
-        "**%.2fx**" % (cfps / p["frames_per_s"]))
-print()
-print("ms per frame: each stage's time summed over every frame, divided by the %d frames (warm-up"
-      % c["frames"])
-print("included on both sides; the first frame of the flight has no pair, so only decode and")
-print("tracking). frames/s = 1000 / total. The C++ run's own `frames_per_s`, model loading and")
-print("writing results.json / tracks.json / metrics.json included: %.3f (%.1f s)." %
-      (c["frames_per_s"], c["seconds"]))
-after = ["%.0f %s" % (py[k]["ms_per_frame_after_first_pair"]["total"], k) for _, k in runs if k in py]
+def row(name, r, ratio):
+    ms = r["ms_per_frame"]
+    print("| %s | %s | %.3f | %s | %s |" % (name, ratio, fps(r),
+          " | ".join("%.0f" % ms[s] for s in stages), methods(r)))
+def table(title, cpp_rows, py_rows, base):
+    print(title)
+    print()
+    print("| chain | %s vs it | frames/s | " % base[0] + " | ".join(s + " ms" for s in stages) +
+          " | aligned by |")
+    print("|---|---|---|" + "---|" * len(stages) + "---|")
+    for name, k in cpp_rows:
+        if k in cpp:
+            row(name, cpp[k], "" if cpp[k] is base[1] else "%.2fx" % (fps(base[1]) / fps(cpp[k])))
+    for name, k in py_rows:
+        if k not in py:
+            print("| %s | (run failed: see py_%s.log) |" % (name % "", k) + " |" * (len(stages) + 2))
+            continue
+        row(name % py[k]["allocator"], py[k], "**%.2fx**" % (fps(base[1]) / fps(py[k])))
+    print()
+best = lambda keys: max((cpp[k] for k in keys if k in cpp), key=fps)
+lk_best = best(["track", "track_overlap"])
+table("LK + RANSAC alignment (`alignment=lk`):",
+      [("**airtrack track**, default (%s)" % c.get("inference", "?"), "track"),
+       ("airtrack track, `inference.precision=fp32`, NCHW", "track_fp32"),
+       ("airtrack track, default, `overlap=true`", "track_overlap")], runs,
+      ("the faster airtrack default" + (" (overlap)" if lk_best is cpp.get("track_overlap") else ""),
+       lk_best))
+if "fn_track" in cpp:
+    fn_best = best(["fn_track", "fn_track_overlap"])
+    table("FlowNet alignment (`--aligner`, configs/align/default.json's correlation FlowNet, 2 passes):",
+          [("**airtrack track**, default (%s)" % cpp["fn_track"].get("inference", "?"), "fn_track"),
+           ("airtrack track, default, `overlap=true`", "fn_track_overlap")], fn_runs,
+          ("the faster airtrack default" + (" (overlap)" if fn_best is cpp.get("fn_track_overlap") else ""),
+           fn_best))
+print("frames/s: frames / wall time of the frame loop (`loop_frames_per_s` on both sides: decode")
+print("to tracks, no model loading, no files written), warm-up included. ms per frame: each stage's")
+print("time summed over every frame / frames (with `overlap=true` decode and align run beside the")
+print("other stages, so the stages add up to more than the wall time).")
+print("The first frame of the flight has no pair (decode and tracking only). The default C++ run's")
+print("own `frames_per_s`, model loading and writing results.json / tracks.json / metrics.json")
+print("included: %.3f (%.1f s)." % (c["frames_per_s"], c["seconds"]))
+after = ["%.0f %s" % (py[k]["ms_per_frame_after_first_pair"]["total"], k) for _, k in runs + fn_runs
+         if k in py]
 print("Python without the first pair (the cold first forward), ms per frame: %s." % ", ".join(after))
 print("airtrack's own malloc: jemalloc, linked in with the same settings (apps/airtrack/"
       "jemalloc_conf.cpp; `ldd airtrack`: %s), tensors through its caching allocator." %
@@ -197,9 +252,14 @@ print("1-step `train detect --config configs/detect/default.json` (HRNet-W18-sma
 print("64) and `train classify --config configs/classify/default.json` (ResNet-18, 2x64x64 crops);")
 print("Python builds the same networks (bench/python/detector_train.py, bench/python/pipeline.py)")
 print("and loads the C++ checkpoints' state dicts into them (`--detector`, `--classifier`).")
-print("Alignment: `alignment=lk` (FlowNet off), LK + RANSAC affine on the 2048x1280 alignment crop")
-print("with data::LkParams' defaults, then warpPerspective of I_{t-1}; SC off and SC on tracking")
-print("branches on both sides. Python: torch 1.13, eval(), inference_mode, torch.set_num_threads(%s);"
+print("Alignment, LK table: `alignment=lk`, LK + RANSAC affine on the 2048x1280 alignment crop")
+print("with data::LkParams' defaults. FlowNet table: the Aligner of pipeline/aligner.cpp on that")
+print("crop on both sides (bench/python/pipeline.py FlowNetAligner: the same network, weights, two")
+print("passes, frame t's features kept for frame t+1, RANSAC on the confident cells, LK fallback);")
+print("Python's cost volume is the usual loop of shifted products, ours the one-pass kernel")
+print("(models/correlation.hpp). FlowNet: %s. Then warpPerspective of I_{t-1}; SC off and SC on" %
+      aligner_note)
+print("tracking branches on both sides. Python: torch 1.13, eval(), inference_mode, torch.set_num_threads(%s);"
       % threads)
 print("bf16 = torch.autocast('cpu', torch.bfloat16) (this CPU has avx512_bf16).")
 print("Machine: %s, %s cores; load average %s before, %s after (absolute times are for" % (cpu, ncpu, l0, l1))

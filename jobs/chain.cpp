@@ -143,7 +143,7 @@ DetectorData::DetectorData(const recipe::DetectConfig& detector,
                            const std::filesystem::path& data_root, const std::string& split,
                            const std::vector<std::string>& flights, const std::string& alignment,
                            const std::optional<std::filesystem::path>& aligner, int cache_mb,
-                           c10::Device device)
+                           const models::Inference& inference)
     : alignment_(pipeline::resolve_alignment(detector.alignment, alignment, aligner)) {
   dataset_ = data::select_split(data::read_aot(data_root, detector.reader), split, detector.split(),
                                 data_root.string());
@@ -159,7 +159,7 @@ DetectorData::DetectorData(const recipe::DetectConfig& detector,
     dataset_ = data::subset(dataset_, kept);
   }
   data::preflight(dataset_, detector.reader, "preflight of " + data_root.string());
-  aligner_ = pipeline::make_aligner(alignment_, device);
+  aligner_ = pipeline::make_aligner(alignment_, inference);
   pairs_ = std::make_unique<pipeline::AlignedPairs>(
       dataset_, detector.reader, cache_mb, detector.data.max_frame_gap, alignment_, aligner_.get());
 }

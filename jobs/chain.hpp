@@ -84,14 +84,15 @@ pipeline::SecondaryFilter load_secondary_filter(const std::filesystem::path& che
 /// flights of `split` ("all", or the run's "train" or "val": data::select_split with the run's
 /// split), only `flights` when not empty (an input Error naming an id that is not in the
 /// split), the alignment resolved (pipeline::resolve_alignment: `alignment` "detector" = the
-/// run's; an `aligner` checkpoint selects FlowNet) with its Aligner, and the aligned pairs with
-/// `cache_mb` of decoded frames. Not copyable: the pairs refer to the dataset.
+/// run's; an `aligner` checkpoint selects FlowNet) with its Aligner (FlowNet under `inference`),
+/// and the aligned pairs with `cache_mb` of decoded frames. Not copyable: the pairs refer to the
+/// dataset.
 class DetectorData {
  public:
   DetectorData(const recipe::DetectConfig& detector, const std::filesystem::path& data_root,
                const std::string& split, const std::vector<std::string>& flights,
                const std::string& alignment, const std::optional<std::filesystem::path>& aligner,
-               int cache_mb, c10::Device device);
+               int cache_mb, const models::Inference& inference);
   DetectorData(const DetectorData&) = delete;
   DetectorData& operator=(const DetectorData&) = delete;
 

@@ -90,7 +90,7 @@ MineSummary mine(const MineConfig& config, const MineInputs& inputs, c10::Device
   if (inputs.secondary) secondary = models::load_detector(*inputs.secondary, inference.device);
   pipeline::FrameDetector detector(primary, secondary, decode, config.cascade, inference);
   DetectorData run_data(detector_config, inputs.data, config.split, config.flights,
-                        config.alignment, inputs.aligner, detector_config.data.cache_mb, device);
+                        config.alignment, inputs.aligner, detector_config.data.cache_mb, inference);
   const data::Dataset& dataset = run_data.dataset();
   const pipeline::DetectAlignConfig& alignment = run_data.alignment();
   pipeline::AlignedPairs& pairs = run_data.pairs();

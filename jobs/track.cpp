@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <future>
 #include <map>
 #include <memory>
 #include <sstream>
@@ -112,6 +113,13 @@ class FlightAnnotator {
   int written_ = 0;
 };
 
+/// One frame after the chain's first stage (decode and align).
+struct Prepared {
+  cv::Mat image;  ///< empty: unreadable under reader.missing_images "skip"
+  double decode_s = 0, t_s = 0;
+  pipeline::PairedFrame aligned;
+};
+
 }  // namespace
 
 std::string image_key(const data::Flight& flight, const data::Frame& frame) {
@@ -147,7 +155,8 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   DetectorData run_data(
       loaded.detector_config, inputs.data, inputs.split,
       inputs.flight ? std::vector<std::string>{*inputs.flight} : std::vector<std::string>{},
-      config.alignment, inputs.aligner, /*cache_mb=*/0, device);
+      config.alignment, inputs.aligner, /*cache_mb=*/0,
+      models::Inference::resolve(config.inference, device));
   const data::Dataset& dataset = run_data.dataset();
   const pipeline::DetectAlignConfig& alignment = run_data.alignment();
   pipeline::AlignedPairs& pairs = run_data.pairs();
@@ -187,27 +196,44 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
 
     std::vector<std::vector<Detection>> per_frame_off, per_frame_on;
     const std::int64_t t_first = flight.frames.empty() ? 0 : flight.frames.front().time_ns;
+    // Stage one of frame k: decode, pair with frame k - 1 and align (chain.align). Called in
+    // frame order; with `overlap`, frame k + 1's runs on a second thread while frame k is
+    // detected and tracked (chain.finish), else just before it is needed.
     bool prev_read = false;
-    for (std::size_t k = 0; k < flight.frames.size(); ++k) {
+    auto prepare = [&, fi](std::size_t k) {
+      Prepared r;
       const data::Frame& frame = flight.frames[k];
       auto t_read = Clock::now();
-      const cv::Mat image = loader.load(flight, frame);
-      const double decode_s = seconds_since(t_read);
+      r.image = loader.load(flight, frame);
+      r.decode_s = seconds_since(t_read);
       const int p = pairs.pair_of(int(fi), int(k));
       const bool continues =
           prev_read && p >= 0 && pairs.pairs()[std::size_t(p)].prev == int(k) - 1;
-      prev_read = !image.empty();
+      prev_read = !r.image.empty();
       std::optional<cv::Matx33d> known_warp;
       if (continues && alignment.mode == "truth") known_warp = pairs.homography(p, {}, {});
       if (alignment.mode == "none") known_warp = cv::Matx33d::eye();
-
-      const double t_s = double(frame.time_ns - t_first) * 1e-9;
+      r.t_s = double(frame.time_ns - t_first) * 1e-9;
+      if (!r.image.empty()) r.aligned = chain.align(r.image, r.t_s, continues, known_warp);
+      return r;
+    };
+    const auto policy = config.overlap ? std::launch::async : std::launch::deferred;
+    const auto t_loop = Clock::now();
+    std::future<Prepared> next;
+    if (!flight.frames.empty()) next = std::async(policy, prepare, std::size_t(0));
+    for (std::size_t k = 0; k < flight.frames.size(); ++k) {
+      const data::Frame& frame = flight.frames[k];
+      Prepared cur = next.get();
+      if (k + 1 < flight.frames.size()) next = std::async(policy, prepare, k + 1);
+      const cv::Mat& image = cur.image;
+      const double t_s = cur.t_s;
       pipeline::FrameOutput o;
       if (image.empty())
         ++run.skipped_frames;
       else
-        o = chain.process(image, t_s, continues, known_warp);
-      run.times.decode += decode_s;
+        o = chain.finish(std::move(cur.aligned));
+      run.times.decode += cur.decode_s;
+      if (!o.align_method.empty()) ++run.align_methods[o.align_method];
 
       const std::vector<Detection>& chosen = classifier ? o.sc_on : o.sc_off;
       const std::vector<pipeline::IntruderEstimate>& est =
@@ -229,6 +255,7 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
       if (run.frames % 100 == 0) run.rss_mb.push_back({run.frames, resident_mb()});
       progress.advance();
     }
+    run.loop_seconds += seconds_since(t_loop);
     annotator.finish();
     run.times += chain.times();
     off_counter.add_flight(flight, per_frame_off, truth ? &*truth : nullptr);
@@ -272,8 +299,11 @@ Json to_json(const TrackRun& r) {
             {"skipped_frames", r.skipped_frames},
             {"seconds", r.seconds},
             {"frames_per_s", r.frames_per_s},
+            {"loop_seconds", r.loop_seconds},
+            {"loop_frames_per_s", r.loop_seconds > 0 ? double(r.frames) / r.loop_seconds : 0.0},
             {"ms_per_frame", ms_per_frame(r)},
             {"peak_rss_mb", r.peak_rss_mb},
+            {"align_methods", r.align_methods},
             {"rss_mb", r.rss_mb},
             {"sc_off", eval::to_json(r.sc_off)},
             {"sc_on", r.has_sc ? eval::to_json(r.sc_on) : Json()}};
@@ -300,6 +330,11 @@ std::string format_run(const TrackRun& r) {
       (long long)r.flights, (long long)r.frames, r.seconds, r.frames_per_s, t.decode * k,
       t.align * k, t.detect * k, t.classifier * k, t.tracking * k, r.peak_rss_mb);
   std::string out = line;
+  if (!r.align_methods.empty()) {
+    out += "alignment of the frames with a pair:";
+    for (const auto& [method, n] : r.align_methods) out += " " + method + " " + std::to_string(n);
+    out += "\n";
+  }
   if (r.skipped_frames)
     out += std::to_string(r.skipped_frames) +
            " unreadable frame(s) skipped (reader.missing_images): no detections there\n";

@@ -32,6 +32,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <optional>
 #include <string>
 #include <utility>
@@ -82,6 +83,9 @@ struct TrackConfig {
   pipeline::AnnotateParams annotate;  ///< annotated frames and video (off by default)
   /// Precision and memory format of the networks (auto: bf16 on a CPU with native bf16).
   models::InferenceConfig inference;
+  /// Decode and align frame t+1 on a second thread while frame t is detected, classified and
+  /// tracked (pipeline::Pipeline's two stages); the outputs are the same either way.
+  bool overlap = false;
 
   template <class V>
   void fields(V& v) {
@@ -98,6 +102,7 @@ struct TrackConfig {
       config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
     v("annotate", annotate);
     v("inference", inference);
+    v("overlap", overlap);
   }
 };
 
@@ -128,8 +133,13 @@ struct TrackRun {
   std::int64_t flights = 0, frames = 0;
   std::int64_t skipped_frames = 0;       ///< unreadable, reader.missing_images "skip": no output
   double seconds = 0, frames_per_s = 0;  ///< the whole chain, reading and writing included
-  pipeline::StageTimes times;            ///< summed over frames (decode: reading the PNGs)
-  double peak_rss_mb = 0;                ///< of the process, at the end
+  /// Wall time of the frames alone (decode to tracks, per-frame outputs kept; no model loading,
+  /// no files written): with `overlap` less than times.total(), whose stages then overlap.
+  double loop_seconds = 0;
+  pipeline::StageTimes times;  ///< summed over frames (decode: reading the PNGs)
+  /// Frames with a pair by how their warp was found (pipeline::PairedFrame::align_method).
+  std::map<std::string, std::int64_t> align_methods;
+  double peak_rss_mb = 0;  ///< of the process, at the end
   /// (frames done, resident MiB) every 100 frames and at the end: flat when nothing grows.
   std::vector<std::pair<std::int64_t, double>> rss_mb;
   bool has_sc = false;  ///< a classifier was given: sc_on is real

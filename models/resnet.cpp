@@ -5,6 +5,8 @@
 #include <torch/nn/functional.h>
 #include <torch/nn/init.h>
 
+#include "models/max_pool.hpp"
+
 namespace airtrack::models {
 
 namespace nn = torch::nn;
@@ -68,7 +70,7 @@ ResNetImpl::ResNetImpl(const ResNetOptions& o) : options(o) {
 
 torch::Tensor ResNetImpl::forward(const torch::Tensor& x) {
   torch::Tensor y = torch::relu(bn1(conv1(x)));
-  y = torch::max_pool2d(y, 3, 2, 1);
+  y = stem_max_pool(y);
   for (auto& stage : layers) y = stage->forward(y);
   return y;
 }

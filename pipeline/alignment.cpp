@@ -23,10 +23,12 @@ DetectAlignConfig resolve_alignment(const DetectAlignConfig& trained, const std:
   return a;
 }
 
-std::unique_ptr<Aligner> make_aligner(const DetectAlignConfig& c, c10::Device device) {
+std::unique_ptr<Aligner> make_aligner(const DetectAlignConfig& c,
+                                      const models::Inference& inference) {
   if (c.mode == "lk") return std::make_unique<Aligner>(c.aligner);
   if (c.mode == "flownet")
-    return std::make_unique<Aligner>(c.aligner, models::load_flownet(c.checkpoint, device), device);
+    return std::make_unique<Aligner>(
+        c.aligner, models::load_flownet(c.checkpoint, inference.device), inference);
   return nullptr;
 }
 

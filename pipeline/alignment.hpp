@@ -8,9 +8,8 @@
 #include <optional>
 #include <string>
 
-#include <c10/core/Device.h>
-
 #include "core/config.hpp"
+#include "models/inference.hpp"
 #include "pipeline/aligner.hpp"
 
 namespace airtrack::pipeline {
@@ -39,6 +38,8 @@ struct DetectAlignConfig {
 DetectAlignConfig resolve_alignment(const DetectAlignConfig& trained, const std::string& mode,
                                     const std::optional<std::filesystem::path>& aligner);
 
-/// The estimator of modes lk and flownet (null for truth and none).
-std::unique_ptr<Aligner> make_aligner(const DetectAlignConfig& config, c10::Device device);
+/// The estimator of modes lk and flownet (null for truth and none). FlowNet runs under
+/// `inference` (a device alone: fp32 NCHW there; the chain's jobs pass their own precision).
+std::unique_ptr<Aligner> make_aligner(const DetectAlignConfig& config,
+                                      const models::Inference& inference);
 }  // namespace airtrack::pipeline

@@ -71,23 +71,47 @@ std::vector<Detection> Pipeline::track(OffsetTracker& tracker, IntruderState& st
 
 FrameOutput Pipeline::process(const cv::Mat& frame, double t_s, bool continues,
                               const std::optional<cv::Matx33d>& known_warp) {
+  return finish(align(frame, t_s, continues, known_warp));
+}
+
+PairedFrame Pipeline::align(const cv::Mat& frame, double t_s, bool continues,
+                            const std::optional<cv::Matx33d>& known_warp) {
   if (frame.empty() || frame.type() != CV_8UC1)
     usage_error("Pipeline: frames must be CV_8UC1 and non-empty");
+  const auto t0 = Clock::now();
+  PairedFrame a;
+  a.frame = frame;
+  a.t_s = t_s;
+  a.has_pair = continues && !prev_.empty() && prev_.size() == frame.size();
+  if (a.has_pair) {
+    a.align_method = "identity";
+    if (known_warp) {
+      a.prev_to_cur = *known_warp;
+      a.align_method = "given";
+    } else if (aligner_) {
+      const AlignResult r = aligner_->estimate(prev_, frame);
+      const cv::Matx23d& m = r.affine;
+      a.prev_to_cur = {m(0, 0), m(0, 1), m(0, 2), m(1, 0), m(1, 1), m(1, 2), 0, 0, 1};
+      a.align_method = method_name(r.method);
+    }
+    cv::warpPerspective(prev_, a.warped_prev, a.prev_to_cur, frame.size(), cv::INTER_LINEAR,
+                        cv::BORDER_CONSTANT, 0);
+    a.align_s = seconds_since(t0);
+  }
+  prev_ = frame;
+  return a;
+}
+
+FrameOutput Pipeline::finish(PairedFrame a) {
   FrameOutput out;
-  out.has_pair = continues && !prev_.empty() && prev_.size() == frame.size();
+  out.has_pair = a.has_pair;
+  out.prev_to_cur = a.prev_to_cur;
+  out.warped_prev = std::move(a.warped_prev);
+  out.align_method = std::move(a.align_method);
+  out.times.align = a.align_s;
+  const cv::Mat& frame = a.frame;
   auto t0 = Clock::now();
   if (out.has_pair) {
-    if (known_warp) {
-      out.prev_to_cur = *known_warp;
-    } else if (aligner_) {
-      const cv::Matx23d a = aligner_->estimate(prev_, frame).affine;
-      out.prev_to_cur = {a(0, 0), a(0, 1), a(0, 2), a(1, 0), a(1, 1), a(1, 2), 0, 0, 1};
-    }
-    cv::warpPerspective(prev_, out.warped_prev, out.prev_to_cur, frame.size(), cv::INTER_LINEAR,
-                        cv::BORDER_CONSTANT, 0);
-    out.times.align = seconds_since(t0);
-
-    t0 = Clock::now();
     out.detections = detect_(frame, out.warped_prev);
     out.times.detect = seconds_since(t0);
   }
@@ -100,14 +124,13 @@ FrameOutput Pipeline::process(const cv::Mat& frame, double t_s, bool continues,
   }
 
   t0 = Clock::now();
-  out.sc_off = track(tracker_off_, intruder_off_, t_s, out.detections, out.prev_to_cur,
+  out.sc_off = track(tracker_off_, intruder_off_, a.t_s, out.detections, out.prev_to_cur,
                      out.has_pair, out.estimates_off);
   if (classifier_)
-    out.sc_on = track(tracker_on_, intruder_on_, t_s, kept, out.prev_to_cur, out.has_pair,
+    out.sc_on = track(tracker_on_, intruder_on_, a.t_s, kept, out.prev_to_cur, out.has_pair,
                       out.estimates_on);
   out.times.tracking = seconds_since(t0);
 
-  prev_ = frame;
   times_ += out.times;
   return out;
 }

@@ -11,9 +11,15 @@
 // no pair and so no detections; the trackers and intruder states still see it as an empty
 // frame, so tracks age across it. Times are the frames' timestamps (s), not an assumed rate.
 // Per-stage wall times are accumulated (StageTimes), for the speed breakdown of the benchmark.
+//
+// `process` is two stages, which may run on two threads one frame apart: `align` (frame t-1
+// onto frame t: needs the frames only) and `finish` (detection, classifier, tracking: needs
+// frame t-1's tracks). align(t + 1) may run while finish(t) does (jobs/track.cpp's `overlap`);
+// each stage must be called in frame order, and the outputs are those of `process`.
 
 #include <functional>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -51,6 +57,7 @@ struct FrameOutput {
   bool has_pair = false;  ///< the frame continued the previous one and was run
   cv::Matx33d prev_to_cur = cv::Matx33d::eye();  ///< the warp used, frame px of t-1 -> t
   cv::Mat warped_prev;                           ///< I_{t-1} on I_t (empty without a pair)
+  std::string align_method;                      ///< PairedFrame::align_method
   std::vector<Detection> detections;             ///< the detector's, before tracking
   /// Tracked detections of each branch (track_id >= 0 unless the tracker left one unmatched);
   /// sc_on is empty without a classifier.
@@ -58,6 +65,19 @@ struct FrameOutput {
   /// The intruder estimates of each branch, one per detection with track_id >= 0, in order.
   std::vector<IntruderEstimate> estimates_off, estimates_on;
   StageTimes times;  ///< this frame's (decode 0)
+};
+
+/// The align stage's result for one frame: what `finish` needs besides the tracks.
+struct PairedFrame {
+  cv::Mat frame;  ///< I_t
+  double t_s = 0;
+  bool has_pair = false;
+  cv::Matx33d prev_to_cur = cv::Matx33d::eye();
+  cv::Mat warped_prev;
+  /// How the warp was found: the aligner's method_name, "given" (known_warp) or "identity"
+  /// (no aligner); empty without a pair.
+  std::string align_method;
+  double align_s = 0;  ///< seconds of the align stage
 };
 
 class Pipeline {
@@ -73,7 +93,16 @@ class Pipeline {
   FrameOutput process(const cv::Mat& frame, double t_s, bool continues = true,
                       const std::optional<cv::Matx33d>& known_warp = std::nullopt);
 
-  /// Forgets the previous frame, every track and the times' running sums: a new flight.
+  /// process's first stage: pairs `frame` with the previous frame given to `align` and warps
+  /// it (same arguments). Touches only the previous frame, and the aligner (thread-safe).
+  PairedFrame align(const cv::Mat& frame, double t_s, bool continues = true,
+                    const std::optional<cv::Matx33d>& known_warp = std::nullopt);
+  /// process's second stage on align's result: detection, classifier, both tracking branches.
+  /// Touches only the detector, classifier, trackers and times.
+  FrameOutput finish(PairedFrame aligned);
+
+  /// Forgets the previous frame, every track and the times' running sums: a new flight (with
+  /// neither stage running).
   void reset();
 
   bool has_classifier() const { return classifier_ != nullptr; }

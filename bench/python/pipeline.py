@@ -27,10 +27,12 @@ decode.threshold=0.
 
 Usage (torch 1.13 on /usr/bin/python3):
   bench/python/pipeline.py --data ROOT [--detector CKPT] [--classifier CKPT] [--threads 2]
-      [--frames N] [--channels-last] [--bf16] [--json OUT]
+      [--aligner CKPT] [--frames N] [--channels-last] [--bf16] [--json OUT]
 Writes frames, ms_per_frame {decode, align, detect, classifier, tracking, total} (sums over every
 frame / frames, warm-up included, as `airtrack track --json`), frames_per_s = 1000 / total, the
-same without the first pair (`..._after_first_pair`), and the mean classifier window side.
+same without the first pair (`..._after_first_pair`), the wall time of the frame loop
+(`loop_seconds`, `loop_frames_per_s`: what `airtrack track --json` reports as such), how each
+pair was aligned (`align_methods`), and the mean classifier window side.
 """
 import argparse
 import json
@@ -109,18 +111,182 @@ def lk_affine(prev, cur, p=LK):
     return a
 
 
-def align(prev, cur):
-    """(3x3 t-1 -> t warp, I_{t-1} warped onto I_t); pipeline/aligner.cpp lk_affine + pipeline.cpp."""
-    x, y, w, h = alignment_crop(prev.shape[1], prev.shape[0])
-    a = lk_affine(prev[y:y + h, x:x + w], cur[y:y + h, x:x + w])
-    H = np.eye(3)
-    if a is not None:  # crop px -> frame px: T(o) A T(-o)
-        H[:2] = a
-        H[0, 2] = a[0, 2] + x - (a[0, 0] * x + a[0, 1] * y)
-        H[1, 2] = a[1, 2] + y - (a[1, 0] * x + a[1, 1] * y)
+def align(prev, cur, flownet=None):
+    """(3x3 t-1 -> t warp, I_{t-1} warped onto I_t, method); pipeline/aligner.cpp (LK alone, or
+    `flownet`: a FlowNetAligner) + pipeline.cpp."""
+    if flownet is not None:
+        H, method = flownet(prev, cur)
+    else:
+        x, y, w, h = alignment_crop(prev.shape[1], prev.shape[0])
+        a = lk_affine(prev[y:y + h, x:x + w], cur[y:y + h, x:x + w])
+        H, method = np.eye(3), "identity"
+        if a is not None:  # crop px -> frame px: T(o) A T(-o)
+            H[:2], method = crop_to_frame(a, x, y), "lk"
     warped = cv2.warpPerspective(prev, H, (cur.shape[1], cur.shape[0]), flags=cv2.INTER_LINEAR,
                                  borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return H, warped
+    return H, warped, method
+
+
+# ---- FlowNet alignment (models/flownet.cpp, pipeline/aligner.cpp) ----------------------------
+# The correlation FlowNet of configs/align/default.json as a PyTorch user writes it: local
+# contrast normalisation with avg_pool2d, the ResNet-34 front on each frame, the cost volume as
+# the usual loop of shifted products (PWC-Net's reference code without its CUDA extension), the
+# soft-argmax base flow, stages 3-4 and the heads. The Aligner's logic as pipeline/aligner.cpp
+# has it: two passes, frame t's features kept for frame t+1, cells over the confidence threshold
+# fitted by RANSAC, LK when FlowNet's estimate is rejected, identity last.
+
+
+def resnet_stage(cin, cout, blocks, stride):
+    return nn.Sequential(*[BasicBlock(cin if b == 0 else cout, cout, stride if b == 0 else 1)
+                           for b in range(blocks)])
+
+
+class ResNetFront(nn.Module):
+    """models/resnet.cpp: stem (7x7 s2 conv, BN, ReLU, 3x3 s2 max pool) and the stages given."""
+
+    def __init__(self, in_channels, stem, blocks, widths):
+        super().__init__()
+        self.conv1 = nn.Conv2d(in_channels, stem, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(stem)
+        cin = stem
+        for s, (b, w) in enumerate(zip(blocks, widths)):
+            self.add_module("layer%d" % (s + 1), resnet_stage(cin, w, b, 2 if s > 0 else 1))
+            cin = w
+        self.stages = len(blocks)
+
+    def forward(self, x):
+        y = F.max_pool2d(F.relu(self.bn1(self.conv1(x))), 3, 2, 1)
+        for s in range(self.stages):
+            y = getattr(self, "layer%d" % (s + 1))(y)
+        return y
+
+
+def conv_head(cin, mid, cout):
+    return nn.Sequential(nn.Conv2d(cin, mid, 3, 1, 1), nn.ReLU(), nn.Conv2d(mid, cout, 1))
+
+
+class FlowNet(nn.Module):
+    """matching "correlation", input_norm "local" (models/flownet.hpp)."""
+
+    def __init__(self, blocks=(3, 4, 6, 3), widths=(32, 64, 128, 256), stem=32, head=128,
+                 flow_scale=16.0, window=31, d=4, features=64, temperature=20.0):
+        super().__init__()
+        self.flow_scale, self.window, self.d, self.temperature = flow_scale, window, d, temperature
+        k = (2 * d + 1) ** 2
+        self.trunk = ResNetFront(1, stem, blocks[:2], widths[:2])
+        self.projection = nn.Conv2d(widths[1], features, 1)
+        self.post = nn.ModuleList([resnet_stage(k + features, widths[2], blocks[2], 2),
+                                   resnet_stage(widths[2], widths[3], blocks[3], 2)])
+        self.flow_head = conv_head(widths[3], head, 2)
+        self.confidence_head = conv_head(widths[3], head, 1)
+        disp = torch.zeros(2, k, 1, 1)
+        for dy in range(-d, d + 1):
+            for dx in range(-d, d + 1):
+                disp[0, (dy + d) * (2 * d + 1) + dx + d] = 8 * dx
+                disp[1, (dy + d) * (2 * d + 1) + dx + d] = 8 * dy
+        self.register_buffer("displacements", disp)
+        self.register_buffer("ones", torch.ones(features, 1, 1, 1))  # the C++ graph's constants
+        self.register_buffer("channel_mean", torch.full((1, features, 1, 1), 1.0 / features))
+
+    def box_mean(self, x):
+        k, p = self.window, self.window // 2
+        r = F.avg_pool2d(x, (1, k), 1, (0, p), count_include_pad=False)
+        return F.avg_pool2d(r, (k, 1), 1, (p, 0), count_include_pad=False)
+
+    def frame_features(self, frame):
+        """[N, 1, H, W] in [0, 1] -> unit-RMS matching features [N, C, H/8, W/8]."""
+        centred = frame - self.box_mean(frame)
+        x = centred / (self.box_mean(centred * centred) + 1.0 / (255.0 * 255.0)).sqrt()
+        f = self.projection(self.trunk(x))
+        return f / (f.pow(2).mean(1, keepdim=True) + 1e-6).sqrt()
+
+    def cost_volume(self, prev, cur):
+        d, (h, w) = self.d, prev.shape[2:]
+        padded = F.pad(cur, (d, d, d, d))
+        return torch.cat([(prev * padded[:, :, dy:dy + h, dx:dx + w]).mean(1, keepdim=True)
+                          for dy in range(2 * d + 1) for dx in range(2 * d + 1)], 1)
+
+    def forward_features(self, prev, cur):
+        cost = self.cost_volume(prev, cur)
+        p = torch.softmax(cost * self.temperature, 1)
+        base = F.avg_pool2d(F.conv2d(p, self.displacements.to(p.dtype)), 4, 4)
+        g = torch.cat([cost, prev], 1)
+        for stage in self.post:
+            g = stage(g)
+        return base + self.flow_head(g) * self.flow_scale, self.confidence_head(g)
+
+
+ALIGNER = dict(confidence_threshold=0.5, ransac_threshold_px=2.0, min_cells=6, passes=2)
+
+
+def fit_cells(flow, confidence, p=ALIGNER):
+    """data/align_samples.cpp fit_affine_to_cell_flow on FlowNet's [1, 2, h, w] / [1, 1, h, w]."""
+    f = flow[0].float().permute(1, 2, 0).numpy()
+    ok = torch.sigmoid(confidence[0, 0].float()).numpy() >= p["confidence_threshold"]
+    rows, cols = np.nonzero(ok)
+    if len(rows) < max(p["min_cells"], 3):
+        return None
+    src = np.stack([ALIGN_CELL * cols + 0.5 * (ALIGN_CELL - 1),
+                    ALIGN_CELL * rows + 0.5 * (ALIGN_CELL - 1)], 1).astype(np.float32)
+    dst = src + f[rows, cols]
+    a, inl = cv2.estimateAffine2D(src, dst, method=cv2.RANSAC,
+                                  ransacReprojThreshold=p["ransac_threshold_px"])
+    if a is None or int(inl.sum()) < max(p["min_cells"], 3):
+        return None
+    return a
+
+
+def crop_to_frame(a, x, y):
+    f = a.copy()
+    f[0, 2] = a[0, 2] + x - (a[0, 0] * x + a[0, 1] * y)
+    f[1, 2] = a[1, 2] + y - (a[1, 0] * x + a[1, 1] * y)
+    return f
+
+
+class FlowNetAligner:
+    """pipeline/aligner.cpp estimate with a FlowNet: the crop-features of frame t kept for t+1."""
+
+    def __init__(self, net, memory_format, p=ALIGNER):
+        self.net, self.fmt, self.p = net, memory_format, p
+        self.kept_crop, self.kept_features = None, None
+
+    def features(self, crop):
+        x = torch.from_numpy(crop).float().div_(255)[None, None]
+        return self.net.frame_features(x.contiguous(memory_format=self.fmt))
+
+    def flownet_affine(self, prev, cur):
+        x, y, w, h = alignment_crop(prev.shape[1], prev.shape[0])
+        c, pc = cur[y:y + h, x:x + w], prev[y:y + h, x:x + w]
+        same = self.kept_crop is not None and np.array_equal(self.kept_crop, pc)
+        prev_f = self.kept_features if same else self.features(pc)
+        cur_f = self.features(c)
+        self.kept_crop, self.kept_features = c, cur_f
+        a = fit_cells(*self.net.forward_features(prev_f, cur_f))
+        if a is None:
+            return None
+        for _ in range(1, self.p["passes"]):
+            warped = cv2.warpAffine(prev, crop_to_frame(a, x, y), (prev.shape[1], prev.shape[0]),
+                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            r = fit_cells(*self.net.forward_features(self.features(warped[y:y + h, x:x + w]),
+                                                     cur_f))
+            if r is None:
+                break
+            a = (np.vstack([r, [0, 0, 1]]) @ np.vstack([a, [0, 0, 1]]))[:2]
+        return crop_to_frame(a, x, y)
+
+    def __call__(self, prev, cur):
+        """(3x3 t-1 -> t warp, method): FlowNet, else LK, else identity."""
+        H = np.eye(3)
+        a = self.flownet_affine(prev, cur)
+        if a is not None:
+            H[:2] = a
+            return H, "flownet"
+        x, y, w, h = alignment_crop(prev.shape[1], prev.shape[0])
+        a = lk_affine(prev[y:y + h, x:x + w], cur[y:y + h, x:x + w])
+        if a is None:
+            return H, "identity"
+        H[:2] = crop_to_frame(a, x, y)
+        return H, "lk"
 
 
 # ---- Detection (models/decode.cpp) ------------------------------------------------------------
@@ -377,6 +543,8 @@ def main():
     ap.add_argument("--data", required=True)
     ap.add_argument("--detector", help="airtrack detector checkpoint (else random weights)")
     ap.add_argument("--classifier", help="airtrack classifier checkpoint (else random weights)")
+    ap.add_argument("--aligner", help="airtrack `train align` checkpoint (correlation FlowNet of "
+                    "configs/align/default.json): FlowNet alignment; else LK")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--frames", type=int, default=0, help="at most this many frames (0: all)")
     ap.add_argument("--top-k", type=int, default=50)
@@ -397,12 +565,19 @@ def main():
         load_checkpoint(classifier, args.classifier, strip="trunk.")
     detector = detector.eval().to(memory_format=fmt)
     classifier = classifier.eval().to(memory_format=fmt)
+    aligner = None
+    if args.aligner:
+        flownet = FlowNet()
+        load_checkpoint(flownet, args.aligner)
+        aligner = FlowNetAligner(flownet.eval().to(memory_format=fmt), fmt)
     size = CROPS["size"]
+    methods = {}
 
     times = {k: 0.0 for k in STAGES}
     after_first = {k: 0.0 for k in STAGES}
     frames = frames_after = 0
     sides, detections = [], 0
+    t_loop = time.perf_counter()
     with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16, enabled=args.bf16):
         for _, flight in read_flights(args.data):
             trackers = [OffsetTracker(), OffsetTracker()]  # SC off, SC on
@@ -420,7 +595,8 @@ def main():
                 dets, kept, H = [], [], np.eye(3)
                 if has_pair:
                     t0 = time.perf_counter()
-                    H, warped = align(prev, cur)
+                    H, warped, method = align(prev, cur, aligner)
+                    methods[method] = methods.get(method, 0) + 1
                     ft["align"] = time.perf_counter() - t0
 
                     t0 = time.perf_counter()
@@ -463,6 +639,8 @@ def main():
                 print("frame %d: %s" % (frames, " ".join("%s %.0f" % (k, 1e3 * ft[k])
                                                         for k in STAGES)), file=sys.stderr)
 
+    loop_seconds = time.perf_counter() - t_loop
+
     def per_frame(t, n):
         ms = {k: 1e3 * t[k] / max(n, 1) for k in STAGES}
         ms["total"] = sum(ms[k] for k in STAGES)
@@ -476,6 +654,9 @@ def main():
         "frames_after_first_pair": frames_after, "ms_per_frame_after_first_pair": ms_after,
         "frames_per_s_after_first_pair": 1e3 / ms_after["total"] if ms_after["total"] else 0,
         "mean_window_px": float(np.mean(sides)) if sides else 0.0,
+        "align_methods": methods,
+        "loop_seconds": loop_seconds,
+        "loop_frames_per_s": frames / loop_seconds if loop_seconds else 0,
     }
     print(json.dumps(result))
     if args.json:

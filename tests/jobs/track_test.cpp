@@ -140,6 +140,47 @@ TEST_F(TrackJob, OneFlightAndAnUnknownFlight) {
   }
 }
 
+TEST_F(TrackJob, OverlappedStagesGiveTheSameOutputsAsSequential) {
+  // Decode + align of frame t+1 on a second thread beside detection + tracking of frame t: the
+  // same results, tracks and metrics (LK alignment: the aligner really runs on that thread; a
+  // missing image in the middle of a flight checks the pairing across the gap).
+  const fs::path data = root_ / "data_gap";
+  fs::remove_all(data);
+  fs::copy(root_ / "data", data, fs::copy_options::recursive);
+  const data::Dataset ds = data::read_aot(data);
+  fs::remove(data / "Images" / ds.flights[0].id / ds.flights[0].frames[2].img_name);
+  jobs::TrackConfig c = config();
+  c.alignment = "lk";
+  jobs::TrackInputs in = inputs();
+  in.data = data;
+  in.classifier = root_ / "reject.pt";
+  in.flight.reset();
+  // The detector run's reader fails on a missing image; this copy of its config skips it.
+  jobs::ChainModels models = jobs::load_chain_models(c, in, c10::Device(c10::kCPU));
+  models.detector_config.reader.missing_images = "skip";
+  const auto run = [&](bool overlap, const fs::path& out) {
+    c.overlap = overlap;
+    return jobs::track(c, in, out, true, c10::Device(c10::kCPU), &models);
+  };
+  const jobs::TrackRun seq = run(false, root_ / "seq");
+  const jobs::TrackRun ovl = run(true, root_ / "ovl");
+  // The preflight drops the unreadable frame: 7 frames.
+  EXPECT_EQ(seq.frames, 7);
+  EXPECT_EQ(ovl.frames, 7);
+  for (const char* f : {"results.json", "results_sc_off.json", "tracks.json", "metrics.json"})
+    EXPECT_EQ(read(root_ / "ovl" / f), read(root_ / "seq" / f)) << f;
+  // Flight 0's frame 3 follows the gap: no pair, no detections; the first frame of each flight
+  // neither; every other frame has top_k = 3.
+  const Json results = read(root_ / "ovl" / "results_sc_off.json");
+  ASSERT_EQ(results.size(), 7u);
+  for (std::size_t i = 0; i < 7; ++i)
+    EXPECT_EQ(results[i]["detections"].size(), i == 0 || i == 2 || i == 3 ? 0u : 3u) << i;
+  EXPECT_EQ(ovl.align_methods, seq.align_methods);
+  std::int64_t aligned = 0;  // LK, or identity where LK is rejected: the 4 frames with a pair
+  for (const auto& [method, n] : seq.align_methods) aligned += n;
+  EXPECT_EQ(aligned, 4);
+}
+
 TEST_F(TrackJob, ARejectingClassifierEmptiesScOnOnly) {
   jobs::TrackInputs in = inputs();
   in.classifier = root_ / "reject.pt";

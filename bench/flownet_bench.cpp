@@ -2,6 +2,7 @@
 // correlation FlowNet on one [1, 1, H, W] crop per frame, timed per stage as the Aligner runs it
 // (pipeline/aligner.cpp): frame_features (normalisation, trunk front, projection, unit RMS),
 // the cost volume alone (the CPU kernel, and the ATen formulation it replaces on this path),
+// the trunk stem's 3x3 max pool alone (models/cpu_kernels.hpp's kernel, and ATen's max_pool2d),
 // and forward_features (cost volume, soft-argmax, layer3, layer4, heads),
 // each at the precisions `--precisions` lists (fp32: NCHW; bf16: autocast + channels-last; both
 // with batch norm folded, models::prepare). Random frames: the time does not depend on them.
@@ -21,6 +22,7 @@
 
 #include "core/runtime.hpp"
 #include "models/checkpoint.hpp"
+#include "models/cpu_kernels.hpp"
 #include "models/inference.hpp"
 
 namespace {
@@ -110,6 +112,23 @@ int main(int argc, char** argv) {
     };
     const double cost_ms = time_cost(&airtrack::models::FlowNetImpl::cost_volume);
     const double cost_aten_ms = time_cost(&airtrack::models::FlowNetImpl::cost_volume_aten);
+    // The stem's pool on the stem's output (conv1, bn1, ReLU of the crop; its values do not
+    // change the time).
+    const torch::Tensor stem = airtrack::models::infer(
+        inference,
+        [&](const torch::Tensor& x) { return torch::relu(net->trunk->bn1(net->trunk->conv1(x))); },
+        cur);
+    const torch::Tensor s =
+        airtrack::models::prepare_input(stem, inference)
+            .to(inference.precision == airtrack::Precision::kFp32 ? torch::kFloat
+                                                                  : torch::kBFloat16);
+    auto time_pool = [&](bool kernel) {
+      return mean_ms(warmup, reps, [&] {
+        torch::NoGradGuard no_grad;
+        kernel ? airtrack::models::stem_max_pool(s) : torch::max_pool2d(s, 3, 2, 1);
+      });
+    };
+    const double pool_ms = time_pool(true), pool_aten_ms = time_pool(false);
     const double rest_ms = mean_ms(warmup, reps, [&] {
       torch::NoGradGuard no_grad;
       const torch::Tensor b = airtrack::models::prepare_input(fc, inference);
@@ -127,7 +146,8 @@ int main(int argc, char** argv) {
     }
     std::cout << ", \"" << p << "\": {\"inference\": \"" << inference.describe()
               << "\", \"frame_features_ms\": " << features_ms << ", \"cost_volume_ms\": " << cost_ms
-              << ", \"cost_volume_aten_ms\": " << cost_aten_ms
+              << ", \"cost_volume_aten_ms\": " << cost_aten_ms << ", \"stem_pool_ms\": " << pool_ms
+              << ", \"stem_pool_aten_ms\": " << pool_aten_ms
               << ", \"forward_features_ms\": " << rest_ms
               << ", \"pair_ms\": " << 2 * features_ms + 2 * rest_ms << "}";
   }

@@ -8,6 +8,7 @@
 #include <torch/nn/modules/conv.h>
 
 #include "models/correlation.hpp"
+#include "models/cpu_kernels.hpp"
 
 namespace airtrack::models {
 
@@ -21,11 +22,15 @@ nn::Sequential make_head(std::int64_t in, std::int64_t mid, std::int64_t out) {
 }
 
 /// Box mean over k x k px, the divisor the number of pixels inside the image (separable).
-/// Each pass pools image rows as channels ([N, C H, 1, W], then the transpose): ATen runs
-/// avg_pool2d in parallel over channels, and a frame is one channel. The same values as pooling
-/// [N, C, H, W] directly, which tracing keeps (the exported graphs).
+/// Inference on the CPU: models/cpu_kernels.hpp's running sums. Else each pass pools image rows
+/// as channels ([N, C H, 1, W], then the transpose): ATen runs avg_pool2d in parallel over
+/// channels, and a frame is one channel. The same values as pooling [N, C, H, W] directly,
+/// which tracing keeps (the exported graphs).
 torch::Tensor box_mean(const torch::Tensor& x, std::int64_t k) {
   const std::int64_t p = k / 2;
+  if (x.device().is_cpu() && x.scalar_type() == torch::kFloat && !torch::GradMode::is_enabled() &&
+      !torch::jit::tracer::isTracing())
+    return box_mean_cpu(x, k);
   if (torch::jit::tracer::isTracing()) {
     const torch::Tensor r = torch::avg_pool2d(x, {1, k}, {1, 1}, {0, p}, false, false);
     return torch::avg_pool2d(r, {k, 1}, {1, 1}, {p, 0}, false, false);

@@ -5,7 +5,7 @@
 #include <torch/nn/functional.h>
 #include <torch/nn/init.h>
 
-#include "models/max_pool.hpp"
+#include "models/cpu_kernels.hpp"
 
 namespace airtrack::models {
 

@@ -1,5 +1,6 @@
 // export/: TorchScript and ONNX files of the three networks (tiny presets) equal to LibTorch,
 // BatchNorm folding on a hand-computed conv, the unsupported-op error, and the manifests.
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
@@ -126,7 +127,10 @@ TEST_F(ExportTest, TorchScriptOfEveryNetworkEqualsLibTorchAfterSaveAndLoad) {
       ASSERT_EQ(got.size(), c.outputs.size());
       for (std::size_t k = 0; k < got.size(); ++k) {
         EXPECT_EQ(got[k].sizes().vec(), c.outputs[k]) << k;
-        EXPECT_LE(max_diff(got[k], ref[k]), 1e-6) << net.outputs[k].name;
+        // Float rounding only: eager inference on the CPU runs FlowNet's kernels
+        // (models/correlation.hpp, models/cpu_kernels.hpp), the graph the ATen operators.
+        const double scale = std::max(1.0, ref[k].abs().max().item<double>());
+        EXPECT_LE(max_diff(got[k], ref[k]), 1e-6 * scale) << net.outputs[k].name;
       }
     }
   }

@@ -129,8 +129,9 @@ TEST(FlowNet, UntrainedCorrelationFindsAWholeCellShift) {
 }
 
 TEST(FlowNet, LocalContrastNormalisationIsTheTracedGraphs) {
-  // box_mean pools rows as channels in eager mode and [N, C, H, W] directly when tracing (the
-  // exported graphs): the two give the same frame features.
+  // box_mean runs models/cpu_kernels.hpp's running sums in eager inference on the CPU, pools
+  // rows as channels with gradients on, and [N, C, H, W] directly when tracing (the exported
+  // graphs): the three give the same frame features.
   torch::manual_seed(5);
   FlowNet net(tiny_correlation());
   net->eval();
@@ -152,6 +153,12 @@ TEST(FlowNet, LocalContrastNormalisationIsTheTracedGraphs) {
       inputs, fn, [](const torch::Tensor&) { return std::string(); }, false);
   const torch::Tensor in_trace = std::get<1>(traced)[0].toTensor();
   EXPECT_LT((in_trace - eager).abs().max().item<double>(), 1e-6);
+  torch::Tensor with_grad;
+  {
+    torch::AutoGradMode on(true);
+    with_grad = net->frame_features(frame);
+  }
+  EXPECT_LT((with_grad - eager).abs().max().item<double>(), 1e-6);
 }
 
 TEST(FlowNet, LocalContrastNormalisationIgnoresExposurePerFrame) {

@@ -1,6 +1,7 @@
-// The stem's max-pool kernel: a 3x3 by hand, and equal to torch::max_pool2d(x, 3, 2, 1) for
-// both memory formats and dtypes, odd sizes, NaNs, and the autograd path left to ATen.
-#include "models/max_pool.hpp"
+// The inference kernels: the stem's max pool (a 3x3 by hand, equal to torch::max_pool2d(x, 3,
+// 2, 1) for both memory formats and dtypes, odd sizes, NaNs, the autograd path left to ATen) and
+// the box mean (by hand, equal to the separable avg_pool2d).
+#include "models/cpu_kernels.hpp"
 
 #include <cmath>
 #include <limits>
@@ -58,6 +59,38 @@ TEST(MaxPool, StemPoolLeavesTrainingToAten) {
   EXPECT_TRUE(y.requires_grad());
   y.sum().backward();
   EXPECT_EQ(x.grad().sum().item<float>(), 2 * 3 * 3);  // one arg-max per output
+}
+
+TEST(BoxMean, ThreeByThreeByHand) {
+  const torch::Tensor x = torch::arange(9, torch::kFloat).reshape({1, 1, 3, 3});
+  const torch::Tensor y = box_mean_cpu(x, 3);
+  // Corner (0, 0): mean of {0, 1, 3, 4} = 2; edge (0, 1): {0, 1, 2, 3, 4, 5} = 2.5; centre 4.
+  EXPECT_FLOAT_EQ(y[0][0][0][0].item<float>(), 2.0f);
+  EXPECT_FLOAT_EQ(y[0][0][0][1].item<float>(), 2.5f);
+  EXPECT_FLOAT_EQ(y[0][0][1][1].item<float>(), 4.0f);
+  EXPECT_FLOAT_EQ(y[0][0][2][2].item<float>(), 6.0f);  // {4, 5, 7, 8}
+  // k = 1 is the identity; a window wider than the image is the plane's mean everywhere.
+  EXPECT_TRUE(torch::equal(box_mean_cpu(x, 1), x));
+  EXPECT_TRUE(torch::allclose(box_mean_cpu(x, 7), torch::full_like(x, 4.0f)));
+}
+
+TEST(BoxMean, EqualsTheSeparableAvgPool) {
+  torch::manual_seed(4);
+  for (const auto& shape : {std::vector<std::int64_t>{2, 3, 37, 600}, {1, 1, 300, 45}})
+    for (const std::int64_t k : {3, 31}) {
+      const torch::Tensor x = torch::rand(shape) * 4 - 1;
+      const std::int64_t p = k / 2;
+      const torch::Tensor r = torch::avg_pool2d(x, {1, k}, {1, 1}, {0, p}, false, false);
+      const torch::Tensor want = torch::avg_pool2d(r, {k, 1}, {1, 1}, {p, 0}, false, false);
+      const torch::Tensor got = box_mean_cpu(x, k);
+      ASSERT_EQ(got.sizes(), want.sizes());
+      EXPECT_LT((got - want).abs().max().item<double>(), 1e-5) << shape << " k " << k;
+      // Channels-last input: the same values (made contiguous).
+      EXPECT_TRUE(
+          torch::equal(box_mean_cpu(x.contiguous(c10::MemoryFormat::ChannelsLast), k), got));
+    }
+  EXPECT_THROW(box_mean_cpu(torch::zeros({1, 1, 4, 4}), 4), c10::Error);
+  EXPECT_THROW(box_mean_cpu(torch::zeros({1, 1, 4, 4}, torch::kBFloat16), 3), c10::Error);
 }
 
 }  // namespace

@@ -22,6 +22,7 @@ pipeline::AlignEvalResult evaluate_aligner(const std::filesystem::path& checkpoi
                                                                   : config.confidence_threshold;
   params.lk = config.sample.lk;
   params.passes = options.passes;
+  params.refine = options.refine;
   models::InferenceConfig ic;
   ic.precision = options.precision;
   ic.channels_last = options.precision != "fp32";

@@ -16,7 +16,8 @@ struct AlignEvalOptions {
   std::string split = "val";         ///< "val": the flights the align run held out; "all"
   int max_pairs = 200;               ///< pairs evaluated, spread evenly (0 = all)
   double confidence_threshold = -1;  ///< -1: the checkpoint config's
-  int passes = pipeline::AlignerParams{}.passes;  ///< FlowNet passes (pipeline::Aligner)
+  int passes = pipeline::AlignerParams{}.passes;          ///< FlowNet passes (pipeline::Aligner)
+  std::string refine = pipeline::AlignerParams{}.refine;  ///< "image" or "features"
   /// FlowNet's precision (fp32, bf16, fp16, auto); channels-last unless fp32.
   std::string precision = "fp32";
 };

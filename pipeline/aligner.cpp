@@ -1,6 +1,8 @@
 #include "pipeline/aligner.hpp"
 
+#include <algorithm>
 #include <cstring>
+#include <vector>
 
 #include <torch/torch.h>
 #include <opencv2/imgproc.hpp>
@@ -27,6 +29,32 @@ void check_pair(const cv::Mat& prev, const cv::Mat& cur) {
 }
 
 }  // namespace
+
+torch::Tensor warp_features(const torch::Tensor& features, const cv::Matx23d& a, int stride) {
+  TORCH_CHECK(features.dim() == 4, "warp_features: expected [N, C, h, w], got ", features.sizes());
+  // Cell -> cell: g(A^-1(c(u))) with c(u) = s u + o and g(p) = (p - o) / s, then in
+  // grid_sample's normalised coordinates (align_corners: -1 and 1 are the first and last cell
+  // centres), x = k (xn + 1) with k = (w - 1) / 2.
+  const double s = stride, o = 0.5 * (stride - 1);
+  const std::int64_t h = features.size(2), w = features.size(3);
+  cv::Matx23d m;
+  cv::invertAffineTransform(a, m);
+  const double t0 = (m(0, 0) * o + m(0, 1) * o + m(0, 2) - o) / s;
+  const double t1 = (m(1, 0) * o + m(1, 1) * o + m(1, 2) - o) / s;
+  const double kx = std::max<std::int64_t>(w - 1, 1) / 2.0;
+  const double ky = std::max<std::int64_t>(h - 1, 1) / 2.0;
+  const std::vector<double> theta = {
+      m(0, 0),           m(0, 1) * ky / kx, (m(0, 0) * kx + m(0, 1) * ky + t0) / kx - 1.0,
+      m(1, 0) * kx / ky, m(1, 1),           (m(1, 0) * kx + m(1, 1) * ky + t1) / ky - 1.0};
+  torch::NoGradGuard no_grad;
+  const torch::Tensor f = features.to(torch::kFloat);
+  const torch::Tensor th = torch::tensor(theta, torch::kFloat)
+                               .reshape({1, 2, 3})
+                               .expand({f.size(0), 2, 3})
+                               .to(f.device());
+  const torch::Tensor grid = torch::affine_grid_generator(th, f.sizes(), /*align_corners=*/true);
+  return torch::grid_sampler(f, grid, /*bilinear=*/0, /*zeros=*/0, /*align_corners=*/true);
+}
 
 const char* method_name(AlignMethod m) {
   switch (m) {
@@ -128,11 +156,11 @@ std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv
   const cv::Rect crop = data::alignment_crop(prev.cols, prev.rows);
   const cv::Mat c = cur(crop).clone();
   const bool reuse = net_->has_frame_features();
-  torch::Tensor cur_features;
+  torch::Tensor cur_features, prev_features;
   std::optional<cv::Matx23d> a;
   if (reuse) {
     const cv::Mat p = prev(crop).clone();
-    const torch::Tensor prev_features = crop_features(p, /*reuse=*/true);
+    prev_features = crop_features(p, /*reuse=*/true);
     cur_features = crop_features(c, /*reuse=*/false);
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -152,9 +180,13 @@ std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv
                    cv::BORDER_REPLICATE);
     int residual_support = 0;
     const cv::Mat w = warped(crop).clone();
-    const std::optional<cv::Matx23d> r =
-        reuse ? feature_pass(cur_features, crop_features(w, /*reuse=*/false), &residual_support)
-              : net_pass(c, w, &residual_support);
+    std::optional<cv::Matx23d> r;
+    if (!reuse)
+      r = net_pass(c, w, &residual_support);
+    else if (params_.refine == "features")
+      r = feature_pass(cur_features, warp_features(prev_features, *a), &residual_support);
+    else
+      r = feature_pass(cur_features, crop_features(w, /*reuse=*/false), &residual_support);
     if (!r) break;  // keep the coarser estimate
     const cv::Matx33d h = data::to_homography(*r) * data::to_homography(*a);
     a = cv::Matx23d(h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2));

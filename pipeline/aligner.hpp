@@ -29,6 +29,10 @@ struct AlignerParams {
   /// the residual the net sees (coarse to fine: the residual is small, where the net is most
   /// precise).
   int passes = 2;
+  /// What a later pass compares with I_t's features: "image" (the features of I_{t-1} warped by
+  /// the estimate: a trunk pass per extra pass) or "features" (I_{t-1}'s features warped by the
+  /// estimate at their 1/8 scale, bilinear: no trunk pass; with frame features only).
+  std::string refine = "image";
   bool lk_fallback = true;  ///< try LK + RANSAC before identity
   data::LkParams lk;
 
@@ -38,10 +42,16 @@ struct AlignerParams {
     v("ransac_threshold_px", ransac_threshold_px, config::in_range(0.01, 1000.0));
     v("min_cells", min_cells, config::in_range(3, 1000000));
     v("passes", passes, config::in_range(1, 8));
+    v("refine", refine, config::one_of({"image", "features"}));
     v("lk_fallback", lk_fallback);
     v("lk", lk);
   }
 };
+
+/// Feature maps [N, C, h, w] of a crop at 1/`stride` (cell (u, v) centred on crop pixel
+/// (stride u + (stride - 1) / 2, likewise v)) warped by the crop-pixel affine `a` (t-1 -> t) as
+/// cv::warpAffine warps the crop: out(q) = features(A^-1 q), bilinear, zero outside; fp32.
+torch::Tensor warp_features(const torch::Tensor& features, const cv::Matx23d& a, int stride = 8);
 
 enum class AlignMethod { kFlowNet, kLucasKanade, kIdentity };
 /// "flownet", "lk", "identity".

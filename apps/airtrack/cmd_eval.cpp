@@ -43,6 +43,11 @@ void add_eval_align(CLI::App& eval) {
                   "FlowNet passes (each later one on I_{t-1} warped by the estimate so far)")
       ->check(CLI::Range(1, 8))
       ->capture_default_str();
+  cmd->add_option("--refine", args->options.refine,
+                  "what a later pass compares: image (the warped I_{t-1}'s features) or features "
+                  "(I_{t-1}'s features warped)")
+      ->check(CLI::IsMember({"image", "features"}))
+      ->capture_default_str();
   cmd->add_option("--precision", args->options.precision,
                   "FlowNet's precision: fp32, bf16, fp16 (CUDA) or auto (bf16 where the CPU has "
                   "it; channels-last with bf16)")

@@ -1,6 +1,8 @@
 // The Aligner (paper III-A at inference): FlowNet path, LK fallback, identity fallback.
 #include "pipeline/aligner.hpp"
 
+#include <cmath>
+
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 #include <opencv2/imgproc.hpp>
@@ -141,6 +143,25 @@ TEST(Aligner, FrameFeaturesAreComputedOncePerFrameAndGiveTheSameFlow) {
   const AlignResult first = Aligner(AlignerParams{}, net).estimate(frames[0], frames[1]);
   for (int i = 0; i < 2; ++i)
     for (int j = 0; j < 3; ++j) EXPECT_NEAR(again.affine(i, j), first.affine(i, j), 1e-5);
+  // refine "features": later passes warp I_{t-1}'s features instead of computing the warped
+  // frame's, so a sequence costs one trunk pass per frame after the first (its accuracy on a
+  // trained FlowNet: `eval align --refine`, docs/bench/align.md). The second pass still moves
+  // the estimate away from the first's.
+  AlignerParams by_features, one_pass;
+  by_features.refine = "features";
+  one_pass.passes = 1;
+  const Aligner quick(by_features, net);
+  for (int k = 1; k < 4; ++k) {
+    const AlignResult r = quick.estimate(frames[k - 1], frames[k]);
+    const AlignResult first_pass = Aligner(one_pass, net).estimate(frames[k - 1], frames[k]);
+    ASSERT_EQ(r.method, AlignMethod::kFlowNet);
+    EXPECT_GT(std::abs(r.affine(0, 2) - first_pass.affine(0, 2)) +
+                  std::abs(r.affine(1, 2) - first_pass.affine(1, 2)),
+              1e-3)
+        << k;
+  }
+  EXPECT_EQ(quick.feature_passes(), 2 + 1 + 1);
+  EXPECT_EQ(quick.feature_reuses(), 2);
   // The two-frame forward of the stack and the features' forward agree (fp32).
   torch::NoGradGuard g;
   auto t = [](const cv::Mat& m) {
@@ -154,6 +175,33 @@ TEST(Aligner, FrameFeaturesAreComputedOncePerFrameAndGiveTheSameFlow) {
       net->forward_features(net->frame_features(t(a)), net->frame_features(t(b)));
   EXPECT_LE((stacked.flow - split.flow).abs().max().item<double>(), 1e-5);
   EXPECT_LE((stacked.confidence - split.confidence).abs().max().item<double>(), 1e-5);
+}
+
+TEST(Aligner, WarpFeaturesShiftsCellsAsTheCropWarps) {
+  torch::manual_seed(2);
+  const torch::Tensor f = torch::rand({1, 2, 4, 5});
+  using torch::indexing::Slice;
+  // Identity: the same map.
+  EXPECT_LT((warp_features(f, cv::Matx23d(1, 0, 0, 0, 1, 0)) - f).abs().max().item<double>(), 1e-6);
+  // 8 px right = one cell: out[u] = f[u - 1], zeros where u - 1 is outside.
+  const torch::Tensor right = warp_features(f, cv::Matx23d(1, 0, 8, 0, 1, 0));
+  EXPECT_LT((right.index({Slice(), Slice(), Slice(), Slice(1)}) -
+             f.index({Slice(), Slice(), Slice(), Slice(0, 4)}))
+                .abs()
+                .max()
+                .item<double>(),
+            1e-6);
+  EXPECT_EQ(right.index({Slice(), Slice(), Slice(), 0}).abs().max().item<double>(), 0.0);
+  // 16 px down = two rows; 4 px right = half a cell (the mean of two neighbours).
+  const torch::Tensor down = warp_features(f, cv::Matx23d(1, 0, 0, 0, 1, 16));
+  EXPECT_LT((down.index({Slice(), Slice(), Slice(2)}) - f.index({Slice(), Slice(), Slice(0, 2)}))
+                .abs()
+                .max()
+                .item<double>(),
+            1e-6);
+  const torch::Tensor half = warp_features(f, cv::Matx23d(1, 0, 4, 0, 1, 0));
+  EXPECT_NEAR(half[0][1][2][3].item<double>(),
+              0.5 * (f[0][1][2][2].item<double>() + f[0][1][2][3].item<double>()), 1e-6);
 }
 
 TEST(Aligner, UnconfidentNetFallsBackToLucasKanade) {

@@ -22,7 +22,8 @@
 # (mining and eval) aligns by CHAIN_ALIGN: auto (default) = FlowNet when `eval align` on the align
 # run's held-out flight puts its median corner error at or below LK + RANSAC's, else LK (both as
 # the onboard Aligner runs them); flownet | lk force one. ALIGN=0 makes auto mean lk.
-# EVAL_FRAMES_EVERY=N annotates every Nth frame (default 200). QUALITY_NOTE=text is added to the
+# QUALITY_SETS="test" evaluates only the named test sets (default "test test_photos"; each eval is
+# 35-45 min here). EVAL_FRAMES_EVERY=N annotates every Nth frame (default 200). QUALITY_NOTE=text is added to the
 # report (e.g. what the machine was doing meanwhile).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -94,7 +95,7 @@ if [ -z "${CLASSIFIER:-}" ]; then
   stage mine "$work/train.bank" \
     $bin mine --detector "$detector" "${align_flags[@]}" --data "$data" --out "$work/train.bank" \
     --set split=train \
-    --set max_frames="${MINE_FRAMES:-300}" --json "$work/mine.json"
+    --set max_frames="${MINE_FRAMES:-800}" --json "$work/mine.json"
   stage classify "$classifier" \
     $bin train classify --config configs/classify/default.json --bank "$work/train.bank" \
     --out "$work/classify"
@@ -111,7 +112,7 @@ scripts/fetch-photos lomiri-wallpapers-16.04 "$work/photos/lomiri-wallpapers-16.
 stage test_photos_data "$work/test_photos/ImageSets/groundtruth.json" \
   $bin generate --config configs/generate/test_photos.json --out "$work/test_photos" \
   --set background.photos="$work/photos/lomiri-wallpapers-16.04"
-for set in test test_photos; do
+for set in ${QUALITY_SETS:-test test_photos}; do
   stage "eval_$set" "$work/eval_$set/report.md" \
     $bin eval --detector "$detector" "${cascade[@]}" "${align_flags[@]}" --classifier "$classifier" \
     --thresholds "$thresholds" --data "$work/$set" --split all --out "$work/eval_$set" \
@@ -212,6 +213,9 @@ for name, title in (("test", "procedural skies"), ("test_photos", "real photogra
     for suffix, what in (("", "the chain as configured"), ("_primary", "the primary detector alone")):
         path = f"{work}/eval_{name}{suffix}"
         if not os.path.exists(f"{path}/report.md"):
+            if not suffix:
+                lines += [f"## Test set `{name}` ({title})", "", "Not evaluated in this run "
+                          "(`QUALITY_SETS`).", ""]
             continue
         run = json.load(open(f"{path}.json"))
         report = open(f"{path}/report.md").read()

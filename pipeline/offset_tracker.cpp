@@ -14,6 +14,8 @@ OffsetTracker::OffsetTracker(OffsetTrackerParams params) : params_(params) {
     config_error("offset tracker: kappa must be >= 0 px, got " + std::to_string(params_.kappa));
   if (params_.max_age < 0)
     config_error("offset tracker: max_age must be >= 0, got " + std::to_string(params_.max_age));
+  if (params_.prefer != "nearest" && params_.prefer != "established")
+    config_error("offset tracker: prefer must be nearest or established, got " + params_.prefer);
 }
 
 std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detections,
@@ -31,6 +33,7 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
     return detections[a].score > detections[b].score;
   });
 
+  const bool established = params_.prefer == "established";
   const std::size_t n_old = tracks_.size();  // only these may match; new ones are appended
   std::vector<bool> matched(n_old, false);
   std::vector<Detection> out = detections;
@@ -39,11 +42,17 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
     const cv::Point2d centre(d.box.cx(), d.box.cy());
     const cv::Point2d prev = centre + cv::Point2d(d.track_dx, d.track_dy);
     std::size_t best = n_old;
-    double best_dist = params_.kappa;
+    double best_dist = 0;
     for (std::size_t i = 0; i < n_old; ++i) {  // ascending id: the lower id wins a tie
       if (matched[i]) continue;
       const double dist = cv::norm(tracks_[i].centre - prev);
-      if (dist <= best_dist && (best == n_old || dist < best_dist)) {
+      if (!(dist <= params_.kappa)) continue;
+      bool better = best == n_old;
+      if (!better && established && tracks_[i].hits != tracks_[best].hits)
+        better = tracks_[i].hits > tracks_[best].hits;
+      else if (!better)
+        better = dist < best_dist;
+      if (better) {
         best = i;
         best_dist = dist;
       }

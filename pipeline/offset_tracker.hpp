@@ -11,6 +11,7 @@
 // tracks.
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -23,11 +24,17 @@ namespace airtrack::pipeline {
 struct OffsetTrackerParams {
   double kappa = 20.0;  ///< px: a previous centre matches a track within this distance (<=)
   int max_age = 5;      ///< frames a track survives unmatched; unmatched for more, it ends
+  /// Which live track within kappa a detection takes: "nearest" (CenterTrack's rule) or
+  /// "established": the one matched in the most frames, the nearest of those. A low-score
+  /// duplicate peak beside an aircraft starts a track of its own; with "nearest" the aircraft's
+  /// detection in the next frame takes whichever of the two is closer, and its id flips.
+  std::string prefer = "established";
 
   template <class V>
   void fields(V& v) {
     v("kappa", kappa, config::in_range(0.0, 1.0e6));
     v("max_age", max_age, config::in_range(0, 1000000));
+    v("prefer", prefer, config::one_of({"nearest", "established"}));
   }
 };
 
@@ -49,9 +56,11 @@ class OffsetTracker {
   /// affine as [A; 0 0 1]); the identity when the frames are not aligned.
   ///  1. Every live track's centre c becomes prev_to_cur * c (homogeneous, divided by w).
   ///  2. Detections in descending score (ties: input order), each with previous centre
-  ///     p = centre + (track_dx, track_dy), take the nearest live track not yet matched this
-  ///     frame with |c - p| <= kappa (ties: lowest id); that track's id is set, its centre becomes
-  ///     the detection's centre, age 0, hits + 1. Only tracks alive before this frame match.
+  ///     p = centre + (track_dx, track_dy), take a live track not yet matched this frame with
+  ///     |c - p| <= kappa: the nearest (prefer "nearest"), or of those with the most hits the
+  ///     nearest (prefer "established"); ties: lowest id. That track's id is set, its centre
+  ///     becomes the detection's centre, age 0, hits + 1. Only tracks alive before this frame
+  ///     match.
   ///  3. A detection without a match starts a track with the next id (0, 1, 2, ...; never
   ///     reused), age 0, hits 1.
   ///  4. Tracks not matched this frame age by one; those with age > max_age end. So a track

@@ -163,6 +163,38 @@ TEST(OffsetTracker, ResetRestartsIds) {
   EXPECT_EQ(tracker.update({det(100, 100)})[0].track_id, 0);
 }
 
+/// Frame 0: an aircraft at (100, 100), track 0. Frame 1: the aircraft again (track 0, 2 hits)
+/// and a low-score duplicate peak at (110, 100), unmatched, so track 1 (1 hit). Frame 2: the
+/// aircraft at (106, 100) with a zero offset: 6 px from track 0, 4 px from track 1.
+std::int64_t id_beside_duplicate(const std::string& prefer) {
+  OffsetTrackerParams p;
+  p.prefer = prefer;
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100)});
+  tracker.update({det(100, 100), det(110, 100, 0, 0, 0.35f)});
+  EXPECT_EQ(tracker.tracks().size(), 2u);
+  return tracker.update({det(106, 100)})[0].track_id;
+}
+
+TEST(OffsetTracker, NearestTakesTheDuplicatesTrack) {
+  EXPECT_EQ(id_beside_duplicate("nearest"), 1);
+}
+
+TEST(OffsetTracker, EstablishedKeepsTheAircraftsTrack) {
+  EXPECT_EQ(id_beside_duplicate("established"), 0);
+  // Equal hits: the nearest, as with "nearest".
+  OffsetTrackerParams p;
+  p.prefer = "established";
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100), det(110, 100, 0, 0, 0.35f)});
+  EXPECT_EQ(tracker.update({det(106, 100)})[0].track_id, 1);
+  // Beyond kappa, hits do not count.
+  OffsetTracker far(p);
+  far.update({det(100, 100)});
+  far.update({det(100, 100), det(140, 100, 0, 0, 0.35f)});
+  EXPECT_EQ(far.update({det(125, 100)})[0].track_id, 1);  // 25 px from track 0, 15 from track 1
+}
+
 TEST(OffsetTracker, ParamsAreValidated) {
   OffsetTrackerParams p;
   config::Reader::read_struct(Json::parse(R"({"kappa": 12.5, "max_age": 3})"), "t.json", "tracker",
@@ -175,7 +207,14 @@ TEST(OffsetTracker, ParamsAreValidated) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("tracker.kappa"), std::string::npos) << e.what();
   }
+  EXPECT_EQ(p.prefer, "established");
+  EXPECT_THROW(
+      config::Reader::read_struct(Json::parse(R"({"prefer": "oldest"})"), "t.json", "tracker", p),
+      Error);
   p.max_age = -1;
+  EXPECT_THROW(OffsetTracker{p}, Error);
+  p.max_age = 1;
+  p.prefer = "oldest";
   EXPECT_THROW(OffsetTracker{p}, Error);
 }
 

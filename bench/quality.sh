@@ -23,8 +23,8 @@
 # run's held-out flight puts its median corner error at or below LK + RANSAC's, else LK (both as
 # the onboard Aligner runs them); flownet | lk force one. ALIGN=0 makes auto mean lk.
 # QUALITY_SETS="test" evaluates only the named test sets (default "test test_photos"; each eval is
-# 35-45 min here). EVAL_FRAMES_EVERY=N annotates every Nth frame (default 200). QUALITY_NOTE=text is added to the
-# report (e.g. what the machine was doing meanwhile).
+# 35-45 min here). EVAL_FRAMES_EVERY=N annotates every Nth frame (default 200). QUALITY_NOTE=text
+# is added to the report (e.g. what the machine was doing meanwhile).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 make -s build

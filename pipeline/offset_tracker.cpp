@@ -47,12 +47,8 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
       if (matched[i]) continue;
       const double dist = cv::norm(tracks_[i].centre - prev);
       if (!(dist <= params_.kappa)) continue;
-      bool better = best == n_old;
-      if (!better && established && tracks_[i].hits != tracks_[best].hits)
-        better = tracks_[i].hits > tracks_[best].hits;
-      else if (!better)
-        better = dist < best_dist;
-      if (better) {
+      const bool by_hits = established && best < n_old && tracks_[i].hits != tracks_[best].hits;
+      if (best == n_old || (by_hits ? tracks_[i].hits > tracks_[best].hits : dist < best_dist)) {
         best = i;
         best_dist = dist;
       }

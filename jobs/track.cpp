@@ -234,6 +234,8 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
         o = chain.finish(std::move(cur.aligned));
       run.times.decode += cur.decode_s;
       if (!o.align_method.empty()) ++run.align_methods[o.align_method];
+      run.image_fixed_off += o.fixed_off;
+      run.image_fixed_on += o.fixed_on;
 
       const std::vector<Detection>& chosen = classifier ? o.sc_on : o.sc_off;
       const std::vector<pipeline::IntruderEstimate>& est =
@@ -304,6 +306,9 @@ Json to_json(const TrackRun& r) {
             {"ms_per_frame", ms_per_frame(r)},
             {"peak_rss_mb", r.peak_rss_mb},
             {"align_methods", r.align_methods},
+            {"image_fixed_dropped",
+             r.has_sc ? Json{{"sc_off", r.image_fixed_off}, {"sc_on", r.image_fixed_on}}
+                      : Json{{"sc_off", r.image_fixed_off}}},
             {"rss_mb", r.rss_mb},
             {"sc_off", eval::to_json(r.sc_off)},
             {"sc_on", r.has_sc ? eval::to_json(r.sc_on) : Json()}};
@@ -335,6 +340,10 @@ std::string format_run(const TrackRun& r) {
     for (const auto& [method, n] : r.align_methods) out += " " + method + " " + std::to_string(n);
     out += "\n";
   }
+  if (r.image_fixed_off || r.image_fixed_on)
+    out += "left out as image-fixed (tracker.fixed_px): " + std::to_string(r.image_fixed_off) +
+           " detections SC off" +
+           (r.has_sc ? ", " + std::to_string(r.image_fixed_on) + " SC on" : std::string()) + "\n";
   if (r.skipped_frames)
     out += std::to_string(r.skipped_frames) +
            " unreadable frame(s) skipped (reader.missing_images): no detections there\n";

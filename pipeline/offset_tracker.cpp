@@ -14,16 +14,23 @@ OffsetTracker::OffsetTracker(OffsetTrackerParams params) : params_(params) {
     config_error("offset tracker: kappa must be >= 0 px, got " + std::to_string(params_.kappa));
   if (params_.max_age < 0)
     config_error("offset tracker: max_age must be >= 0, got " + std::to_string(params_.max_age));
+  if (!(params_.fixed_sky_px >= 0))
+    config_error("offset tracker: fixed_sky_px must be >= 0 px, got " +
+                 std::to_string(params_.fixed_sky_px));
   if (params_.prefer != "nearest" && params_.prefer != "established")
     config_error("offset tracker: prefer must be nearest or established, got " + params_.prefer);
 }
 
 std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detections,
                                              const cv::Matx33d& prev_to_cur) {
-  // 1. Last centres into the current frame.
+  // 1. Last centres (and the carried first centres) into the current frame.
+  const auto warp = [&](const cv::Point2d& c) {
+    const cv::Vec3d p = prev_to_cur * cv::Vec3d(c.x, c.y, 1.0);
+    return cv::Point2d(p[0] / p[2], p[1] / p[2]);
+  };
   for (Track& tr : tracks_) {
-    const cv::Vec3d p = prev_to_cur * cv::Vec3d(tr.centre.x, tr.centre.y, 1.0);
-    tr.centre = {p[0] / p[2], p[1] / p[2]};
+    tr.centre = warp(tr.centre);
+    tr.carried = warp(tr.carried);
   }
 
   // 2-3. Greedy by descending score; stable, so equal scores keep the input order.
@@ -37,6 +44,7 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
   const std::size_t n_old = tracks_.size();  // only these may match; new ones are appended
   std::vector<bool> matched(n_old, false);
   std::vector<Detection> out = detections;
+  std::vector<bool> fixed(out.size(), false);
   for (std::size_t k : order) {
     Detection& d = out[k];
     const cv::Point2d centre(d.box.cx(), d.box.cy());
@@ -59,9 +67,17 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
       tr.centre = centre;
       tr.age = 0;
       ++tr.hits;
+      tr.max_stray = std::max(tr.max_stray, cv::norm(centre - tr.first));
+      tr.max_carried = std::max(tr.max_carried, cv::norm(tr.carried - tr.first));
+      tr.image_fixed = tr.max_stray <= params_.fixed_px && tr.max_carried >= params_.fixed_sky_px;
       d.track_id = tr.id;
+      if (tr.image_fixed) fixed[k] = true;
     } else {
-      tracks_.push_back({next_id_, centre, 0, 1});
+      Track tr;
+      tr.id = next_id_;
+      tr.centre = tr.first = tr.carried = centre;
+      tr.hits = 1;
+      tracks_.push_back(tr);
       d.track_id = next_id_++;
     }
   }
@@ -76,7 +92,12 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
     if (tr.age <= params_.max_age) live.push_back(tr);
   }
   tracks_ = std::move(live);
-  return out;
+
+  std::vector<Detection> reported;
+  reported.reserve(out.size());
+  for (std::size_t k = 0; k < out.size(); ++k)
+    if (!fixed[k]) reported.push_back(std::move(out[k]));
+  return reported;
 }
 
 void OffsetTracker::reset() {

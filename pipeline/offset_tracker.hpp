@@ -9,6 +9,14 @@
 // frame (I_{t-1} warped onto I_t), so before matching every live track's last centre (frame t-1
 // px) is moved into frame t by the alignment's t-1 -> t warp; camera motion then does not break
 // tracks.
+//
+// Image-fixed tracks: an aircraft moves with the sky (on a collision course it stays at a
+// constant bearing), so when the camera turns its image position follows the warp. Dust, a
+// droplet or a dead pixel on the lens stays at the same image position instead. A track whose
+// detections all lie within `fixed_px` of its first centre while a point carried by the warps
+// from that centre has moved `fixed_sky_px` or more is image-fixed, and its detections are not
+// reported. With a still camera (or identity warps) the carried point does not move and no track
+// is image-fixed.
 
 #include <cstdint>
 #include <string>
@@ -29,21 +37,35 @@ struct OffsetTrackerParams {
   /// duplicate peak beside an aircraft starts a track of its own; with "nearest" the aircraft's
   /// detection in the next frame takes whichever of the two is closer, and its id flips.
   std::string prefer = "established";
+  /// px: the most a track's detections may stray from its first centre and still be image-fixed
+  /// (the detector's centre jitter); negative: no track is image-fixed.
+  double fixed_px = 3.0;
+  /// px: how far the warps must have carried the first centre before an image-fixed track is
+  /// told from an aircraft (about 5 frames of the synthetic sets' median sky motion).
+  double fixed_sky_px = 20.0;
 
   template <class V>
   void fields(V& v) {
     v("kappa", kappa, config::in_range(0.0, 1.0e6));
     v("max_age", max_age, config::in_range(0, 1000000));
     v("prefer", prefer, config::one_of({"nearest", "established"}));
+    v("fixed_px", fixed_px, config::in_range(-1.0, 1.0e6));
+    v("fixed_sky_px", fixed_sky_px, config::in_range(0.0, 1.0e6));
   }
 };
 
 /// One live track, in the coordinates of the last frame given to `update`.
 struct Track {
   std::int64_t id = -1;
-  cv::Point2d centre;  ///< px: centre of the last matched detection, warped into the last frame
-  int age = 0;         ///< consecutive frames unmatched (0: matched in the last frame)
-  int hits = 0;        ///< frames in which the track was matched, its first included
+  cv::Point2d centre;      ///< px: centre of the last matched detection, warped into the last frame
+  int age = 0;             ///< consecutive frames unmatched (0: matched in the last frame)
+  int hits = 0;            ///< frames in which the track was matched, its first included
+  cv::Point2d first;       ///< px: centre of its first detection, never warped
+  cv::Point2d carried;     ///< px: `first` carried by every warp since, into the last frame
+  double max_stray = 0;    ///< px: the farthest any of its detections lay from `first`
+  double max_carried = 0;  ///< px: the farthest `carried` has been from `first` at a match
+  /// Every detection within fixed_px of `first` while `carried` moved >= fixed_sky_px from it.
+  bool image_fixed = false;
 };
 
 class OffsetTracker {
@@ -65,7 +87,9 @@ class OffsetTracker {
   ///     reused), age 0, hits 1.
   ///  4. Tracks not matched this frame age by one; those with age > max_age end. So a track
   ///     missing for max_age frames can still be continued, one missing for max_age + 1 cannot.
-  /// Returns `detections` in their input order with track_id set; nothing else changes.
+  /// Returns `detections` in their input order with track_id set, less those matched to a track
+  /// that is image-fixed after this frame's match (see the top of this file); nothing else
+  /// changes. `carried` is warped in step 1 like `centre`.
   std::vector<Detection> update(const std::vector<Detection>& detections,
                                 const cv::Matx33d& prev_to_cur = cv::Matx33d::eye());
 

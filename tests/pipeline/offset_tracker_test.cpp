@@ -3,6 +3,8 @@
 // score.
 #include "pipeline/offset_tracker.hpp"
 
+#include <cmath>
+
 #include <gtest/gtest.h>
 
 #include "core/error.hpp"
@@ -195,6 +197,49 @@ TEST(OffsetTracker, EstablishedKeepsTheAircraftsTrack) {
   EXPECT_EQ(far.update({det(125, 100)})[0].track_id, 1);  // 25 px from track 0, 15 from track 1
 }
 
+// The camera turns: the background (and an aircraft on it) moves 6 px right per frame, while a
+// speck of lens dust keeps its image position (within 1 px of jitter).
+TEST(OffsetTracker, ImageFixedTrackIsLeftOutOnceTheSkyHasMoved) {
+  OffsetTracker tracker;  // fixed_px 3, fixed_sky_px 20
+  std::vector<std::size_t> reported;
+  for (int k = 0; k <= 5; ++k) {
+    const double jitter = k % 2 ? 1.0 : 0.0;
+    const auto out = tracker.update({det(100 + 6 * k, 100), det(300 + jitter, 200 - jitter)},
+                                    k == 0 ? cv::Matx33d::eye() : translation(6, 0));
+    reported.push_back(out.size());
+    EXPECT_EQ(out[0].track_id, 0) << "frame " << k;  // the aircraft is always reported
+    if (out.size() == 2) EXPECT_EQ(out[1].track_id, 1) << "frame " << k;
+  }
+  // The warps carry the dust's first centre 6, 12, 18, 24, 30 px: from frame 4 (24 >= 20) on,
+  // its track is image-fixed.
+  EXPECT_EQ(reported, (std::vector<std::size_t>{2, 2, 2, 2, 1, 1}));
+  ASSERT_EQ(tracker.tracks().size(), 2u);
+  EXPECT_FALSE(tracker.tracks()[0].image_fixed);
+  EXPECT_TRUE(tracker.tracks()[1].image_fixed);
+  EXPECT_EQ(tracker.tracks()[1].hits, 6);  // still matched, so it stays one track
+  EXPECT_DOUBLE_EQ(tracker.tracks()[1].max_stray, std::sqrt(2.0));
+  EXPECT_EQ(tracker.tracks()[1].carried, cv::Point2d(330, 200));
+}
+
+TEST(OffsetTracker, StillCameraOrStrayingTrackIsNotImageFixed) {
+  // Identity warps: nothing has moved, so a still speck cannot be told from a distant aircraft.
+  OffsetTracker still;
+  for (int k = 0; k < 10; ++k) EXPECT_EQ(still.update({det(300, 200)}).size(), 1u);
+  // Once it strayed 3.5 px from its first centre, a track is never image-fixed again.
+  OffsetTracker tracker;
+  tracker.update({det(300, 200)});
+  tracker.update({det(303.5, 200)}, translation(6, 0));
+  for (int k = 0; k < 6; ++k)
+    EXPECT_EQ(tracker.update({det(300, 200)}, translation(6, 0)).size(), 1u) << k;
+  EXPECT_DOUBLE_EQ(tracker.tracks()[0].max_stray, 3.5);
+  // fixed_px < 0 turns the check off.
+  OffsetTrackerParams p;
+  p.fixed_px = -1;
+  OffsetTracker off(p);
+  off.update({det(300, 200)});
+  for (int k = 0; k < 6; ++k) EXPECT_EQ(off.update({det(300, 200)}, translation(6, 0)).size(), 1u);
+}
+
 TEST(OffsetTracker, ParamsAreValidated) {
   OffsetTrackerParams p;
   config::Reader::read_struct(Json::parse(R"({"kappa": 12.5, "max_age": 3})"), "t.json", "tracker",
@@ -208,6 +253,11 @@ TEST(OffsetTracker, ParamsAreValidated) {
     EXPECT_NE(std::string(e.what()).find("tracker.kappa"), std::string::npos) << e.what();
   }
   EXPECT_EQ(p.prefer, "established");
+  EXPECT_DOUBLE_EQ(p.fixed_px, 3.0);
+  EXPECT_DOUBLE_EQ(p.fixed_sky_px, 20.0);
+  EXPECT_THROW(
+      config::Reader::read_struct(Json::parse(R"({"fixed_sky_px": -2})"), "t.json", "tracker", p),
+      Error);
   EXPECT_THROW(
       config::Reader::read_struct(Json::parse(R"({"prefer": "oldest"})"), "t.json", "tracker", p),
       Error);

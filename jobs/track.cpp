@@ -234,8 +234,11 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
         o = chain.finish(std::move(cur.aligned));
       run.times.decode += cur.decode_s;
       if (!o.align_method.empty()) ++run.align_methods[o.align_method];
-      run.image_fixed_off += o.fixed_off;
-      run.image_fixed_on += o.fixed_on;
+      for (auto [sum, frame] :
+           {std::pair{&run.held_off, &o.held_off}, {&run.held_on, &o.held_on}}) {
+        sum->image_fixed += frame->image_fixed;
+        sum->unconfirmed += frame->unconfirmed;
+      }
 
       const std::vector<Detection>& chosen = classifier ? o.sc_on : o.sc_off;
       const std::vector<pipeline::IntruderEstimate>& est =
@@ -293,6 +296,15 @@ Json ms_per_frame(const TrackRun& r) {
           {"classifier", t.classifier * k}, {"tracking", t.tracking * k}, {"total", t.total() * k}};
 }
 
+Json held_json(const TrackRun& r) {
+  const auto one = [](const pipeline::OffsetTracker::Held& h) {
+    return Json{{"image_fixed", h.image_fixed}, {"unconfirmed", h.unconfirmed}};
+  };
+  Json j = {{"sc_off", one(r.held_off)}};
+  if (r.has_sc) j["sc_on"] = one(r.held_on);
+  return j;
+}
+
 }  // namespace
 
 Json to_json(const TrackRun& r) {
@@ -306,9 +318,7 @@ Json to_json(const TrackRun& r) {
             {"ms_per_frame", ms_per_frame(r)},
             {"peak_rss_mb", r.peak_rss_mb},
             {"align_methods", r.align_methods},
-            {"image_fixed_dropped",
-             r.has_sc ? Json{{"sc_off", r.image_fixed_off}, {"sc_on", r.image_fixed_on}}
-                      : Json{{"sc_off", r.image_fixed_off}}},
+            {"held_back", held_json(r)},
             {"rss_mb", r.rss_mb},
             {"sc_off", eval::to_json(r.sc_off)},
             {"sc_on", r.has_sc ? eval::to_json(r.sc_on) : Json()}};
@@ -340,10 +350,12 @@ std::string format_run(const TrackRun& r) {
     for (const auto& [method, n] : r.align_methods) out += " " + method + " " + std::to_string(n);
     out += "\n";
   }
-  if (r.image_fixed_off || r.image_fixed_on)
-    out += "left out as image-fixed (tracker.fixed_px): " + std::to_string(r.image_fixed_off) +
-           " detections SC off" +
-           (r.has_sc ? ", " + std::to_string(r.image_fixed_on) + " SC on" : std::string()) + "\n";
+  const auto held = [](const pipeline::OffsetTracker::Held& h) {
+    return std::to_string(h.image_fixed) + " image-fixed, " + std::to_string(h.unconfirmed) +
+           " unconfirmed";
+  };
+  out += "detections the tracker held back: SC off " + held(r.held_off) +
+         (r.has_sc ? "; SC on " + held(r.held_on) : std::string()) + "\n";
   if (r.skipped_frames)
     out += std::to_string(r.skipped_frames) +
            " unreadable frame(s) skipped (reader.missing_images): no detections there\n";

@@ -139,8 +139,8 @@ struct TrackRun {
   pipeline::StageTimes times;  ///< summed over frames (decode: reading the PNGs)
   /// Frames with a pair by how their warp was found (pipeline::PairedFrame::align_method).
   std::map<std::string, std::int64_t> align_methods;
-  /// Detections the tracker left out as image-fixed (lens dust), per branch.
-  std::int64_t image_fixed_off = 0, image_fixed_on = 0;
+  /// Detections the tracker held back per branch: image-fixed (lens dust), unconfirmed.
+  pipeline::OffsetTracker::Held held_off, held_on;
   double peak_rss_mb = 0;  ///< of the process, at the end
   /// (frames done, resident MiB) every 100 frames and at the end: flat when nothing grows.
   std::vector<std::pair<std::int64_t, double>> rss_mb;

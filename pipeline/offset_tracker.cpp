@@ -17,6 +17,10 @@ OffsetTracker::OffsetTracker(OffsetTrackerParams params) : params_(params) {
   if (!(params_.fixed_sky_px >= 0))
     config_error("offset tracker: fixed_sky_px must be >= 0 px, got " +
                  std::to_string(params_.fixed_sky_px));
+  if (params_.min_hits < 1)
+    config_error("offset tracker: min_hits must be >= 1, got " + std::to_string(params_.min_hits));
+  if (params_.score != "detection" && params_.score != "track_mean")
+    config_error("offset tracker: score must be detection or track_mean, got " + params_.score);
   if (params_.prefer != "nearest" && params_.prefer != "established")
     config_error("offset tracker: prefer must be nearest or established, got " + params_.prefer);
 }
@@ -41,10 +45,12 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
   });
 
   const bool established = params_.prefer == "established";
+  const bool track_mean = params_.score == "track_mean";
   const std::size_t n_old = tracks_.size();  // only these may match; new ones are appended
   std::vector<bool> matched(n_old, false);
   std::vector<Detection> out = detections;
-  std::vector<bool> fixed(out.size(), false);
+  std::vector<bool> hidden(out.size(), false);  // image-fixed or not yet min_hits
+  held_ = {};
   for (std::size_t k : order) {
     Detection& d = out[k];
     const cv::Point2d centre(d.box.cx(), d.box.cy());
@@ -61,25 +67,31 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
         best_dist = dist;
       }
     }
+    Track* tr = nullptr;
     if (best < n_old) {
-      Track& tr = tracks_[best];
+      tr = &tracks_[best];
       matched[best] = true;
-      tr.centre = centre;
-      tr.age = 0;
-      ++tr.hits;
-      tr.max_stray = std::max(tr.max_stray, cv::norm(centre - tr.first));
-      tr.max_carried = std::max(tr.max_carried, cv::norm(tr.carried - tr.first));
-      tr.image_fixed = tr.max_stray <= params_.fixed_px && tr.max_carried >= params_.fixed_sky_px;
-      d.track_id = tr.id;
-      if (tr.image_fixed) fixed[k] = true;
+      tr->centre = centre;
+      tr->age = 0;
+      ++tr->hits;
+      tr->max_stray = std::max(tr->max_stray, cv::norm(centre - tr->first));
+      tr->max_carried = std::max(tr->max_carried, cv::norm(tr->carried - tr->first));
+      tr->image_fixed =
+          tr->max_stray <= params_.fixed_px && tr->max_carried >= params_.fixed_sky_px;
     } else {
-      Track tr;
-      tr.id = next_id_;
-      tr.centre = tr.first = tr.carried = centre;
-      tr.hits = 1;
-      tracks_.push_back(tr);
-      d.track_id = next_id_++;
+      tr = &tracks_.emplace_back();
+      tr->id = next_id_++;
+      tr->centre = tr->first = tr->carried = centre;
+      tr->hits = 1;
     }
+    tr->score_sum += d.score;
+    d.track_id = tr->id;
+    if (track_mean) d.score = float(tr->score_sum / tr->hits);
+    hidden[k] = tr->image_fixed || tr->hits < params_.min_hits;
+    if (tr->image_fixed)
+      ++held_.image_fixed;
+    else if (hidden[k])
+      ++held_.unconfirmed;
   }
 
   // 4. Age the unmatched old tracks; end those unmatched for more than max_age frames. New
@@ -96,13 +108,14 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
   std::vector<Detection> reported;
   reported.reserve(out.size());
   for (std::size_t k = 0; k < out.size(); ++k)
-    if (!fixed[k]) reported.push_back(std::move(out[k]));
+    if (!hidden[k]) reported.push_back(std::move(out[k]));
   return reported;
 }
 
 void OffsetTracker::reset() {
   tracks_.clear();
   next_id_ = 0;
+  held_ = {};
 }
 
 }  // namespace airtrack::pipeline

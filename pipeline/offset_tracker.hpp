@@ -17,6 +17,12 @@
 // from that centre has moved `fixed_sky_px` or more is image-fixed, and its detections are not
 // reported. With a still camera (or identity warps) the carried point does not move and no track
 // is image-fixed.
+//
+// Track score: an aircraft's detector score wavers from frame to frame (a few pixels, clouds,
+// range), a false positive's is a spike. With `score` "track_mean" every reported detection
+// carries the mean score of its track's detections so far (its own included; causal), so one
+// threshold on the reported score keeps an aircraft's whole track or none of a spike. A track
+// is reported once it has `min_hits` detections (SORT's confirmation).
 
 #include <cstdint>
 #include <string>
@@ -43,6 +49,11 @@ struct OffsetTrackerParams {
   /// px: how far the warps must have carried the first centre before an image-fixed track is
   /// told from an aircraft (about 5 frames of the synthetic sets' median sky motion).
   double fixed_sky_px = 20.0;
+  /// The score a reported detection carries: "detection" (the detector's) or "track_mean" (the
+  /// mean of its track's detector scores so far).
+  std::string score = "track_mean";
+  /// A track's detections are reported from its min_hits-th on (1: from the first).
+  int min_hits = 3;
 
   template <class V>
   void fields(V& v) {
@@ -51,6 +62,8 @@ struct OffsetTrackerParams {
     v("prefer", prefer, config::one_of({"nearest", "established"}));
     v("fixed_px", fixed_px, config::in_range(-1.0, 1.0e6));
     v("fixed_sky_px", fixed_sky_px, config::in_range(0.0, 1.0e6));
+    v("score", score, config::one_of({"detection", "track_mean"}));
+    v("min_hits", min_hits, config::in_range(1, 1000000));
   }
 };
 
@@ -66,6 +79,7 @@ struct Track {
   double max_carried = 0;  ///< px: the farthest `carried` has been from `first` at a match
   /// Every detection within fixed_px of `first` while `carried` moved >= fixed_sky_px from it.
   bool image_fixed = false;
+  double score_sum = 0;  ///< the detector scores of its detections, summed
 };
 
 class OffsetTracker {
@@ -87,11 +101,19 @@ class OffsetTracker {
   ///     reused), age 0, hits 1.
   ///  4. Tracks not matched this frame age by one; those with age > max_age end. So a track
   ///     missing for max_age frames can still be continued, one missing for max_age + 1 cannot.
-  /// Returns `detections` in their input order with track_id set, less those matched to a track
-  /// that is image-fixed after this frame's match (see the top of this file); nothing else
+  /// Returns `detections` in their input order with track_id set and, with score "track_mean",
+  /// score = the track's score_sum / hits after this frame's match; less those whose track has
+  /// fewer than min_hits hits or is image-fixed (see the top of this file). Nothing else
   /// changes. `carried` is warped in step 1 like `centre`.
   std::vector<Detection> update(const std::vector<Detection>& detections,
                                 const cv::Matx33d& prev_to_cur = cv::Matx33d::eye());
+
+  /// Detections the last `update` held back: on image-fixed tracks, and on tracks with fewer
+  /// than min_hits hits (not image-fixed).
+  struct Held {
+    std::int64_t image_fixed = 0, unconfirmed = 0;
+  };
+  const Held& last_held() const { return held_; }
 
   /// Live tracks by ascending id.
   const std::vector<Track>& tracks() const { return tracks_; }
@@ -106,6 +128,7 @@ class OffsetTracker {
   Params params_;
   std::vector<Track> tracks_;
   std::int64_t next_id_ = 0;
+  Held held_;
 };
 
 }  // namespace airtrack::pipeline

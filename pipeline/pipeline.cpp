@@ -126,11 +126,11 @@ FrameOutput Pipeline::finish(PairedFrame a) {
   t0 = Clock::now();
   out.sc_off = track(tracker_off_, intruder_off_, a.t_s, out.detections, out.prev_to_cur,
                      out.has_pair, out.estimates_off);
-  out.fixed_off = std::int64_t(out.detections.size() - out.sc_off.size());
+  out.held_off = tracker_off_.last_held();
   if (classifier_) {
     out.sc_on = track(tracker_on_, intruder_on_, a.t_s, kept, out.prev_to_cur, out.has_pair,
                       out.estimates_on);
-    out.fixed_on = std::int64_t(kept.size() - out.sc_on.size());
+    out.held_on = tracker_on_.last_held();
   }
   out.times.tracking = seconds_since(t0);
 

@@ -64,8 +64,8 @@ struct FrameOutput {
   std::vector<Detection> sc_off, sc_on;
   /// The intruder estimates of each branch, one per detection with track_id >= 0, in order.
   std::vector<IntruderEstimate> estimates_off, estimates_on;
-  /// Detections of each branch the tracker left out as image-fixed (pipeline/offset_tracker).
-  std::int64_t fixed_off = 0, fixed_on = 0;
+  /// Detections of each branch the tracker held back (pipeline/offset_tracker).
+  OffsetTracker::Held held_off, held_on;
   StageTimes times;  ///< this frame's (decode 0)
 };
 

@@ -42,6 +42,10 @@ class TrackJob : public ::testing::Test {
     c.decode.threshold = 0;
     c.decode.top_k = 3;
     c.metrics.score_threshold = 0;
+    // Every tracked detection reported with the detector's score: these 4-frame flights check
+    // the plumbing (min_hits and the track score: offset_tracker_test).
+    c.tracker.min_hits = 1;
+    c.tracker.score = "detection";
     return c;
   }
   static jobs::TrackInputs inputs() {

@@ -24,8 +24,17 @@ Detection det(double cx, double cy, double dx = 0, double dy = 0, float score = 
 
 cv::Matx33d translation(double tx, double ty) { return {1, 0, tx, 0, 1, ty, 0, 0, 1}; }
 
+/// Every detection reported from its track's first hit, with its own score: the matching rules
+/// alone (min_hits and the track score have tests of their own).
+OffsetTrackerParams every_hit() {
+  OffsetTrackerParams p;
+  p.min_hits = 1;
+  p.score = "detection";
+  return p;
+}
+
 TEST(OffsetTracker, FirstFrameStartsTracksInInputOrder) {
-  OffsetTracker tracker;
+  OffsetTracker tracker(every_hit());
   const auto out = tracker.update({det(10, 10, 0, 0, 0.5f), det(50, 50, 0, 0, 0.9f)});
   ASSERT_EQ(out.size(), 2u);
   // The higher score is matched (here: started) first, so it gets id 0; the output keeps the
@@ -50,7 +59,8 @@ std::vector<Detection> crossing_frame(int k, bool with_offsets) {
 }
 
 TEST(OffsetTracker, CrossingObjectsKeepTheirIds) {
-  OffsetTracker tracker;  // kappa 20: the two tracks are within kappa of each other near the cross
+  OffsetTracker tracker(
+      every_hit());  // kappa 20: the two tracks are within kappa of each other near the cross
   for (int k = 0; k <= 10; ++k) {
     const auto out = tracker.update(crossing_frame(k, true));
     EXPECT_EQ(out[0].track_id, 1) << "frame " << k;  // A started second (lower score)
@@ -64,7 +74,7 @@ TEST(OffsetTracker, CrossingObjectsKeepTheirIds) {
 TEST(OffsetTracker, CrossingWithoutOffsetsSwapsIds) {
   // The control: with zero offsets at frame 6 B's centre (136, 148) is nearer A's last centre
   // (140, 140) (8.9 px) than its own (144, 140) (11.3 px), so the ids swap.
-  OffsetTracker tracker;
+  OffsetTracker tracker(every_hit());
   for (int k = 0; k <= 5; ++k) tracker.update(crossing_frame(k, false));
   const auto out = tracker.update(crossing_frame(6, false));
   EXPECT_EQ(out[0].track_id, 0);
@@ -72,7 +82,7 @@ TEST(OffsetTracker, CrossingWithoutOffsetsSwapsIds) {
 }
 
 TEST(OffsetTracker, WrongOffsetStartsANewTrack) {
-  OffsetTracker tracker;
+  OffsetTracker tracker(every_hit());
   tracker.update({det(100, 100)});
   // Moved to (110, 100), but the offset points to (140, 100): 40 px from the track.
   const auto out = tracker.update({det(110, 100, 30, 0)});
@@ -83,7 +93,7 @@ TEST(OffsetTracker, WrongOffsetStartsANewTrack) {
 }
 
 std::int64_t id_after_offset(double dx) {
-  OffsetTracker tracker;  // kappa 20
+  OffsetTracker tracker(every_hit());  // kappa 20
   tracker.update({det(100, 100)});
   return tracker.update({det(150, 100, dx, 0)})[0].track_id;
 }
@@ -95,7 +105,7 @@ TEST(OffsetTracker, KappaBoundaryIsInclusive) {
 }
 
 TEST(OffsetTracker, TrackMissingForMaxAgeFramesIsContinued) {
-  OffsetTrackerParams p;
+  OffsetTrackerParams p = every_hit();
   p.max_age = 2;
   OffsetTracker tracker(p);
   tracker.update({det(100, 100)});
@@ -109,7 +119,7 @@ TEST(OffsetTracker, TrackMissingForMaxAgeFramesIsContinued) {
 }
 
 TEST(OffsetTracker, TrackMissingForMaxAgePlusOneFramesEnds) {
-  OffsetTrackerParams p;
+  OffsetTrackerParams p = every_hit();
   p.max_age = 2;
   OffsetTracker tracker(p);
   tracker.update({det(100, 100)});
@@ -121,19 +131,19 @@ TEST(OffsetTracker, TrackMissingForMaxAgePlusOneFramesEnds) {
 TEST(OffsetTracker, AlignmentWarpKeepsTrackThroughCameraMotion) {
   // The background jumps 30 px right: the still object is at (130, 100) in frame 1 and the
   // detector, working in the aligned frame, predicts a zero offset.
-  OffsetTracker with_warp;
+  OffsetTracker with_warp(every_hit());
   with_warp.update({det(100, 100)});
   EXPECT_EQ(with_warp.update({det(130, 100)}, translation(30, 0))[0].track_id, 0);
   EXPECT_EQ(with_warp.tracks()[0].centre, cv::Point2d(130, 100));
 
-  OffsetTracker without_warp;  // identity: 30 px > kappa 20 apart
+  OffsetTracker without_warp(every_hit());  // identity: 30 px > kappa 20 apart
   without_warp.update({det(100, 100)});
   EXPECT_EQ(without_warp.update({det(130, 100)})[0].track_id, 1);
 }
 
 TEST(OffsetTracker, WarpIsAppliedToUnmatchedTracksToo) {
   // Two frames of 30 px camera motion while the object is missed: its last centre follows.
-  OffsetTracker tracker;
+  OffsetTracker tracker(every_hit());
   tracker.update({det(100, 100)});
   tracker.update({}, translation(30, 0));
   EXPECT_EQ(tracker.tracks()[0].centre, cv::Point2d(130, 100));
@@ -141,7 +151,7 @@ TEST(OffsetTracker, WarpIsAppliedToUnmatchedTracksToo) {
 }
 
 TEST(OffsetTracker, HigherScoreWinsAContestedTrack) {
-  OffsetTracker tracker;
+  OffsetTracker tracker(every_hit());
   tracker.update({det(100, 100)});
   // Both previous centres are within kappa of track 0; the nearer one (5 px) has the lower
   // score, so the 10 px one takes the track and the other starts track 1.
@@ -151,14 +161,14 @@ TEST(OffsetTracker, HigherScoreWinsAContestedTrack) {
 }
 
 TEST(OffsetTracker, NearestTrackWins) {
-  OffsetTracker tracker;
+  OffsetTracker tracker(every_hit());
   tracker.update({det(100, 100, 0, 0, 0.9f), det(115, 100, 0, 0, 0.8f)});
   // Previous centre (112, 100): 12 px from track 0, 3 px from track 1.
   EXPECT_EQ(tracker.update({det(112, 100)})[0].track_id, 1);
 }
 
 TEST(OffsetTracker, ResetRestartsIds) {
-  OffsetTracker tracker;
+  OffsetTracker tracker(every_hit());
   tracker.update({det(100, 100), det(200, 100)});
   tracker.reset();
   EXPECT_TRUE(tracker.tracks().empty());
@@ -169,7 +179,7 @@ TEST(OffsetTracker, ResetRestartsIds) {
 /// and a low-score duplicate peak at (110, 100), unmatched, so track 1 (1 hit). Frame 2: the
 /// aircraft at (106, 100) with a zero offset: 6 px from track 0, 4 px from track 1.
 std::int64_t id_beside_duplicate(const std::string& prefer) {
-  OffsetTrackerParams p;
+  OffsetTrackerParams p = every_hit();
   p.prefer = prefer;
   OffsetTracker tracker(p);
   tracker.update({det(100, 100)});
@@ -185,7 +195,7 @@ TEST(OffsetTracker, NearestTakesTheDuplicatesTrack) {
 TEST(OffsetTracker, EstablishedKeepsTheAircraftsTrack) {
   EXPECT_EQ(id_beside_duplicate("established"), 0);
   // Equal hits: the nearest, as with "nearest".
-  OffsetTrackerParams p;
+  OffsetTrackerParams p = every_hit();
   p.prefer = "established";
   OffsetTracker tracker(p);
   tracker.update({det(100, 100), det(110, 100, 0, 0, 0.35f)});
@@ -200,7 +210,7 @@ TEST(OffsetTracker, EstablishedKeepsTheAircraftsTrack) {
 // The camera turns: the background (and an aircraft on it) moves 6 px right per frame, while a
 // speck of lens dust keeps its image position (within 1 px of jitter).
 TEST(OffsetTracker, ImageFixedTrackIsLeftOutOnceTheSkyHasMoved) {
-  OffsetTracker tracker;  // fixed_px 3, fixed_sky_px 20
+  OffsetTracker tracker(every_hit());  // fixed_px 3, fixed_sky_px 20
   std::vector<std::size_t> reported;
   for (int k = 0; k <= 5; ++k) {
     const double jitter = k % 2 ? 1.0 : 0.0;
@@ -208,7 +218,9 @@ TEST(OffsetTracker, ImageFixedTrackIsLeftOutOnceTheSkyHasMoved) {
                                     k == 0 ? cv::Matx33d::eye() : translation(6, 0));
     reported.push_back(out.size());
     EXPECT_EQ(out[0].track_id, 0) << "frame " << k;  // the aircraft is always reported
-    if (out.size() == 2) EXPECT_EQ(out[1].track_id, 1) << "frame " << k;
+    if (out.size() == 2) {
+      EXPECT_EQ(out[1].track_id, 1) << "frame " << k;
+    }
   }
   // The warps carry the dust's first centre 6, 12, 18, 24, 30 px: from frame 4 (24 >= 20) on,
   // its track is image-fixed.
@@ -223,21 +235,58 @@ TEST(OffsetTracker, ImageFixedTrackIsLeftOutOnceTheSkyHasMoved) {
 
 TEST(OffsetTracker, StillCameraOrStrayingTrackIsNotImageFixed) {
   // Identity warps: nothing has moved, so a still speck cannot be told from a distant aircraft.
-  OffsetTracker still;
+  OffsetTracker still(every_hit());
   for (int k = 0; k < 10; ++k) EXPECT_EQ(still.update({det(300, 200)}).size(), 1u);
   // Once it strayed 3.5 px from its first centre, a track is never image-fixed again.
-  OffsetTracker tracker;
+  OffsetTracker tracker(every_hit());
   tracker.update({det(300, 200)});
   tracker.update({det(303.5, 200)}, translation(6, 0));
   for (int k = 0; k < 6; ++k)
     EXPECT_EQ(tracker.update({det(300, 200)}, translation(6, 0)).size(), 1u) << k;
   EXPECT_DOUBLE_EQ(tracker.tracks()[0].max_stray, 3.5);
   // fixed_px < 0 turns the check off.
-  OffsetTrackerParams p;
+  OffsetTrackerParams p = every_hit();
   p.fixed_px = -1;
   OffsetTracker off(p);
   off.update({det(300, 200)});
   for (int k = 0; k < 6; ++k) EXPECT_EQ(off.update({det(300, 200)}, translation(6, 0)).size(), 1u);
+}
+
+TEST(OffsetTracker, TrackIsReportedFromItsMinHitsThDetection) {
+  OffsetTracker tracker;  // min_hits 3
+  EXPECT_TRUE(tracker.update({det(100, 100)}).empty());
+  EXPECT_EQ(tracker.last_held().unconfirmed, 1);
+  // A one-frame spike beside the aircraft never reaches 3 hits.
+  EXPECT_TRUE(tracker.update({det(100, 100), det(300, 300)}).empty());
+  EXPECT_EQ(tracker.last_held().unconfirmed, 2);
+  const auto out = tracker.update({det(100, 100)});
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(out[0].track_id, 0);
+  EXPECT_EQ(tracker.last_held().unconfirmed, 0);
+  EXPECT_EQ(tracker.update({}).size(), 0u);  // missed: track 0 ages, keeps its hits
+  EXPECT_EQ(tracker.update({det(100, 100)}).size(), 1u);
+  EXPECT_EQ(tracker.tracks()[0].hits, 4);
+}
+
+TEST(OffsetTracker, TrackMeanScoreIsTheMeanOfItsDetectionsSoFar) {
+  OffsetTrackerParams p;
+  p.min_hits = 1;  // score "track_mean" by default
+  OffsetTracker tracker(p);
+  std::vector<float> reported;
+  for (const float s : {0.9f, 0.3f, 0.6f, 0.2f})
+    reported.push_back(tracker.update({det(100, 100, 0, 0, s)})[0].score);
+  EXPECT_FLOAT_EQ(reported[0], 0.9f);
+  EXPECT_FLOAT_EQ(reported[1], 0.6f);
+  EXPECT_FLOAT_EQ(reported[2], 0.6f);
+  EXPECT_FLOAT_EQ(reported[3], 0.5f);
+  EXPECT_DOUBLE_EQ(tracker.tracks()[0].score_sum, double(0.9f) + 0.3f + 0.6f + 0.2f);
+  // The greedy order is still the detectors' scores: the 0.95 spike at (110, 100) takes the
+  // track (0.5 mean so far) and the aircraft's 0.4 starts track 1.
+  const auto out = tracker.update({det(100, 100, 0, 0, 0.4f), det(110, 100, 0, 0, 0.95f)});
+  EXPECT_EQ(out[0].track_id, 1);
+  EXPECT_FLOAT_EQ(out[0].score, 0.4f);
+  EXPECT_EQ(out[1].track_id, 0);
+  EXPECT_FLOAT_EQ(out[1].score, (0.9f + 0.3f + 0.6f + 0.2f + 0.95f) / 5);
 }
 
 TEST(OffsetTracker, ParamsAreValidated) {
@@ -255,6 +304,14 @@ TEST(OffsetTracker, ParamsAreValidated) {
   EXPECT_EQ(p.prefer, "established");
   EXPECT_DOUBLE_EQ(p.fixed_px, 3.0);
   EXPECT_DOUBLE_EQ(p.fixed_sky_px, 20.0);
+  EXPECT_EQ(p.score, "track_mean");
+  EXPECT_EQ(p.min_hits, 3);
+  EXPECT_THROW(
+      config::Reader::read_struct(Json::parse(R"({"min_hits": 0})"), "t.json", "tracker", p),
+      Error);
+  EXPECT_THROW(
+      config::Reader::read_struct(Json::parse(R"({"score": "max"})"), "t.json", "tracker", p),
+      Error);
   EXPECT_THROW(
       config::Reader::read_struct(Json::parse(R"({"fixed_sky_px": -2})"), "t.json", "tracker", p),
       Error);

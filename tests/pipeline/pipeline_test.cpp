@@ -41,6 +41,7 @@ TEST(Pipeline, RunsPairsTracksAndEstimates) {
   };
   PipelineParams params;
   params.intruder.acceleration_noise = 0.1;
+  params.tracker.min_hits = 1;  // reported from its first frame (min_hits: offset_tracker_test)
   Pipeline chain(params, detect);
   const cv::Matx33d shift(1, 0, 3, 0, 1, 0, 0, 0, 1);
 

@@ -306,22 +306,17 @@ TEST(OffsetTracker, ParamsAreValidated) {
   EXPECT_DOUBLE_EQ(p.fixed_sky_px, 20.0);
   EXPECT_EQ(p.score, "track_mean");
   EXPECT_EQ(p.min_hits, 3);
-  EXPECT_THROW(
-      config::Reader::read_struct(Json::parse(R"({"min_hits": 0})"), "t.json", "tracker", p),
-      Error);
-  EXPECT_THROW(
-      config::Reader::read_struct(Json::parse(R"({"score": "max"})"), "t.json", "tracker", p),
-      Error);
-  EXPECT_THROW(
-      config::Reader::read_struct(Json::parse(R"({"fixed_sky_px": -2})"), "t.json", "tracker", p),
-      Error);
-  EXPECT_THROW(
-      config::Reader::read_struct(Json::parse(R"({"prefer": "oldest"})"), "t.json", "tracker", p),
-      Error);
+  for (const char* bad : {R"({"min_hits": 0})", R"({"score": "max"})", R"({"fixed_sky_px": -2})",
+                          R"({"prefer": "oldest"})"})
+    EXPECT_THROW(config::Reader::read_struct(Json::parse(bad), "t.json", "tracker", p), Error)
+        << bad;
   p.max_age = -1;
   EXPECT_THROW(OffsetTracker{p}, Error);
   p.max_age = 1;
   p.prefer = "oldest";
+  EXPECT_THROW(OffsetTracker{p}, Error);
+  p.prefer = "nearest";
+  p.min_hits = 0;
   EXPECT_THROW(OffsetTracker{p}, Error);
 }
 

@@ -234,11 +234,8 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
         o = chain.finish(std::move(cur.aligned));
       run.times.decode += cur.decode_s;
       if (!o.align_method.empty()) ++run.align_methods[o.align_method];
-      for (auto [sum, frame] :
-           {std::pair{&run.held_off, &o.held_off}, {&run.held_on, &o.held_on}}) {
-        sum->image_fixed += frame->image_fixed;
-        sum->unconfirmed += frame->unconfirmed;
-      }
+      run.held_off += o.held_off;
+      run.held_on += o.held_on;
 
       const std::vector<Detection>& chosen = classifier ? o.sc_on : o.sc_off;
       const std::vector<pipeline::IntruderEstimate>& est =

@@ -112,6 +112,11 @@ class OffsetTracker {
   /// than min_hits hits (not image-fixed).
   struct Held {
     std::int64_t image_fixed = 0, unconfirmed = 0;
+    Held& operator+=(const Held& o) {
+      image_fixed += o.image_fixed;
+      unconfirmed += o.unconfirmed;
+      return *this;
+    }
   };
   const Held& last_held() const { return held_; }
 

@@ -5,6 +5,8 @@
 #include <sstream>
 #include <string>
 
+#include <opencv2/imgproc.hpp>
+
 #include "core/error.hpp"
 
 namespace airtrack::data {
@@ -61,6 +63,9 @@ void validate(const CropParams& p) {
                  number(sum));
   if (!(p.jitter >= 0 && p.jitter <= 0.5))
     config_error("crops.jitter: expected a value in [0, 0.5], got " + number(p.jitter));
+  if (!(p.scale_min > 0 && p.scale_min <= p.scale_max))
+    config_error("crops.scale_min: expected a value in (0, crops.scale_max = " +
+                 number(p.scale_max) + "], got " + number(p.scale_min));
 }
 
 std::vector<CropKind> batch_composition(int batch_size, const CropParams& params, bool bank_empty,
@@ -102,6 +107,46 @@ cv::Mat extract_crop(const cv::Mat& image, cv::Rect rect) {
   cv::Mat out = cv::Mat::zeros(rect.size(), image.type());
   const cv::Rect inside = rect & cv::Rect(0, 0, image.cols, image.rows);
   if (!inside.empty()) image(inside).copyTo(out(inside - rect.tl()));
+  return out;
+}
+
+double draw_scale(const CropParams& params, std::mt19937_64& rng) {
+  if (params.scale_probability <= 0 || (params.scale_min == 1 && params.scale_max == 1)) return 1;
+  std::uniform_real_distribution<double> u(0, 1);
+  if (u(rng) >= params.scale_probability) return 1;
+  const double lo = std::log(params.scale_min), hi = std::log(params.scale_max);
+  return std::exp(lo + (hi - lo) * u(rng));
+}
+
+cv::Size CropWindow::scaled(cv::Size frame) const {
+  return {int(std::ceil(frame.width * scale)), int(std::ceil(frame.height * scale))};
+}
+
+cv::Point2d CropWindow::to_crop(cv::Point2d p) const {
+  return {scale * p.x - rect.x, scale * p.y - rect.y};
+}
+
+Box CropWindow::to_crop(const Box& b) const {
+  return {scale * b.x - rect.x, scale * b.y - rect.y, scale * b.w, scale * b.h};
+}
+
+Box CropWindow::to_frame(const Box& b) const {
+  return {(b.x + rect.x) / scale, (b.y + rect.y) / scale, b.w / scale, b.h / scale};
+}
+
+cv::Matx33d CropWindow::crop_to_frame() const {
+  // Continuous p = (q + tl) / s; an index is the continuous coordinate minus 0.5 on both sides.
+  const double a = 1 / scale;
+  return {a, 0, (rect.x + 0.5) * a - 0.5, 0, a, (rect.y + 0.5) * a - 0.5, 0, 0, 1};
+}
+
+cv::Mat extract_crop(const cv::Mat& image, const CropWindow& window) {
+  if (window.scale == 1) return extract_crop(image, window.rect);
+  cv::Mat out;
+  const cv::Matx33d m = window.crop_to_frame();
+  cv::warpAffine(image, out, cv::Matx23d(m(0, 0), m(0, 1), m(0, 2), m(1, 0), m(1, 1), m(1, 2)),
+                 window.rect.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT,
+                 0);
   return out;
 }
 

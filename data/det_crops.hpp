@@ -10,6 +10,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/config.hpp"
+#include "core/types.hpp"
 
 namespace airtrack::data {
 
@@ -25,6 +26,12 @@ struct CropParams {
   /// The crop's target point lands uniformly within +-jitter * crop size of the crop centre,
   /// per axis, so the detector does not learn that objects sit in the middle.
   double jitter = 0.25;
+  /// Scale augmentation (CenterNet's random scale): with this probability a crop is cut from
+  /// the frame resized by a factor drawn log-uniformly from [scale_min, scale_max] (> 1 zooms
+  /// in: a 40 px aircraft becomes an 80 px one), so that the size head sees the large, near
+  /// aircraft a dataset holds few of. 0: every crop at the frame's own scale.
+  double scale_probability = 0;
+  double scale_min = 1, scale_max = 1;
 
   template <class V>
   void fields(V& v) {
@@ -34,11 +41,15 @@ struct CropParams {
     v("hard_negative", hard_negative, config::in_range(0.0, 1.0));
     v("positive", positive, config::in_range(0.0, 1.0));
     v("jitter", jitter, config::in_range(0.0, 0.5));
+    v("scale_probability", scale_probability, config::in_range(0.0, 1.0));
+    v("scale_min", scale_min, config::in_range(0.05, 20.0));
+    v("scale_max", scale_max, config::in_range(0.05, 20.0));
   }
 };
 
 /// A config error naming `crops.<field>` for a share outside [0, 1], shares whose sum differs
-/// from 1 by more than 1e-6, a jitter outside [0, 0.5] or a non-positive size.
+/// from 1 by more than 1e-6, a jitter outside [0, 0.5], a non-positive size or scale_min above
+/// scale_max.
 void validate(const CropParams& params);
 
 /// The kinds of the crops of one batch, in the fixed order random, hard negatives, positives.
@@ -65,5 +76,31 @@ cv::Rect crop_around(cv::Point2d point, cv::Size frame, cv::Size crop, double ji
 /// `rect` of `image` (any type and channel count), zeros where the rect leaves the image; a new
 /// continuous Mat of rect.size().
 cv::Mat extract_crop(const cv::Mat& image, cv::Rect rect);
+
+/// The scale of one crop: 1, or with probability scale_probability a factor log-uniform in
+/// [scale_min, scale_max]. Draws nothing from `rng` when the params cannot scale (probability 0
+/// or both bounds 1), so such a config's batches are those of a config without the fields.
+double draw_scale(const CropParams& params, std::mt19937_64& rng);
+
+/// Where a training crop comes from: `rect` in the pixels of the frame resized by `scale`, so
+/// that a frame point p (continuous pixel coordinates) lands at scale * p - rect.tl() in the
+/// crop. Scale 1 is a plain rect of the frame.
+struct CropWindow {
+  cv::Rect rect;
+  double scale = 1;
+
+  /// The frame of `frame` px resized by the scale (rounded up): the rects' frame.
+  cv::Size scaled(cv::Size frame) const;
+  cv::Point2d to_crop(cv::Point2d p) const;
+  Box to_crop(const Box& b) const;
+  Box to_frame(const Box& b) const;
+  /// Crop pixel indices to frame pixel indices (OpenCV's convention, a pixel's centre at its
+  /// integer index), as cv::warpPerspective's inverse map takes it.
+  cv::Matx33d crop_to_frame() const;
+};
+
+/// The crop `window` of `image`: extract_crop at scale 1, else the frame resized by bilinear
+/// interpolation (zeros outside it).
+cv::Mat extract_crop(const cv::Mat& image, const CropWindow& window);
 
 }  // namespace airtrack::data

@@ -26,8 +26,10 @@ namespace airtrack::eval {
 struct ThresholdRule {
   std::string rule = "min_precision";
   double min_precision = 0.95;
-  /// Candidates: every multiple of `step` from the decode threshold up to `max_threshold`.
-  double step = 0.05;
+  /// Candidates: every multiple of `step` from the decode threshold up to `max_threshold`. The
+  /// tracker's track-mean score packs an aircraft's and a spike's scores close together (val:
+  /// none above 0.8), so the grid is fine.
+  double step = 0.025;
   double max_threshold = 0.95;
 
   template <class V>

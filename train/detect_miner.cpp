@@ -157,12 +157,12 @@ void HardNegativeMiner::mine(const models::DetectorOutput& out, const DetBatch& 
     const eval::FrameMatch match = eval::match_frame(dets[i], c.truth, config_.mining.match);
     for (std::size_t k = 0; k < dets[i].size(); ++k) {
       if (match.detection[k] != eval::MatchStatus::kFalsePositive) continue;
-      const Box& box = dets[i][k].box;
-      const double cx = box.cx() + c.rect.x, cy = box.cy() + c.rect.y;
+      const Box box = data::CropWindow{c.rect, c.scale}.to_frame(dets[i][k].box);
+      const double cx = box.cx(), cy = box.cy();
       if (cx < 0 || cy < 0 || cx >= fl.width || cy >= fl.height) continue;  // padding
       const data::FramePair& fp = train_.pair_of(c.flight, c.frame);
       Detection d = dets[i][k];
-      d.box = {box.x + c.rect.x, box.y + c.rect.y, box.w, box.h};
+      d.box = box;
       data::MinedDetection e =
           data::mined_detection(fl, fp.prev, fp.cur, d, c.prev_to_cur, step, "train detect");
       found.push_back(std::move(e));

@@ -18,8 +18,6 @@ void put(torch::Tensor& t, std::size_t i, const S* src, std::size_t n) {
   for (std::size_t k = 0; k < n; ++k) dst[k] = T(src[k]);
 }
 
-cv::Matx33d translation(double x, double y) { return {1, 0, x, 0, 1, y, 0, 0, 1}; }
-
 cv::Point2d apply(const cv::Matx33d& h, cv::Point2d p) {
   const cv::Vec3d q = h * cv::Vec3d(p.x, p.y, 1);
   return {q[0] / q[2], q[1] / q[2]};
@@ -88,52 +86,54 @@ DetBatch DetSource::batch(std::int64_t step, const std::vector<data::MinedDetect
       data::batch_composition(config_.batch_size, config_.crops, bank.empty(), has_positives());
   std::vector<DetSample> samples;
   for (std::int64_t i = 0; i < std::int64_t(kinds.size()); ++i) {
-    const CropPlan plan = this->plan(kinds[std::size_t(i)], bank, rng);
+    const double scale = data::draw_scale(config_.crops, rng);
+    const CropPlan plan = this->plan(kinds[std::size_t(i)], bank, scale, rng);
     if (i >= shard.begin && i < shard.end)
-      samples.push_back(sample(plan.pair, plan.rect, plan.kind));
+      samples.push_back(sample(plan.pair, plan.window, plan.kind));
   }
   return collate(samples);
 }
 
 DetSample DetSource::draw(data::CropKind kind, const std::vector<data::MinedDetection>& bank,
                           std::mt19937_64& rng) {
-  const CropPlan p = plan(kind, bank, rng);
-  return sample(p.pair, p.rect, p.kind);
+  const CropPlan p = plan(kind, bank, 1, rng);
+  return sample(p.pair, p.window, p.kind);
 }
 
 DetSource::CropPlan DetSource::plan(data::CropKind kind,
-                                    const std::vector<data::MinedDetection>& bank,
+                                    const std::vector<data::MinedDetection>& bank, double scale,
                                     std::mt19937_64& rng) {
   const cv::Size crop(config_.crops.width, config_.crops.height);
   auto pick = [&rng](std::size_t n) {
     return std::uniform_int_distribution<std::size_t>(0, n - 1)(rng);
   };
+  // Rects are chosen in the frame resized by `scale`, as at scale 1 in a frame of that size.
+  data::CropWindow w{{}, scale};
+  auto around = [&](cv::Point2d point, int flight) {
+    w.rect = data::crop_around(point * scale, w.scaled(pairs_.frame_size(flight)), crop,
+                               config_.crops.jitter, rng);
+    return w;
+  };
   if (kind == CropKind::kPositive && !positives_.empty()) {
     const auto [p, o] = positives_[pick(positives_.size())];
     const data::FramePair& fp = pairs()[std::size_t(p)];
     const Box& box = frame(fp.flight, fp.cur).objects[std::size_t(o)].box;
-    return {p,
-            data::crop_around({box.cx(), box.cy()}, pairs_.frame_size(fp.flight), crop,
-                              config_.crops.jitter, rng),
-            kind};
+    return {p, around({box.cx(), box.cy()}, fp.flight), kind};
   }
   if (kind == CropKind::kHardNegative && !bank.empty()) {
     const data::MinedDetection& e = bank[pick(bank.size())];
     const auto f = flight_index_.find(e.flight_id);
     const int p = f == flight_index_.end() ? -1 : pairs_.pair_of(f->second, e.frame);
-    if (p >= 0)
-      return {p,
-              data::crop_around({e.box.cx(), e.box.cy()}, pairs_.frame_size(f->second), crop,
-                                config_.crops.jitter, rng),
-              kind};
+    if (p >= 0) return {p, around({e.box.cx(), e.box.cy()}, f->second), kind};
     // An entry of another dataset or split (a bank shared with `mine`): a random crop.
   }
   const int p = int(pick(pairs_.size()));
-  return {p, data::random_crop(pairs_.frame_size(pairs()[std::size_t(p)].flight), crop, rng),
-          CropKind::kRandom};
+  w.rect =
+      data::random_crop(w.scaled(pairs_.frame_size(pairs()[std::size_t(p)].flight)), crop, rng);
+  return {p, w, CropKind::kRandom};
 }
 
-DetSample DetSource::sample(int p, cv::Rect rect, data::CropKind kind) {
+DetSample DetSource::sample(int p, data::CropWindow window, data::CropKind kind) {
   std::pair<cv::Mat, cv::Mat> images = pairs_.images(p);
   // A pair with a frame the reader skipped (reader.missing_images "skip"): a random crop of
   // another pair, picked from the pair index alone, so a batch stays a pure function of
@@ -143,8 +143,9 @@ DetSample DetSource::sample(int p, cv::Rect rect, data::CropKind kind) {
       input_error("train detect: 16 frame pairs in a row were skipped (reader.missing_images)");
     p = int((std::uint64_t(p) * 2654435761u + std::uint64_t(attempt)) % pairs_.size());
     std::mt19937_64 rng(std::uint64_t(config_.seed) * 1000003u + std::uint64_t(p));
-    rect = data::random_crop(pairs_.frame_size(pairs()[std::size_t(p)].flight),
-                             rect.size(), rng);
+    window = {data::random_crop(pairs_.frame_size(pairs()[std::size_t(p)].flight),
+                                window.rect.size(), rng),
+              1};
     kind = CropKind::kRandom;
     images = pairs_.images(p);
   }
@@ -153,9 +154,10 @@ DetSample DetSource::sample(int p, cv::Rect rect, data::CropKind kind) {
   const cv::Mat& prev = images.second;
   const cv::Matx33d h = pairs_.homography(p, prev, cur);
   DetSample s;
-  s.cur = data::extract_crop(cur, rect);
-  // dst(q) = prev(H^-1 (q + origin)): the crop of the warped previous frame, in one pass.
-  const cv::Matx33d to_prev = h.inv() * translation(rect.x, rect.y);
+  const cv::Rect& rect = window.rect;
+  s.cur = data::extract_crop(cur, window);
+  // dst(q) = prev(H^-1 (crop -> frame)(q)): the crop of the warped previous frame, in one pass.
+  const cv::Matx33d to_prev = h.inv() * window.crop_to_frame();
   cv::warpPerspective(prev, s.prev, to_prev, rect.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
                       cv::BORDER_CONSTANT, 0);
   std::vector<data::TargetObject> objects;
@@ -164,12 +166,12 @@ DetSample DetSource::sample(int p, cv::Rect rect, data::CropKind kind) {
   for (const data::Object& o : cf.objects) {
     if (!(o.box.area() > 0)) continue;
     data::TargetObject t;
-    t.box = {o.box.x - rect.x, o.box.y - rect.y, o.box.w, o.box.h};
-    t.range_m = o.range_m;
+    t.box = window.to_crop(o.box);
+    // The range the object's apparent size implies: zoomed in by 2, it looks half as far.
+    t.range_m = float(o.range_m / window.scale);
     for (const data::Object& q : pf.objects)
       if (q.id == o.id && q.box.area() > 0) {
-        const cv::Point2d c = apply(h, {q.box.cx(), q.box.cy()});
-        t.prev_centre = cv::Point2d(c.x - rect.x, c.y - rect.y);
+        t.prev_centre = window.to_crop(apply(h, {q.box.cx(), q.box.cy()}));
       }
     s.info.truth.push_back(t.box);
     objects.push_back(t);
@@ -178,6 +180,7 @@ DetSample DetSource::sample(int p, cv::Rect rect, data::CropKind kind) {
   s.info.flight = fp.flight;
   s.info.frame = fp.cur;
   s.info.rect = rect;
+  s.info.scale = window.scale;
   s.info.kind = kind;
   s.info.prev_to_cur = h;
   return s;

@@ -30,7 +30,8 @@ namespace airtrack::train {
 /// One crop of a batch: where it came from (for mining) and its truth in crop pixels.
 struct CropInfo {
   int flight = 0, frame = 0;  ///< frame t, indices into the dataset
-  cv::Rect rect;              ///< frame pixels; may extend past the frame (zero padding)
+  cv::Rect rect;     ///< pixels of the frame resized by `scale`; may extend past it (zero padding)
+  double scale = 1;  ///< crops.scale_*: frame point p is at scale * p - rect.tl() in the crop
   data::CropKind kind = data::CropKind::kRandom;
   std::vector<Box> truth;                        ///< objects of frame t, crop pixels
   cv::Matx33d prev_to_cur = cv::Matx33d::eye();  ///< the alignment the crop was cut with
@@ -81,7 +82,7 @@ class DetSource {
   /// eligible bank entries): every rank plans the whole batch (cheap: which pair, where), and
   /// cuts and renders only its shard.
   DetBatch batch(std::int64_t step, const std::vector<data::MinedDetection>& bank, Shard shard);
-  /// One crop of the given kind.
+  /// One crop of the given kind, at the frame's own scale (validation).
   DetSample draw(data::CropKind kind, const std::vector<data::MinedDetection>& bank,
                  std::mt19937_64& rng);
 
@@ -89,13 +90,14 @@ class DetSource {
   /// Where a crop of the given kind comes from: all the randomness of a crop, none of the work.
   struct CropPlan {
     int pair = 0;
-    cv::Rect rect;
+    data::CropWindow window;
     data::CropKind kind = data::CropKind::kRandom;
   };
-  CropPlan plan(data::CropKind kind, const std::vector<data::MinedDetection>& bank,
+  /// A crop of the frame resized by `scale`.
+  CropPlan plan(data::CropKind kind, const std::vector<data::MinedDetection>& bank, double scale,
                 std::mt19937_64& rng);
-  /// The crop `rect` of pair `p`: I_t, I_{t-1} warped by the alignment, targets, truth.
-  DetSample sample(int p, cv::Rect rect, data::CropKind kind);
+  /// The crop `window` of pair `p`: I_t, I_{t-1} warped by the alignment, targets, truth.
+  DetSample sample(int p, data::CropWindow window, data::CropKind kind);
 
   const recipe::DetectConfig& config_;
   pipeline::AlignedPairs pairs_;

@@ -62,6 +62,75 @@ TEST(CropParams, ValidateNamesTheField) {
   p = {};
   p.random = 0.5 + 5e-7;  // within the 1e-6 tolerance
   EXPECT_EQ(config_message(p), "");
+  p = {};
+  p.scale_min = 2, p.scale_max = 1.5;
+  EXPECT_NE(config_message(p).find("crops.scale_min"), std::string::npos);
+}
+
+TEST(DrawScale, OffDrawsNothingOnLogUniformWithItsProbability) {
+  std::mt19937_64 rng(3), same(3);
+  CropParams p;  // probability 0
+  EXPECT_EQ(draw_scale(p, rng), 1.0);
+  p.scale_probability = 1;  // bounds 1, 1
+  EXPECT_EQ(draw_scale(p, rng), 1.0);
+  EXPECT_EQ(rng(), same());  // neither consumed the stream
+  p.scale_min = 0.5, p.scale_max = 2;
+  int below = 0, unscaled = 0;
+  for (int i = 0; i < 2000; ++i) {
+    const double s = draw_scale(p, rng);
+    ASSERT_GE(s, 0.5);
+    ASSERT_LE(s, 2.0);
+    below += s < 1;
+  }
+  // Log-uniform on [1/2, 2]: the median is 1.
+  EXPECT_NEAR(below / 2000.0, 0.5, 0.05);
+  p.scale_probability = 0.25;
+  for (int i = 0; i < 2000; ++i) unscaled += draw_scale(p, rng) == 1.0;
+  EXPECT_NEAR(unscaled / 2000.0, 0.75, 0.05);
+}
+
+TEST(CropWindow, MapsPointsAndBoxesBetweenFrameAndCrop) {
+  const CropWindow w{{10, 20, 64, 64}, 2};
+  EXPECT_EQ(w.scaled({100, 51}), cv::Size(200, 102));
+  EXPECT_EQ(w.to_crop(cv::Point2d(15, 30)), cv::Point2d(20, 40));
+  const Box b = w.to_crop(Box{15, 30, 4, 2.5});
+  EXPECT_DOUBLE_EQ(b.x, 20);
+  EXPECT_DOUBLE_EQ(b.y, 40);
+  EXPECT_DOUBLE_EQ(b.w, 8);
+  EXPECT_DOUBLE_EQ(b.h, 5);
+  const Box f = w.to_frame(b);
+  EXPECT_DOUBLE_EQ(f.x, 15);
+  EXPECT_DOUBLE_EQ(f.y, 30);
+  EXPECT_DOUBLE_EQ(f.w, 4);
+  EXPECT_DOUBLE_EQ(f.h, 2.5);
+  // Crop index 0 has its centre at continuous 0.5, frame continuous (0.5 + 10) / 2 = 5.25,
+  // frame index 4.75; at scale 1 the map is the plain translation.
+  const cv::Matx33d m = w.crop_to_frame();
+  EXPECT_DOUBLE_EQ(m(0, 0), 0.5);
+  EXPECT_DOUBLE_EQ(m(0, 2), 4.75);
+  EXPECT_DOUBLE_EQ(m(1, 2), 9.75);
+  EXPECT_EQ(CropWindow({{7, -3, 8, 8}, 1}).crop_to_frame(),
+            cv::Matx33d(1, 0, 7, 0, 1, -3, 0, 0, 1));
+}
+
+TEST(ExtractCrop, ScaledWindowSamplesTheResizedFrame) {
+  // A ramp img(y, x) = x + 100 y: bilinear sampling reproduces it exactly inside the image.
+  cv::Mat img(40, 40, CV_32FC1);
+  for (int y = 0; y < 40; ++y)
+    for (int x = 0; x < 40; ++x) img.at<float>(y, x) = float(x + 100 * y);
+  const cv::Mat zoom = extract_crop(img, CropWindow{{10, 20, 8, 8}, 2});
+  ASSERT_EQ(zoom.size(), cv::Size(8, 8));
+  // Crop (row 0, col 0) -> frame index (4.75, 9.75); crop col 3 -> frame x (3.5 + 10) / 2 - 0.5.
+  EXPECT_NEAR(zoom.at<float>(0, 0), 4.75 + 975, 1e-3);
+  EXPECT_NEAR(zoom.at<float>(2, 3), 6.25 + 100 * 10.75, 1e-3);
+  // Zoomed out, outside the image: zeros.
+  const cv::Mat out = extract_crop(img, CropWindow{{18, 0, 8, 4}, 0.5});
+  EXPECT_NEAR(out.at<float>(0, 0), 36.5 + 50, 1e-3);
+  EXPECT_EQ(out.at<float>(0, 7), 0);
+  // Scale 1 is the plain crop.
+  EXPECT_EQ(cv::norm(extract_crop(img, CropWindow{{-2, 3, 8, 8}, 1}),
+                     extract_crop(img, cv::Rect(-2, 3, 8, 8)), cv::NORM_INF),
+            0);
 }
 
 TEST(BatchComposition, PaperSharesAndFallbacks) {

@@ -31,7 +31,10 @@ std::vector<ThresholdPoint> sweep() {
 }
 
 TEST(ThresholdChoice, CandidatesAreTheMultiplesOfTheStepFromTheDecodeThresholdUp) {
-  ThresholdRule rule;  // step 0.05 up to 0.95
+  ThresholdRule rule;  // step 0.025 up to 0.95
+  EXPECT_EQ(candidate_thresholds(rule, 0.3).size(), 27u);  // 0.300, 0.325, ..., 0.950
+  EXPECT_NEAR(candidate_thresholds(rule, 0.3)[1], 0.325, 1e-12);
+  rule.step = 0.05;
   const std::vector<double> c = candidate_thresholds(rule, 0.3);
   ASSERT_EQ(c.size(), 14u);  // 0.30, 0.35, ..., 0.95
   EXPECT_NEAR(c.front(), 0.3, 1e-12);

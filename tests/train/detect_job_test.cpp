@@ -10,13 +10,16 @@
 #include <torch/torch.h>
 
 #include "core/error.hpp"
+#include "data/aot.hpp"
 #include "data/hard_negative_bank.hpp"
 #include "data/split.hpp"
 #include "data/synth/generator.hpp"
 #include "jobs/eval_detect.hpp"
+#include "pipeline/aligner.hpp"
 #include "pipeline/frame_detector.hpp"
 #include "tests/train/fixtures.hpp"
 #include "train/classify_job.hpp"
+#include "train/detect_source.hpp"
 
 namespace airtrack::train {
 namespace {
@@ -252,6 +255,43 @@ TEST_F(DetectJob, LoaderBatchesDoNotDependOnTheNumberOfWorkers) {
   double peak = 0;
   for (const auto& h : one.heatmaps) peak = std::max(peak, h.max().item<double>());
   EXPECT_EQ(peak, 1.0);
+}
+
+TEST_F(DetectJob, ScaledCropsCarryTheirScaleAndTargetsOfTheResizedFrame) {
+  // crops.scale_*: every crop zoomed in by 2, so each object in it is twice its frame size, in
+  // the truth the miner matches against and in the size target the loss regresses.
+  recipe::DetectConfig c = tiny();
+  c.crops.random = 0, c.crops.hard_negative = 0, c.crops.positive = 1;
+  c.crops.scale_probability = 1, c.crops.scale_min = 2, c.crops.scale_max = 2;
+  const data::Dataset train =
+      data::select_split(data::read_aot(root_ / "data", c.reader), "train", c.split(), "data");
+  const std::unique_ptr<pipeline::Aligner> aligner =
+      pipeline::make_aligner(c.alignment, c10::Device(c10::kCPU));
+  DetSource source(train, c, aligner.get());
+  const DetBatch b = source.batch(0, {}, Shard{0, c.batch_size});
+  ASSERT_EQ(b.crops.size(), std::size_t(c.batch_size));
+  int checked = 0;
+  for (std::size_t i = 0; i < b.crops.size(); ++i) {
+    const CropInfo& crop = b.crops[i];
+    EXPECT_EQ(crop.scale, 2.0);
+    std::vector<data::Object> objects;
+    for (const data::Object& o : source.frame(crop.flight, crop.frame).objects)
+      if (o.box.area() > 0) objects.push_back(o);
+    ASSERT_EQ(crop.truth.size(), objects.size());
+    for (std::size_t k = 0; k < objects.size(); ++k) {
+      EXPECT_DOUBLE_EQ(crop.truth[k].w, 2 * objects[k].box.w);
+      EXPECT_DOUBLE_EQ(crop.truth[k].x, 2 * objects[k].box.x - crop.rect.x);
+    }
+    // A positive crop holds its object: its size target (cells of 8 px) is the doubled box.
+    ASSERT_GT(b.targets.reg_mask[std::int64_t(i)][0].item<float>(), 0);
+    const float w = b.targets.size[std::int64_t(i)][0][0].item<float>();
+    bool found = false;
+    for (const Box& t : crop.truth)
+      found = found || std::abs(w - std::max(t.w, c.targets.min_box_px) / 8) < 1e-4;
+    EXPECT_TRUE(found) << "crop " << i << ": size target " << w;
+    ++checked;
+  }
+  EXPECT_EQ(checked, c.batch_size);
 }
 
 TEST_F(DetectJob, ATrainingLogsTheShareOfTimeSpentWaitingForData) {

@@ -2,7 +2,8 @@
 # The quality benchmark (paper Tables II-III, Figs. 4-5): generate the `default` synthetic set
 # (training data), train the alignment network, the primary detector (and, with SECONDARY=1, a
 # secondary detector for the cascade) and the classifier with their default presets, mine the
-# detector's train flights, then run the whole chain (`airtrack eval`, SC off and SC on in one
+# detector's train flights, retrain it with what it mined and mine again (the paper's loop;
+# MINE_ROUNDS, RETRAIN_STEPS), then run the whole chain (`airtrack eval`, SC off and SC on in one
 # pass) on two held-out TEST sets that no training or threshold ever saw:
 #   - `test`: configs/generate/test.json, its own seed (40 flights x 100 frames, procedural skies);
 #   - `test_photos`: configs/generate/test_photos.json, the same kind of encounters drawn into the
@@ -96,8 +97,23 @@ if [ -z "${CLASSIFIER:-}" ]; then
     $bin mine --detector "$detector" "${align_flags[@]}" --data "$data" --out "$work/train.bank" \
     --set split=train \
     --set max_frames="${MINE_FRAMES:-800}" --json "$work/mine.json"
+  bank="$work/train.bank"
+  # The paper's mining loop (IV): the detector retrained from its own weights with the false
+  # positives mined on the train flights (RETRAIN_STEPS more steps of its preset), then mined
+  # again; the chain runs the retrained detector and the classifier trains on its bank.
+  # MINE_ROUNDS=1: the first detector and its bank as they are.
+  if [ "${MINE_ROUNDS:-2}" -ge 2 ]; then
+    stage detect_r2 "$work/detect_r2/checkpoints/best.pt" \
+      $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect_r2" \
+      --init "$detector" --bank "$bank" --set trainer.steps="${RETRAIN_STEPS:-600}"
+    detector="$work/detect_r2/checkpoints/best.pt"
+    bank="$work/train_r2.bank"
+    stage mine_r2 "$bank" \
+      $bin mine --detector "$detector" "${align_flags[@]}" --data "$data" --out "$bank" \
+      --set split=train --set max_frames="${MINE_FRAMES:-800}" --json "$work/mine_r2.json"
+  fi
   stage classify "$classifier" \
-    $bin train classify --config configs/classify/default.json --bank "$work/train.bank" \
+    $bin train classify --config configs/classify/default.json --bank "$bank" \
     --out "$work/classify"
 fi
 # The score thresholds, chosen on the training set's val flights (never a test set).
@@ -203,6 +219,26 @@ if os.path.exists(align_eval):
         lines.append(f"| {m} | {r['pairs']} | {r['failed']} | {r['median_corner_error_px']:.3f} | "
                      f"{r['p95_corner_error_px']:.3f} | {r['mean_corner_error_px']:.3f} | "
                      f"{r['ms_per_pair']:.1f} |")
+    lines.append("")
+rounds = [(f, json.load(open(f"{work}/{f}.json"))) for f in ("mine", "mine_r2")
+          if os.path.exists(f"{work}/{f}.json")]
+if rounds:
+    lines += [
+        "Mining rounds (`airtrack mine` on the train flights; round 2's detector is round 1's "
+        "retrained with round 1's bank, `train detect --init --bank`), detections matched at "
+        "score 0.3 and 0.5:",
+        "",
+        "| round | detector | frames | P @0.3 | R @0.3 | FPPI @0.3 | P @0.5 | R @0.5 | FPPI @0.5 |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for i, (f, m) in enumerate(rounds):
+        at = {round(q["score_threshold"], 3): q for q in m["sweep"]}
+        def prf(t):
+            q = at.get(t)
+            return ["-"] * 3 if q is None else [f"{q['precision']:.3f}", f"{q['recall']:.3f}",
+                                                 f"{q['fppi']:.2f}"]
+        lines.append(f"| {i + 1} | `{m['source']}` | {m['frames']} | "
+                     + " | ".join(prf(0.3) + prf(0.5)) + " |")
     lines.append("")
 lines += ["| stage | wall time |", "|---|---:|"]
 for row in open(times):

@@ -157,7 +157,7 @@ void HardNegativeMiner::mine(const models::DetectorOutput& out, const DetBatch& 
     const eval::FrameMatch match = eval::match_frame(dets[i], c.truth, config_.mining.match);
     for (std::size_t k = 0; k < dets[i].size(); ++k) {
       if (match.detection[k] != eval::MatchStatus::kFalsePositive) continue;
-      const Box box = data::CropWindow{c.rect, c.scale}.to_frame(dets[i][k].box);
+      const Box box = c.window.to_frame(dets[i][k].box);
       const double cx = box.cx(), cy = box.cy();
       if (cx < 0 || cy < 0 || cx >= fl.width || cy >= fl.height) continue;  // padding
       const data::FramePair& fp = train_.pair_of(c.flight, c.frame);

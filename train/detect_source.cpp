@@ -179,8 +179,7 @@ DetSample DetSource::sample(int p, data::CropWindow window, data::CropKind kind)
   s.targets = data::render_targets(objects, rect.size(), config_.targets);
   s.info.flight = fp.flight;
   s.info.frame = fp.cur;
-  s.info.rect = rect;
-  s.info.scale = window.scale;
+  s.info.window = window;
   s.info.kind = kind;
   s.info.prev_to_cur = h;
   return s;

@@ -30,8 +30,9 @@ namespace airtrack::train {
 /// One crop of a batch: where it came from (for mining) and its truth in crop pixels.
 struct CropInfo {
   int flight = 0, frame = 0;  ///< frame t, indices into the dataset
-  cv::Rect rect;     ///< pixels of the frame resized by `scale`; may extend past it (zero padding)
-  double scale = 1;  ///< crops.scale_*: frame point p is at scale * p - rect.tl() in the crop
+  /// Where the crop was cut (crops.scale_*: frame point p is at scale * p - rect.tl()); the rect
+  /// may extend past the resized frame (zero padding).
+  data::CropWindow window;
   data::CropKind kind = data::CropKind::kRandom;
   std::vector<Box> truth;                        ///< objects of frame t, crop pixels
   cv::Matx33d prev_to_cur = cv::Matx33d::eye();  ///< the alignment the crop was cut with

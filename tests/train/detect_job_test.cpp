@@ -273,14 +273,14 @@ TEST_F(DetectJob, ScaledCropsCarryTheirScaleAndTargetsOfTheResizedFrame) {
   int checked = 0;
   for (std::size_t i = 0; i < b.crops.size(); ++i) {
     const CropInfo& crop = b.crops[i];
-    EXPECT_EQ(crop.scale, 2.0);
+    EXPECT_EQ(crop.window.scale, 2.0);
     std::vector<data::Object> objects;
     for (const data::Object& o : source.frame(crop.flight, crop.frame).objects)
       if (o.box.area() > 0) objects.push_back(o);
     ASSERT_EQ(crop.truth.size(), objects.size());
     for (std::size_t k = 0; k < objects.size(); ++k) {
       EXPECT_DOUBLE_EQ(crop.truth[k].w, 2 * objects[k].box.w);
-      EXPECT_DOUBLE_EQ(crop.truth[k].x, 2 * objects[k].box.x - crop.rect.x);
+      EXPECT_DOUBLE_EQ(crop.truth[k].x, 2 * objects[k].box.x - crop.window.rect.x);
     }
     // A positive crop holds its object: its size target (cells of 8 px) is the doubled box.
     ASSERT_GT(b.targets.reg_mask[std::int64_t(i)][0].item<float>(), 0);

@@ -2,8 +2,8 @@
 # The quality benchmark (paper Tables II-III, Figs. 4-5): generate the `default` synthetic set
 # (training data), train the alignment network, the primary detector (and, with SECONDARY=1, a
 # secondary detector for the cascade) and the classifier with their default presets, mine the
-# detector's train flights, retrain it with what it mined and mine again (the paper's loop;
-# MINE_ROUNDS, RETRAIN_STEPS), then run the whole chain (`airtrack eval`, SC off and SC on in one
+# detector's train flights, retrain it with what it mined and mine again, twice (the paper's loop;
+# MINE_ROUNDS, default 3 mining rounds; RETRAIN_STEPS, default 600), then run the whole chain (`airtrack eval`, SC off and SC on in one
 # pass) on two held-out TEST sets that no training or threshold ever saw:
 #   - `test`: configs/generate/test.json, its own seed (40 flights x 100 frames, procedural skies);
 #   - `test_photos`: configs/generate/test_photos.json, the same kind of encounters drawn into the
@@ -98,20 +98,20 @@ if [ -z "${CLASSIFIER:-}" ]; then
     --set split=train \
     --set max_frames="${MINE_FRAMES:-800}" --json "$work/mine.json"
   bank="$work/train.bank"
-  # The paper's mining loop (IV): the detector retrained from its own weights with the false
-  # positives mined on the train flights (RETRAIN_STEPS more steps of its preset), then mined
-  # again; the chain runs the retrained detector and the classifier trains on its bank.
+  # The paper's mining loop (IV): each round retrains the detector from its own weights with the
+  # false positives mined on the train flights (RETRAIN_STEPS more steps of its preset) and mines
+  # again; the chain runs the last detector and the classifier trains on its bank.
   # MINE_ROUNDS=1: the first detector and its bank as they are.
-  if [ "${MINE_ROUNDS:-2}" -ge 2 ]; then
-    stage detect_r2 "$work/detect_r2/checkpoints/best.pt" \
-      $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect_r2" \
+  for ((r = 2; r <= ${MINE_ROUNDS:-3}; r++)); do
+    stage "detect_r$r" "$work/detect_r$r/checkpoints/best.pt" \
+      $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect_r$r" \
       --init "$detector" --bank "$bank" --set trainer.steps="${RETRAIN_STEPS:-600}"
-    detector="$work/detect_r2/checkpoints/best.pt"
-    bank="$work/train_r2.bank"
-    stage mine_r2 "$bank" \
+    detector="$work/detect_r$r/checkpoints/best.pt"
+    bank="$work/train_r$r.bank"
+    stage "mine_r$r" "$bank" \
       $bin mine --detector "$detector" "${align_flags[@]}" --data "$data" --out "$bank" \
-      --set split=train --set max_frames="${MINE_FRAMES:-800}" --json "$work/mine_r2.json"
-  fi
+      --set split=train --set max_frames="${MINE_FRAMES:-800}" --json "$work/mine_r$r.json"
+  done
   stage classify "$classifier" \
     $bin train classify --config configs/classify/default.json --bank "$bank" \
     --out "$work/classify"
@@ -220,12 +220,13 @@ if os.path.exists(align_eval):
                      f"{r['p95_corner_error_px']:.3f} | {r['mean_corner_error_px']:.3f} | "
                      f"{r['ms_per_pair']:.1f} |")
     lines.append("")
-rounds = [(f, json.load(open(f"{work}/{f}.json"))) for f in ("mine", "mine_r2")
+rounds = [(f, json.load(open(f"{work}/{f}.json")))
+          for f in ["mine"] + [f"mine_r{r}" for r in range(2, 10)]
           if os.path.exists(f"{work}/{f}.json")]
 if rounds:
     lines += [
-        "Mining rounds (`airtrack mine` on the train flights; round 2's detector is round 1's "
-        "retrained with round 1's bank, `train detect --init --bank`), detections matched at "
+        "Mining rounds (`airtrack mine` on the train flights; round k's detector is round "
+        "k-1's retrained with round k-1's bank, `train detect --init --bank`), detections matched at "
         "score 0.3 and 0.5:",
         "",
         "| round | detector | frames | P @0.3 | R @0.3 | FPPI @0.3 | P @0.5 | R @0.5 | FPPI @0.5 |",

@@ -172,7 +172,7 @@ lines = [
        "lk": "Lucas-Kanade + RANSAC (the Aligner without a network)"}[chain_align] + ".",
     "",
     "Intervals are 95 % Wilson intervals over frames (P over detections, R and P(track) over "
-    "object frames, EDR over encounters); the frames of one object are not independent, so read "
+    "object frames, EDR over observable encounters); the frames of one object are not independent, so read "
     "each beside the number of objects and encounters behind it.",
     "",
 ]

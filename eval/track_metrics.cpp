@@ -58,9 +58,10 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
   frames_ += std::int64_t(n);
   const auto& mp = params_.match;
 
-  // Per object id: the track matching it (one-to-one) in each frame, or kNoTrack; and the
-  // first frame with range < edr_range_m.
+  // Per object id: the track matching it (one-to-one) in each frame, or kNoTrack; the frames
+  // where it has a non-empty box; and the first frame with range < edr_range_m.
   std::map<std::string, std::vector<std::int64_t>> paper_track;
+  std::map<std::string, std::vector<bool>> present;
   std::map<std::string, std::size_t> first_close;
   std::map<std::string, std::int64_t> last_track;  // IDSPI memory
   std::map<std::string, std::vector<EncounterRow>> rows;
@@ -145,6 +146,9 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
       const data::Object& o = *objects[t];
       const bool matched = m.gt_detection[t] >= 0;
       objects_.insert({flight_no, o.id});
+      auto& here = present[o.id];
+      here.resize(n, false);
+      here[i] = true;
       if (o.horizon == data::Horizon::kAbove) truth_above_ += 1, tp_above_ += matched;
       if (o.horizon == data::Horizon::kBelow) truth_below_ += 1, tp_below_ += matched;
       const Detection* d = matched ? &kept[std::size_t(m.gt_detection[t])] : nullptr;
@@ -184,17 +188,27 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
     }
   }
 
-  // Paper EDR (strict rule, header comment): the run of frames matched by one track that ends
-  // at the frame before the first close one.
+  // Paper EDR (strict rule, header comment): the run that ends at the frame before the first
+  // close one, of frames where the object is present (observable) and matched by one track;
+  // -1 when there is no such run.
+  const auto run_seconds = [&](std::size_t k, auto&& same_as_last) {
+    if (k == 0 || !same_as_last(k - 1)) return -1.0;
+    std::size_t j = k - 1;
+    while (j > 0 && same_as_last(j - 1)) --j;
+    return double(flight.frames[k - 1].time_ns - flight.frames[j].time_ns) * 1e-9;
+  };
   for (const auto& [id, k] : first_close) {
     ++encounters_;
-    auto it = paper_track.find(id);
-    if (k == 0 || it == paper_track.end() || it->second[k - 1] == kNoTrack) continue;
-    const auto& seq = it->second;
-    std::size_t j = k - 1;
-    while (j > 0 && seq[j - 1] == seq[k - 1]) --j;
-    const double span_s = double(flight.frames[k - 1].time_ns - flight.frames[j].time_ns) * 1e-9;
-    if (span_s >= params_.edr_seconds - 1e-9) ++tracked_encounters_;
+    const auto p = present.find(id);
+    if (p == present.end() || run_seconds(k, [&](std::size_t j) { return bool(p->second[j]); }) <
+                                  params_.edr_seconds - 1e-9)
+      continue;
+    ++observable_encounters_;
+    const auto t = paper_track.find(id);
+    if (t == paper_track.end()) continue;
+    const auto& seq = t->second;
+    const auto tracked = [&](std::size_t j) { return seq[j] != kNoTrack && seq[j] == seq[k - 1]; };
+    if (run_seconds(k, tracked) >= params_.edr_seconds - 1e-9) ++tracked_encounters_;
   }
 
   // AOT encounters (calculate_encounters.py): rows sorted by object, time, blob.frame; a new
@@ -260,15 +274,16 @@ TrackMetrics TrackMetricsCounter::metrics() const {
   m.false_positives = fp_;
   m.id_switches = id_switches_;
   m.encounters = encounters_;
+  m.observable_encounters = observable_encounters_;
   m.tracked_encounters = tracked_encounters_;
   m.precision = ratio(double(tp_), double(tp_ + fp_));
   m.recall = ratio(double(tp_), double(truth_));
   m.fppi = ratio(double(fp_), double(frames_));
   m.idspi = ratio(double(id_switches_), double(frames_));
-  m.edr = ratio(double(tracked_encounters_), double(encounters_));
+  m.edr = ratio(double(tracked_encounters_), double(observable_encounters_));
   m.precision_ci = wilson_interval(tp_, tp_ + fp_);
   m.recall_ci = wilson_interval(tp_, truth_);
-  m.edr_ci = wilson_interval(tracked_encounters_, encounters_);
+  m.edr_ci = wilson_interval(tracked_encounters_, observable_encounters_);
   m.above = {truth_above_, tp_above_, ratio(double(tp_above_), double(tp_above_ + fp_)),
              ratio(double(tp_above_), double(truth_above_))};
   m.below = {truth_below_, tp_below_, ratio(double(tp_below_), double(tp_below_ + fp_)),
@@ -343,6 +358,7 @@ Json to_json(const TrackMetrics& m) {
   j["false_positives"] = m.false_positives;
   j["id_switches"] = m.id_switches;
   j["encounters"] = m.encounters;
+  j["observable_encounters"] = m.observable_encounters;
   j["tracked_encounters"] = m.tracked_encounters;
   j["precision"] = number_or_null(m.precision);
   j["recall"] = number_or_null(m.recall);

@@ -30,8 +30,12 @@
 //   of a run that ends at frame f* - 1 and spans, by timestamps from its first to its last
 //   frame, at least edr_seconds. Any frame of the flight in that run where the object is
 //   missing from the truth, unmatched, or matched by another track ends the run (no missed
-//   frame is bridged). An object already under edr_range_m in its first frame is an encounter
-//   and not tracked. EDR = tracked / encounters.
+//   frame is bridged). Observable: the same run with "present (a non-empty box)" alone, i.e.
+//   a perfect chain would track it. An encounter that is not observable (the object first
+//   labelled less than edr_seconds before f*, or already under edr_range_m in its first frame)
+//   cannot be judged by the rule and is left out of the rate: EDR = tracked / observable, and
+//   `encounters` still counts them all. (AOT flights are 120 s long, so this is rare there; in
+//   10-s synthetic flights it is half the encounters.)
 // - Horizon split: objects are split by their own `horizon` (kAbove, kBelow; kUnclear in
 //   neither), a true positive takes its object's horizon, and each false positive counts in
 //   both splits' precision, having no object (and so no horizon) of its own. FPPI is not split.
@@ -169,14 +173,17 @@ struct TrackMetrics {
   std::int64_t flights = 0;
   std::int64_t true_positives = 0, false_positives = 0;
   std::int64_t id_switches = 0;
-  std::int64_t encounters = 0, tracked_encounters = 0;  ///< paper EDR
+  /// Paper EDR: every encounter, those observable for edr_seconds before edr_range_m (the
+  /// rate's denominator), and those tracked.
+  std::int64_t encounters = 0, observable_encounters = 0, tracked_encounters = 0;
   double precision = std::numeric_limits<double>::quiet_NaN();
   double recall = std::numeric_limits<double>::quiet_NaN();
   double fppi = std::numeric_limits<double>::quiet_NaN();
   double idspi = std::numeric_limits<double>::quiet_NaN();
   double edr = std::numeric_limits<double>::quiet_NaN();
   /// 95 % Wilson intervals (eval/interval.hpp): P over detections, R over object frames, EDR
-  /// over encounters. Frames of one object are not independent: read them with `objects`.
+  /// over observable encounters. Frames of one object are not independent: read them with
+  /// `objects`.
   Interval precision_ci, recall_ci, edr_ci;
   HorizonSplit above, below;
   /// deg/s: mean angular rate error (see the file comment), over are_samples true positives.
@@ -225,7 +232,7 @@ class TrackMetricsCounter {
 
   TrackMetricsParams params_;
   std::int64_t flights_ = 0, frames_ = 0, truth_ = 0, tp_ = 0, fp_ = 0, id_switches_ = 0;
-  std::int64_t encounters_ = 0, tracked_encounters_ = 0;
+  std::int64_t encounters_ = 0, observable_encounters_ = 0, tracked_encounters_ = 0;
   std::int64_t truth_above_ = 0, tp_above_ = 0, truth_below_ = 0, tp_below_ = 0;
   bool any_track_id_ = false;    ///< some kept detection has track_id >= 0
   std::int64_t own_tracks_ = 0;  ///< detections with track_id -1 so far (each its own track)
@@ -244,13 +251,13 @@ class TrackMetricsCounter {
 
 /// Keys precision, recall, edr, fppi, idspi, precision_ci, recall_ci, edr_ci ([lo, hi] or null),
 /// frames, flights, truth, objects, true_positives, false_positives,
-/// id_switches, encounters, tracked_encounters, score_threshold, horizon: {above, below:
-/// {truth, true_positives, precision, recall}}, aot: {edr_300, edr_300_ci, hfar, fppi, afdr,
-/// encounters, detected_encounters, flights, false_tracks, false_positives, max_encounter_range_m,
-/// afdr_truth, afdr_detected}, are_deg_s, are_samples, are_truth, false_positives_by_source:
-/// {source: count}, by_range: [{lo, hi, truth,
-/// tracked, p_track, p_track_ci, objects, range_samples, median_range_error, mean_range_error}];
-/// an undefined ratio is null, never NaN.
+/// id_switches, encounters, observable_encounters, tracked_encounters, score_threshold, horizon:
+/// {above, below: {truth, true_positives, precision, recall}}, aot: {edr_300, edr_300_ci, hfar,
+/// fppi, afdr, encounters, detected_encounters, flights, false_tracks, false_positives,
+/// max_encounter_range_m, afdr_truth, afdr_detected}, are_deg_s, are_samples, are_truth,
+/// false_positives_by_source: {source: count}, by_range: [{lo, hi, truth, tracked, p_track,
+/// p_track_ci, objects, range_samples, median_range_error, mean_range_error}]; an undefined ratio
+/// is null, never NaN.
 Json to_json(const TrackMetrics& m);
 
 }  // namespace airtrack::eval

@@ -56,9 +56,10 @@ const std::vector<Row>& table_rows() {
        [](const TrackMetrics& m) {
          return std::to_string(m.objects) + " / " + std::to_string(m.flights);
        }},
-      {"encounters (paper / AOT)",
+      {"encounters (paper, observable / AOT)",
        [](const TrackMetrics& m) {
-         return std::to_string(m.encounters) + " / " + std::to_string(m.aot.encounters);
+         return std::to_string(m.encounters) + ", " + std::to_string(m.observable_encounters) +
+                " / " + std::to_string(m.aot.encounters);
        }},
   };
   return rows;

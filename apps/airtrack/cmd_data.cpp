@@ -33,12 +33,15 @@ int run_stats(const StatsArgs& a) {
     counter.add_flight(f, std::vector<std::vector<Detection>>(f.frames.size()));
   const eval::TrackMetrics m = counter.metrics();
   std::cout << data::format_stats(stats) << "encounters: " << m.encounters
-            << " (paper: a planned aircraft under 609.6 m), " << m.aot.encounters
+            << " (paper: a planned aircraft under 609.6 m; " << m.observable_encounters
+            << " labelled for 3 s before it, which EDR counts), " << m.aot.encounters
             << " (AOT: >= 30 frames within 700 m, coming within 330 m)\n"
             << std::flush;
   if (!a.json.empty()) {
     Json j = data::stats_to_json(stats);
-    j["encounters"] = {{"paper", m.encounters}, {"aot", m.aot.encounters}};
+    j["encounters"] = {{"paper", m.encounters},
+                       {"paper_observable", m.observable_encounters},
+                       {"aot", m.aot.encounters}};
     write_json_atomic(a.json, j);
   }
   if (!a.preview.empty()) {

@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include "core/error.hpp"
+#include "eval/interval.hpp"
 
 namespace airtrack::eval {
 namespace {
@@ -182,11 +183,51 @@ TEST(TrackMetrics, PaperEdrNeedsThreeSecondsOfOneTrackBeforeTheRange) {
   c.add_flight(f, dets);
   const TrackMetrics m = c.metrics();
   EXPECT_EQ(m.encounters, 3);
+  EXPECT_EQ(m.observable_encounters, 3);  // each labelled in frames 0..39: 3.9 s
   EXPECT_EQ(m.tracked_encounters, 1);
   EXPECT_NEAR(m.edr, 1.0 / 3, 1e-12);
   EXPECT_NEAR(to_json(m)["edr"].get<double>(), 1.0 / 3, 1e-12);
+  EXPECT_EQ(to_json(m)["observable_encounters"], 3);
   // Not AOT encounters: the minimum range, 600 m, is over 330 m.
   EXPECT_EQ(m.aot.encounters, 0);
+}
+
+/// Encounters that no chain could track by the rule stay out of the rate. First close frame 40
+/// for all but Airplane4. Airplane1: labelled in frames 0..49, tracked throughout: observable,
+/// tracked. Airplane2: first labelled in frame 12 (run 12..39, 2.7 s): not observable, although
+/// its one track matches it in every frame it has. Airplane3: labelled throughout but with an
+/// empty box in frame 20 (run 21..39, 1.8 s): not observable. Airplane4: under 609.6 m from its
+/// first frame: an encounter, not observable. Airplane5: labelled throughout, never detected:
+/// observable, not tracked. EDR = 1 / 2 over 5 encounters, its interval over 2.
+TEST(TrackMetrics, PaperEdrLeavesOutEncountersWithoutThreeSecondsOfTruth) {
+  data::Flight f = flight("f", range_of(0, 50));
+  PerFrame dets(50);
+  for (int i = 0; i < 50; ++i) {
+    const float r = i < 40 ? 700.f : 600.f;
+    auto& objs = f.frames[i].objects;
+    objs.push_back(object("Airplane1", 100, 100, r));
+    dets[i].push_back(det(100, 100, 1));
+    if (i >= 12) {
+      objs.push_back(object("Airplane2", 300, 100, r));
+      dets[i].push_back(det(300, 100, 2));
+    }
+    objs.push_back(object("Airplane3", 500, 100, r));
+    if (i == 20) objs.back().box.w = 0;
+    dets[i].push_back(det(500, 100, 3));
+    objs.push_back(object("Airplane4", 700, 100, 500.f));
+    dets[i].push_back(det(700, 100, 4));
+    objs.push_back(object("Airplane5", 900, 100, r));
+  }
+  TrackMetricsCounter c({});
+  c.add_flight(f, dets);
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.encounters, 5);
+  EXPECT_EQ(m.observable_encounters, 2);
+  EXPECT_EQ(m.tracked_encounters, 1);
+  EXPECT_DOUBLE_EQ(m.edr, 0.5);
+  const Interval w = wilson_interval(1, 2);
+  EXPECT_DOUBLE_EQ(m.edr_ci.lo, w.lo);
+  EXPECT_DOUBLE_EQ(m.edr_ci.hi, w.hi);
 }
 
 // ---- AOT encounters -------------------------------------------------------------------------

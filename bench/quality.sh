@@ -199,7 +199,7 @@ for col in ("sc_off", "sc_on"):
     if c is None:
         continue
     p = next(q for q in c["sweep"] if abs(q["threshold"] - c["threshold"]) < 1e-9)
-    lines.append(f"| {col.replace('_', ' ').upper()} | {c['threshold']:.2f} | "
+    lines.append(f"| {col.replace('_', ' ').upper()} | {c['threshold']:.3f} | "
                  f"{'yes' if c['rule_met'] else 'no (highest F1)'} | {cell(p['precision'])} | "
                  f"{cell(p['recall'])} | {cell(p['fppi'])} | {p['true_positives']} | "
                  f"{p['false_positives']} |")
@@ -267,10 +267,12 @@ for name, title in (("test", "procedural skies"), ("test_photos", "real photogra
             f"## Test set `{name}` ({title}): {what}",
             "",
             f"{run['flights']} flights, {run['frames']} frames; score threshold SC off "
-            f"{run['sc_off']['score_threshold']:.2f}"
-            + (f", SC on {run['sc_on']['score_threshold']:.2f}" if run["sc_on"] else "")
+            f"{run['sc_off']['score_threshold']:.3f}"
+            + (f", SC on {run['sc_on']['score_threshold']:.3f}" if run["sc_on"] else "")
             + ", classifier threshold "
-            f"{run.get('classifier_threshold', '-')}. Speed {run['frames_per_s']:.2f} frames/s; "
+            + (f"{ct:.3f}" if isinstance(ct := run.get("classifier_threshold"), (int, float))
+               else "-")
+            + f". Speed {run['frames_per_s']:.2f} frames/s; "
             "ms/frame: " + ", ".join(f"{k} {ms[k]:.1f}" for k in
                                      ("decode", "align", "detect", "classifier", "tracking")) + ".",
             "",

@@ -55,12 +55,13 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
     Detection& d = out[k];
     const cv::Point2d centre(d.box.cx(), d.box.cy());
     const cv::Point2d prev = centre + cv::Point2d(d.track_dx, d.track_dy);
+    const double radius = std::max(params_.kappa, params_.kappa_size * std::max(d.box.w, d.box.h));
     std::size_t best = n_old;
     double best_dist = 0;
     for (std::size_t i = 0; i < n_old; ++i) {  // ascending id: the lower id wins a tie
       if (matched[i]) continue;
       const double dist = cv::norm(tracks_[i].centre - prev);
-      if (!(dist <= params_.kappa)) continue;
+      if (!(dist <= radius)) continue;
       const bool by_hits = established && best < n_old && tracks_[i].hits != tracks_[best].hits;
       if (best == n_old || (by_hits ? tracks_[i].hits > tracks_[best].hits : dist < best_dist)) {
         best = i;

@@ -37,7 +37,9 @@ namespace airtrack::pipeline {
 
 struct OffsetTrackerParams {
   double kappa = 20.0;  ///< px: a previous centre matches a track within this distance (<=)
-  int max_age = 5;      ///< frames a track survives unmatched; unmatched for more, it ends
+  /// The match radius grows with the detection: max(kappa, kappa_size * the box's longer side).
+  double kappa_size = 0.0;
+  int max_age = 5;  ///< frames a track survives unmatched; unmatched for more, it ends
   /// Which live track within kappa a detection takes: "nearest" (CenterTrack's rule) or
   /// "established": the one matched in the most frames, the nearest of those. A low-score
   /// duplicate peak beside an aircraft starts a track of its own; with "nearest" the aircraft's
@@ -58,6 +60,7 @@ struct OffsetTrackerParams {
   template <class V>
   void fields(V& v) {
     v("kappa", kappa, config::in_range(0.0, 1.0e6));
+    v("kappa_size", kappa_size, config::in_range(0.0, 100.0));
     v("max_age", max_age, config::in_range(0, 1000000));
     v("prefer", prefer, config::one_of({"nearest", "established"}));
     v("fixed_px", fixed_px, config::in_range(-1.0, 1.0e6));

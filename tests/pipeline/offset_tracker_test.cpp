@@ -104,6 +104,27 @@ TEST(OffsetTracker, KappaBoundaryIsInclusive) {
   EXPECT_EQ(id_after_offset(-29.9), 1);  // 20.1 px: a new track
 }
 
+/// A near aircraft, 60 x 20 px, whose offset misses its track by 25 px (beyond kappa 20): with
+/// kappa_size 0.5 the radius is max(20, 0.5 x 60) = 30 px, so it keeps its track; a 10 x 10 box
+/// missing by the same 25 px does not (its radius stays 20). Boundary: 30 px exactly matches.
+TEST(OffsetTracker, KappaSizeWidensTheRadiusForBigDetections) {
+  const auto id_after = [](double w, double miss, double kappa_size) {
+    OffsetTrackerParams p = every_hit();
+    p.kappa_size = kappa_size;
+    OffsetTracker tracker(p);
+    Detection first = det(100, 100), second = det(150, 100, -50 + miss, 0);
+    first.box = Box::from_center(100, 100, w, 20);
+    second.box = Box::from_center(150, 100, w, 20);
+    tracker.update({first});
+    return tracker.update({second})[0].track_id;
+  };
+  EXPECT_EQ(id_after(60, 25, 0.0), 1);  // off: 25 > 20, a new track
+  EXPECT_EQ(id_after(60, 25, 0.5), 0);
+  EXPECT_EQ(id_after(60, 30, 0.5), 0);  // exactly the radius
+  EXPECT_EQ(id_after(60, 30.1, 0.5), 1);
+  EXPECT_EQ(id_after(10, 25, 0.5), 1);  // small box: kappa rules
+}
+
 TEST(OffsetTracker, TrackMissingForMaxAgeFramesIsContinued) {
   OffsetTrackerParams p = every_hit();
   p.max_age = 2;
@@ -306,8 +327,9 @@ TEST(OffsetTracker, ParamsAreValidated) {
   EXPECT_DOUBLE_EQ(p.fixed_sky_px, 20.0);
   EXPECT_EQ(p.score, "track_mean");
   EXPECT_EQ(p.min_hits, 3);
+  EXPECT_DOUBLE_EQ(p.kappa_size, 0.0);
   for (const char* bad : {R"({"min_hits": 0})", R"({"score": "max"})", R"({"fixed_sky_px": -2})",
-                          R"({"prefer": "oldest"})"})
+                          R"({"prefer": "oldest"})", R"({"kappa_size": -0.5})"})
     EXPECT_THROW(config::Reader::read_struct(Json::parse(bad), "t.json", "tracker", p), Error)
         << bad;
   p.max_age = -1;

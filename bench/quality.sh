@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The quality benchmark (paper Tables II-III, Figs. 4-5): generate the `default` synthetic set
-# (training data), train the alignment network, the primary detector (and, with SECONDARY=1, a
+# (training data; with TRAIN_PHOTOS, below, a share of its flights drawn into real photographs
+# of packages other than the test set's), train the alignment network, the primary detector (and, with SECONDARY=1, a
 # secondary detector for the cascade) and the classifier with their default presets, mine the
 # detector's train flights, retrain it with what it mined and mine again, twice (the paper's loop;
 # MINE_ROUNDS, default 3 mining rounds; RETRAIN_STEPS, default 600), then run the whole chain (`airtrack eval`, SC off and SC on in one
@@ -12,8 +13,9 @@
 # by `airtrack eval thresholds` on the detector run's val flights of the training set (the track
 # preset's rule: the highest recall at val precision >= 0.95, else the highest F1), the
 # classifier's is its run's operating point on its own val flights. Every figure is printed with its 95 % Wilson interval and the
-# objects and encounters behind it. Writes docs/bench/quality.md and plots under
-# docs/bench/quality/.
+# objects and encounters behind it. Writes docs/bench/$QUALITY_REPORT.md and plots under
+# docs/bench/$QUALITY_REPORT/ (default QUALITY_REPORT=quality; name another for an experiment, so
+# that the default recipe's report stays).
 #   bench/quality.sh                 everything (hours on 2 cores: the two test sets hold 8,000
 #                                    full frames)
 # Every stage is skipped when its output already exists under $QUALITY_DIR (default
@@ -57,8 +59,28 @@ stage() {
 data=${DATA:-$work/data}
 detector=${DETECTOR:-$work/detect/checkpoints/best.pt}
 classifier=${CLASSIFIER:-$work/classify/checkpoints/best.pt}
+# Photographs in the training set (TRAIN_PHOTOS: Debian packages, each PACKAGE or
+# PACKAGE:FOLDER for the images below one folder of it, see scripts/fetch-photos; "" =
+# procedural skies only): a PHOTO_FRACTION share of TRAIN_FLIGHTS flights is drawn into them, the
+# rest as in default.json (whose 40 flights keep their seeds). Never lomiri-wallpapers*
+# (test_photos) and never the two packages reserved for the independent check
+# (scripts/fetch-photos refuses those).
+train_photos=${TRAIN_PHOTOS:-}
+photo_flags=()
+if [ -n "$train_photos" ]; then
+  for source in $train_photos; do
+    package=${source%%:*}
+    folder=${source#"$package"}
+    case $package in
+      lomiri-wallpapers*) echo "TRAIN_PHOTOS: $package makes test_photos; pick another" >&2; exit 2 ;;
+    esac
+    scripts/fetch-photos "$package" "$work/train_photos/$package" ${folder:+"${folder#:}"}
+  done
+  photo_flags=(--set background.photos="$work/train_photos"
+    --set background.photo_fraction="${PHOTO_FRACTION:-0.3}" --set flights="${TRAIN_FLIGHTS:-56}")
+fi
 stage generate "$data/ImageSets/groundtruth.json" \
-  $bin generate --config configs/generate/default.json --out "$data"
+  $bin generate --config configs/generate/default.json --out "$data" "${photo_flags[@]}"
 align_flags=()
 if [ "${ALIGN:-1}" = 1 ]; then
   stage align "$work/align/checkpoints/best.pt" \
@@ -143,21 +165,28 @@ for set in ${QUALITY_SETS:-test test_photos}; do
   fi
 done
 
-mkdir -p docs/bench/quality
-cp "$work/thresholds/threshold_sweep.png" docs/bench/quality/threshold_sweep.png
+report=${QUALITY_REPORT:-quality}
+mkdir -p "docs/bench/$report"
+cp "$work/thresholds/threshold_sweep.png" "docs/bench/$report/threshold_sweep.png"
 for d in "$work"/eval_test*/; do
   name=$(basename "$d")
-  cp "$d/p_track_vs_range.png" "docs/bench/quality/p_track_vs_range_${name#eval_}.png"
-  cp "$d/range_error_vs_range.png" "docs/bench/quality/range_error_vs_range_${name#eval_}.png"
+  cp "$d/p_track_vs_range.png" "docs/bench/$report/p_track_vs_range_${name#eval_}.png"
+  cp "$d/range_error_vs_range.png" "docs/bench/$report/range_error_vs_range_${name#eval_}.png"
 done
 /usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" "$chain_align" \
-  "${QUALITY_NOTE:-}" <<'PY'
-import json, os, sys
-work, times, detector, classifier, secondary, chain_align, note = sys.argv[1:]
+  "${QUALITY_NOTE:-}" "$report" "$data" "$train_photos" <<'PY'
+import glob, json, os, sys
+work, times, detector, classifier, secondary, chain_align, note, report_name, data, photos = sys.argv[1:]
+flights = [json.load(open(f)).get("background", "procedural")
+           for f in glob.glob(f"{data}/Sidecar/*.json")]
+on_photo = sum(b.startswith("photo:") for b in flights)
 lines = [
     "# Quality: the whole chain on two held-out test sets (`bench/quality.sh`)",
     "",
-    "Training data: the `default` synthetic set (configs/generate/default.json). Models: their "
+    "Training data: the `default` synthetic set (configs/generate/default.json"
+    + (f"; {len(flights)} flights, {on_photo} of them drawn into the images of the Debian "
+       f"package(s) {', '.join('`' + p + '`' for p in photos.split())}" if photos else "")
+    + "). Models: their "
     "default presets (`configs/{align,detect,classify}/default.json`"
     + (", secondary `paper_secondary` sized down" if secondary == "1" else "; no secondary: the "
        "primary detector alone")
@@ -203,7 +232,7 @@ for col in ("sc_off", "sc_on"):
                  f"{'yes' if c['rule_met'] else 'no (highest F1)'} | {cell(p['precision'])} | "
                  f"{cell(p['recall'])} | {cell(p['fppi'])} | {p['true_positives']} | "
                  f"{p['false_positives']} |")
-lines += ["", "![threshold sweep](bench/quality/threshold_sweep.png)", ""]
+lines += ["", f"![threshold sweep](bench/{report_name}/threshold_sweep.png)", ""]
 align_eval = f"{work}/align_eval.json"
 if os.path.exists(align_eval):
     a = json.load(open(align_eval))
@@ -255,12 +284,12 @@ for name, title in (("test", "procedural skies"), ("test_photos", "real photogra
                           "(`QUALITY_SETS`).", ""]
             continue
         run = json.load(open(f"{path}.json"))
-        report = open(f"{path}/report.md").read()
-        body = report[report.index("## Table II"):]
-        plot = f"bench/quality/p_track_vs_range_{name}{suffix}"
+        text = open(f"{path}/report.md").read()
+        body = text[text.index("## Table II"):]
+        plot = f"bench/{report_name}/p_track_vs_range_{name}{suffix}"
         body = body.replace("](p_track_vs_range.png", f"]({plot}.png")
         body = body.replace("](range_error_vs_range.png",
-                            f"](bench/quality/range_error_vs_range_{name}{suffix}.png")
+                            f"](bench/{report_name}/range_error_vs_range_{name}{suffix}.png")
         body = body.replace("\n## ", "\n### ")
         ms = run["ms_per_frame"]
         lines += [
@@ -279,6 +308,6 @@ for name, title in (("test", "procedural skies"), ("test_photos", "real photogra
             body.replace("## Table II", "### Table II", 1),
             "",
         ]
-open("docs/bench/quality.md", "w").write("\n".join(lines) + "\n")
-print("wrote docs/bench/quality.md")
+open(f"docs/bench/{report_name}.md", "w").write("\n".join(lines) + "\n")
+print(f"wrote docs/bench/{report_name}.md")
 PY

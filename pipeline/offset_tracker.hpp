@@ -1,8 +1,9 @@
 #pragma once
 // Offset tracking (paper section III-C, after CenterTrack): the detector predicts for each
 // detection a track offset, its previous centre minus its current centre; the previous centre
-// recovered from it is matched to the last centre of a live track within kappa pixels, and the
-// track's id is propagated.
+// recovered from it is matched to the last centre of a live track within kappa pixels (or
+// kappa_size times the detection's longer side, when that is more), and the track's id is
+// propagated.
 //
 // Coordinates: frame pixels of the current frame t; boxes x_left, y_top, w, h (core/types.hpp);
 // a detection's centre is box.cx(), box.cy(). The detector's track offset is in the aligned
@@ -37,8 +38,9 @@ namespace airtrack::pipeline {
 
 struct OffsetTrackerParams {
   double kappa = 20.0;  ///< px: a previous centre matches a track within this distance (<=)
-  /// The match radius grows with the detection: max(kappa, kappa_size * the box's longer side).
-  double kappa_size = 0.0;
+  /// The match radius grows with the detection: max(kappa, kappa_size * the box's longer side);
+  /// 0: kappa alone (CenterTrack). A near aircraft's offset misses by more than kappa.
+  double kappa_size = 0.5;
   int max_age = 5;  ///< frames a track survives unmatched; unmatched for more, it ends
   /// Which live track within kappa a detection takes: "nearest" (CenterTrack's rule) or
   /// "established": the one matched in the most frames, the nearest of those. A low-score

@@ -327,7 +327,7 @@ TEST(OffsetTracker, ParamsAreValidated) {
   EXPECT_DOUBLE_EQ(p.fixed_sky_px, 20.0);
   EXPECT_EQ(p.score, "track_mean");
   EXPECT_EQ(p.min_hits, 3);
-  EXPECT_DOUBLE_EQ(p.kappa_size, 0.0);
+  EXPECT_DOUBLE_EQ(p.kappa_size, 0.5);
   for (const char* bad : {R"({"min_hits": 0})", R"({"score": "max"})", R"({"fixed_sky_px": -2})",
                           R"({"prefer": "oldest"})", R"({"kappa_size": -0.5})"})
     EXPECT_THROW(config::Reader::read_struct(Json::parse(bad), "t.json", "tracker", p), Error)

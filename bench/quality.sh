@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The quality benchmark (paper Tables II-III, Figs. 4-5): generate the `default` synthetic set
-# (training data; with TRAIN_PHOTOS, below, a share of its flights drawn into real photographs
-# of packages other than the test set's), train the alignment network, the primary detector (and, with SECONDARY=1, a
-# secondary detector for the cascade) and the classifier with their default presets, mine the
+# (training data; with TRAIN_PHOTOS, below, a share of its flights drawn into the images of
+# packages other than the test set's), train the alignment network, the primary detector (and,
+# with SECONDARY=1, a secondary detector for the cascade) and the classifier with their default presets, mine the
 # detector's train flights, retrain it with what it mined and mine again, twice (the paper's loop;
 # MINE_ROUNDS, default 3 mining rounds; RETRAIN_STEPS, default 600), then run the whole chain (`airtrack eval`, SC off and SC on in one
 # pass) on two held-out TEST sets that no training or threshold ever saw:
@@ -70,11 +70,12 @@ photo_flags=()
 if [ -n "$train_photos" ]; then
   for source in $train_photos; do
     package=${source%%:*}
-    folder=${source#"$package"}
+    folder=()
+    if [ "$source" != "$package" ]; then folder=("${source#*:}"); fi
     case $package in
       lomiri-wallpapers*) echo "TRAIN_PHOTOS: $package makes test_photos; pick another" >&2; exit 2 ;;
     esac
-    scripts/fetch-photos "$package" "$work/train_photos/$package" ${folder:+"${folder#:}"}
+    scripts/fetch-photos "$package" "$work/train_photos/$package" "${folder[@]}"
   done
   photo_flags=(--set background.photos="$work/train_photos"
     --set background.photo_fraction="${PHOTO_FRACTION:-0.3}" --set flights="${TRAIN_FLIGHTS:-56}")

@@ -18,8 +18,10 @@
 # that the default recipe's report stays).
 #   bench/quality.sh                 everything (hours on 2 cores: the two test sets hold 8,000
 #                                    full frames)
-# Every stage is skipped when its output already exists under $QUALITY_DIR (default
-# /tmp/airtrack_quality), so a killed run picks up where it stopped and a rerun only re-scores.
+# Every stage that finished (its line in $QUALITY_DIR/times.tsv; default QUALITY_DIR
+# /tmp/airtrack_quality) is skipped, so a killed run picks up where it stopped and a rerun only
+# re-scores: a training run that was cut off continues from its last checkpoint (--resume), a
+# mining run from its last marked frame.
 # DATA, DETECTOR, CLASSIFIER (paths) reuse a dataset and models made elsewhere instead (a given
 # CLASSIFIER skips mining and its training). ALIGN=0 skips the alignment network. The chain
 # (mining and eval) aligns by CHAIN_ALIGN: auto (default) = FlowNet when `eval align` on the align
@@ -33,25 +35,40 @@ cd "$(dirname "$0")/.."
 make -s build
 work=${QUALITY_DIR:-/tmp/airtrack_quality}
 mkdir -p "$work"
+work=$(realpath "$work")
 # A copy of the binary, so that rebuilding the tree during a long run cannot pull it away.
 bin="$work/airtrack"
 cp build/airtrack "$bin.tmp" && mv "$bin.tmp" "$bin"
 times="$work/times.tsv"
 touch "$times"
 
-# stage NAME OUTPUT COMMAND...: runs COMMAND unless OUTPUT exists; records its wall time.
+# stage NAME OUTPUT COMMAND...: runs COMMAND unless stage NAME finished (its line in times.tsv)
+# and OUTPUT exists, or OUTPUT lies outside $work (DATA, DETECTOR, CLASSIFIER, a link); records its
+# wall time once COMMAND succeeds. A training run's best.pt appears at its first validation, so a
+# run that was cut off is continued with --resume in place of its --init (the checkpoint holds
+# the weights); mining and generation resume by themselves, an eval starts over (--overwrite).
 stage() {
   local name=$1 output=$2
   shift 2
-  if [ -e "$output" ]; then
+  if [ -e "$output" ] && { grep -q "^$name	" "$times" || [[ $(realpath "$output") != "$work"/* ]]; }; then
     grep -q "^$name	" "$times" || printf '%s\treused\n' "$name" >>"$times"
     echo "== $name: reusing $output"
     return
   fi
-  echo "== $name"
+  local command=("$@")
+  if [ "$2" = train ] && [ -e "$(dirname "$output")/last.pt" ]; then
+    command=()
+    while [ $# -gt 0 ]; do
+      if [ "$1" = --init ]; then shift 2; else command+=("$1"); shift; fi
+    done
+    command+=(--resume)
+    echo "== $name: continuing the run that was cut off"
+  else
+    echo "== $name"
+  fi
   local t0
   t0=$(date +%s)
-  "$@"
+  "${command[@]}"
   sed -i "/^$name	/d" "$times"
   printf '%s\t%s\n' "$name" $(($(date +%s) - t0)) >>"$times"
 }
@@ -154,14 +171,14 @@ stage test_photos_data "$work/test_photos/ImageSets/groundtruth.json" \
 for set in ${QUALITY_SETS:-test test_photos}; do
   stage "eval_$set" "$work/eval_$set/report.md" \
     $bin eval --detector "$detector" "${cascade[@]}" "${align_flags[@]}" --classifier "$classifier" \
-    --thresholds "$thresholds" --data "$work/$set" --split all --out "$work/eval_$set" \
+    --thresholds "$thresholds" --data "$work/$set" --split all --out "$work/eval_$set" --overwrite \
     --set annotate.every="${EVAL_FRAMES_EVERY:-200}" --json "$work/eval_$set.json"
   # With the cascade, the primary alone as well: what the secondary adds (or costs).
   if [ "${SECONDARY:-0}" = 1 ]; then
     stage "eval_${set}_primary" "$work/eval_${set}_primary/report.md" \
       $bin eval --detector "$detector" "${align_flags[@]}" --classifier "$classifier" \
       --thresholds "$thresholds" --data "$work/$set" --split all \
-      --out "$work/eval_${set}_primary" --set annotate.every=0 \
+      --out "$work/eval_${set}_primary" --overwrite --set annotate.every=0 \
       --json "$work/eval_${set}_primary.json"
   fi
 done

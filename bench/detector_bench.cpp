@@ -5,9 +5,10 @@
 //
 //   detector_bench [--preset w18_small_v2] [--batch 8] [--crop 512] [--steps 5] [--warmup 2]
 //                  [--threads 2] [--channels-last] [--default-malloc] [--precision fp32|bf16]
-//                  [--profile TRACE.json] [--peak-only]
+//                  [--aten-batch-norm] [--profile TRACE.json] [--peak-only]
 // Prints one JSON line; --profile also writes the timed steps' operators (chrome://tracing);
-// --peak-only prints the conv peaks alone.
+// --peak-only prints the conv peaks alone; --aten-batch-norm runs ATen's batch norm, ReLU and adds
+// instead of the fused CPU kernel (models/batchnorm_cpu.hpp).
 #include <chrono>
 #include <iostream>
 #include <sstream>
@@ -19,6 +20,7 @@
 #include "core/precision.hpp"
 #include "core/runtime.hpp"
 #include "losses/det_loss.hpp"
+#include "models/batchnorm_cpu.hpp"
 #include "models/detector.hpp"
 #include "models/inference.hpp"
 
@@ -59,7 +61,7 @@ std::string conv_peaks_json() {
 int main(int argc, char** argv) {
   std::string preset = "w18_small_v2";
   int batch = 8, crop = 512, steps = 5, warmup = 2, threads = 2;
-  bool channels_last = false, default_malloc = false, peak_only = false;
+  bool channels_last = false, default_malloc = false, peak_only = false, aten_bn = false;
   std::string precision = "fp32", profile;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -86,6 +88,8 @@ int main(int argc, char** argv) {
       default_malloc = true;
     else if (a == "--peak-only")
       peak_only = true;
+    else if (a == "--aten-batch-norm")
+      aten_bn = true;
     else {
       std::cerr << "detector_bench: unknown argument " << a << "\n";
       return 2;
@@ -95,6 +99,7 @@ int main(int argc, char** argv) {
   if (!default_malloc) airtrack::configure_allocator();
   torch::set_num_threads(threads);
   torch::manual_seed(0);
+  airtrack::models::set_batch_norm_act_cpu_enabled(!aten_bn);
   if (peak_only) {
     std::cout << "{\"threads\": " << threads << ", " << conv_peaks_json() << "}\n";
     return 0;
@@ -147,6 +152,7 @@ int main(int argc, char** argv) {
             << ", \"tuned_malloc\": " << (default_malloc ? "false" : "true")
             << ", \"channels_last\": " << (channels_last ? "true" : "false")
             << ", \"precision\": \"" << airtrack::precision_name(p) << "\""
+            << ", \"batch_norm\": \"" << (aten_bn ? "aten" : "fused") << "\""
             << ", \"crops_per_s\": " << double(batch * steps) / total_s
             << ", \"forward_s\": " << forward_s / steps << ", \"step_s\": " << total_s / steps
             << ", " << conv_peaks_json() << "}\n";

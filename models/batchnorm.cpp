@@ -8,6 +8,7 @@
 #include <torch/torch.h>
 
 #include "core/error.hpp"
+#include "models/batchnorm_cpu.hpp"
 
 namespace airtrack::models {
 
@@ -84,17 +85,36 @@ void FoldableBatchNorm2dImpl::pretty_print(std::ostream& stream) const {
 }
 
 torch::Tensor FoldableBatchNorm2dImpl::forward(const torch::Tensor& x) {
-  if (folded_) return x;
+  return normalise(x, {}, /*relu=*/false);
+}
+
+torch::Tensor FoldableBatchNorm2dImpl::forward_relu(const torch::Tensor& x,
+                                                    const torch::Tensor& residual) {
+  return normalise(x, residual, /*relu=*/true);
+}
+
+torch::Tensor FoldableBatchNorm2dImpl::normalise(const torch::Tensor& x,
+                                                 const torch::Tensor& residual, bool relu) {
   TORCH_CHECK(x.dim() == 4, "FoldableBatchNorm2d: expected a 4-D input, got ", x.sizes());
-  // As torch::nn::BatchNorm2d: the momentum, or a cumulative average when it is unset.
-  double factor = options.momentum() ? *options.momentum() : 0.0;
-  if (is_training() && options.track_running_stats()) {
-    num_batches_tracked += 1;
-    if (!options.momentum()) factor = 1.0 / num_batches_tracked.item<double>();
+  torch::Tensor y;
+  if (folded_) {
+    y = x;
+  } else {
+    // As torch::nn::BatchNorm2d: the momentum, or a cumulative average when it is unset.
+    double factor = options.momentum() ? *options.momentum() : 0.0;
+    if (is_training() && options.track_running_stats()) {
+      num_batches_tracked += 1;
+      if (!options.momentum()) factor = 1.0 / num_batches_tracked.item<double>();
+      if (batch_norm_act_cpu_applies(x, residual, weight, bias, running_mean, running_var))
+        return batch_norm_act_cpu(x, weight, bias, residual, running_mean, running_var, factor,
+                                  options.eps(), relu);
+    }
+    y = torch::batch_norm(x, weight, bias, running_mean, running_var,
+                          is_training() || !options.track_running_stats(), factor, options.eps(),
+                          at::globalContext().userEnabledCuDNN());
   }
-  return torch::batch_norm(x, weight, bias, running_mean, running_var,
-                           is_training() || !options.track_running_stats(), factor, options.eps(),
-                           at::globalContext().userEnabledCuDNN());
+  if (residual.defined()) y = y + residual;
+  return relu ? torch::relu(y) : y;
 }
 
 void FoldableBatchNorm2dImpl::fold_into(torch::nn::Conv2dImpl& conv) {

@@ -10,7 +10,9 @@
 //
 // The networks (models/hrnet, models/resnet) use FoldableBatchNorm2d wherever they use batch
 // norm; it behaves as torch::nn::BatchNorm2d (same parameters, buffers, checkpoint keys and
-// training behaviour) and its forward is the identity once folded. fold_batchnorm finds each one's
+// training behaviour) and its forward is the identity once folded. In training on the CPU it runs
+// the fused kernel of models/batchnorm_cpu.hpp, with the block's ReLU and residual add when the
+// network calls forward_relu. fold_batchnorm finds each one's
 // conv by the torchvision naming those networks follow: `bnK` after the sibling `convK`, and entry
 // `i` of a Sequential after entry `i - 1`.
 
@@ -42,6 +44,11 @@ class FoldableBatchNorm2dImpl : public torch::nn::Cloneable<FoldableBatchNorm2dI
   /// [N, C, H, W] -> normalised, as torch::nn::BatchNorm2d; `x` itself once folded.
   torch::Tensor forward(const torch::Tensor& x);
 
+  /// relu(forward(x) + residual) (no add when `residual` is undefined): what ends most residual
+  /// blocks. In training on the CPU (channels-last fp32 or bf16) one fused kernel
+  /// (models/batchnorm_cpu.hpp); otherwise the three ATen operators.
+  torch::Tensor forward_relu(const torch::Tensor& x, const torch::Tensor& residual = {});
+
   /// Merges this layer's eval-mode transform into `conv` (whose output it normalises) and
   /// turns this layer into the identity. The conv's weight keeps its memory format; its bias
   /// becomes defined. A usage Error in training mode, when already folded, or when the channel
@@ -55,6 +62,8 @@ class FoldableBatchNorm2dImpl : public torch::nn::Cloneable<FoldableBatchNorm2dI
   torch::Tensor running_mean, running_var, num_batches_tracked;  ///< buffers
 
  private:
+  torch::Tensor normalise(const torch::Tensor& x, const torch::Tensor& residual, bool relu);
+
   bool folded_ = false;
 };
 TORCH_MODULE(FoldableBatchNorm2d);

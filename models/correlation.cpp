@@ -4,20 +4,18 @@
 #include <c10/util/Exception.h>
 #include <torch/torch.h>
 
+#include "models/simd.hpp"
+
 namespace airtrack::models {
 
 namespace {
 
 // acc[x] = sum over channels of p[ch * p_stride + x] q[ch * q_stride + x], x < w. The loop over x
 // is the vectorised one (no reduction order to keep); cloned per instruction set where the
-// compiler can (GCC, x86-64), picked at load time.
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && \
-    !defined(__SANITIZE_ADDRESS__)
-__attribute__((target_clones("avx512f", "avx2", "default")))
-#endif
-void channel_dot_row(float* __restrict acc, const float* __restrict p, std::int64_t p_stride,
-                     const float* __restrict q, std::int64_t q_stride, std::int64_t channels,
-                     std::int64_t w) {
+// compiler can (models/simd.hpp).
+AIRTRACK_CLONES void channel_dot_row(float* __restrict acc, const float* __restrict p,
+                                     std::int64_t p_stride, const float* __restrict q,
+                                     std::int64_t q_stride, std::int64_t channels, std::int64_t w) {
   for (std::int64_t x = 0; x < w; ++x) acc[x] = 0.0f;
   for (std::int64_t ch = 0; ch < channels; ++ch) {
     const float* __restrict pc = p + ch * p_stride;

@@ -10,6 +10,8 @@
 #include <torch/csrc/jit/frontend/tracer.h>
 #include <torch/torch.h>
 
+#include "models/simd.hpp"
+
 namespace airtrack::models {
 
 namespace {
@@ -22,13 +24,6 @@ inline void row_window(std::int64_t oy, std::int64_t h, std::int64_t& lo, std::i
   lo = std::max<std::int64_t>(2 * oy - 1, 0);
   hi = std::min<std::int64_t>(2 * oy + 1, h - 1);
 }
-
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && \
-    !defined(__SANITIZE_ADDRESS__)
-#define AIRTRACK_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
-#else
-#define AIRTRACK_CLONES
-#endif
 
 /// acc[i] = nan_max(acc[i], row[i]) for i < n (one overload per dtype: GCC clones no templates).
 AIRTRACK_CLONES void max_into(float* __restrict acc, const float* __restrict row, std::int64_t n) {

@@ -165,10 +165,9 @@ BottleneckImpl::BottleneckImpl(const BottleneckOptions& o) : options(o) {
 }
 
 torch::Tensor BottleneckImpl::forward(const torch::Tensor& x) {
-  torch::Tensor y = torch::relu(bn1(conv1(x)));
-  y = torch::relu(bn2(conv2(y)));
-  y = bn3(conv3(y));
-  return torch::relu(y + (downsample ? downsample->forward(x) : x));
+  torch::Tensor y = bn1->forward_relu(conv1(x));
+  y = bn2->forward_relu(conv2(y));
+  return bn3->forward_relu(conv3(y), downsample ? downsample->forward(x) : x);
 }
 
 HighResolutionModuleImpl::HighResolutionModuleImpl(const std::vector<std::int64_t>& in_channels,
@@ -271,8 +270,8 @@ HRNetImpl::HRNetImpl(const HRNetOptions& o) : options(o), stages(hrnet_stages(o)
 std::vector<torch::Tensor> HRNetImpl::forward(const torch::Tensor& x) {
   TORCH_CHECK(x.dim() == 4 && x.size(1) == options.in_channels, "HRNet: expected [N, ",
               options.in_channels, ", H, W], got ", x.sizes());
-  torch::Tensor y = torch::relu(bn1(conv1(x)));
-  y = torch::relu(bn2(conv2(y)));
+  torch::Tensor y = bn1->forward_relu(conv1(x));
+  y = bn2->forward_relu(conv2(y));
   std::vector<torch::Tensor> branches{layer1->forward(y)};
   for (std::size_t s = 0; s < hr_stages.size(); ++s) {
     std::vector<torch::Tensor> in;

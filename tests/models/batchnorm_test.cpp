@@ -98,8 +98,11 @@ void check_network(Net net, const torch::Tensor& x) {
   const auto before = maps(net->forward(x));
   const Inference cl(torch::kCPU, Precision::kFp32, /*channels_last=*/true);
   prepare(*net, cl);  // channels-last weights, then the fold (in place, keeping the layout)
-  for (auto& m : net->modules())
-    if (auto* bn = m->template as<FoldableBatchNorm2dImpl>()) EXPECT_TRUE(bn->folded());
+  for (auto& m : net->modules()) {
+    if (auto* bn = m->template as<FoldableBatchNorm2dImpl>()) {
+      EXPECT_TRUE(bn->folded());
+    }
+  }
   const auto after = maps(to_float(net->forward(prepare_input(x, cl))));
   ASSERT_EQ(before.size(), after.size());
   for (std::size_t i = 0; i < before.size(); ++i) {

@@ -5,9 +5,10 @@
 # loss in PyTorch for Python (bench/python/detector_train.py, a torch DataLoader reading the same
 # PNGs) at its best settings (bf16 autocast + channels-last) and its defaults, same machine, same
 # run, same threads. HRNet-W18-small-v2 + five heads, 512x512 crops, batch 8, SGD. Also: the
-# network alone (bench/detector_bench.cpp) per precision and memory format and with glibc's
-# default allocator, the loader alone (`train detect --loader-only`), the share of the step spent
-# waiting for data, and the achieved GFLOP/s against a measured 3x3-conv peak.
+# network alone (bench/detector_bench.cpp) per precision and memory format, with ATen's batch norm
+# in place of the fused kernel and with glibc's default allocator, the loader alone (`train detect
+# --loader-only`), the share of the step spent waiting for data, and the achieved GFLOP/s against
+# a measured 3x3-conv peak.
 # Prints a markdown table and writes docs/bench/detector.md.
 #   bench/detector.sh [BUILD_DIR] [THREADS] [STEPS]
 set -euo pipefail
@@ -75,6 +76,7 @@ net() {  # extra args; prints "crops_per_s conv_peak_gflops conv_peak_gflops_bf1
     "$py" -c 'import json,sys; j=json.loads(sys.stdin.read()); print(j["crops_per_s"], j["conv_peak_gflops"], j["conv_peak_gflops_bf16_cl"])'
 }
 read -r net_bf_cl peak peak_bf16 <<<"$(net --precision bf16 --channels-last)"
+read -r net_bf_aten _ <<<"$(net --precision bf16 --channels-last --aten-batch-norm)"
 read -r net_bf _ <<<"$(net --precision bf16)"
 read -r net_tuned _ <<<"$(net)"
 read -r net_cl _ <<<"$(net --channels-last)"
@@ -87,7 +89,7 @@ table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait"
   -v pb="$python_best" -v pcl="$python_cl" -v p="$python_default" -v pg="$python_glibc" \
   -v pba="$python_best_alloc" -v pcla="$python_cl_alloc" -v pa="$python_default_alloc" \
   -v bw="$best_w" -v sweep="$workers_sweep" \
-  -v nbc="$net_bf_cl" -v nb="$net_bf" -v nt="$net_tuned" -v ncl="$net_cl" -v nd="$net_default" \
+  -v nbc="$net_bf_cl" -v nba="$net_bf_aten" -v nb="$net_bf" -v nt="$net_tuned" -v ncl="$net_cl" -v nd="$net_default" \
   -v g="$gflop" -v peak="$peak" -v peakb="$peak_bf16" -v t="$threads" -v s="$steps" -v cpu="$cpu" -v n="$(nproc)" \
   -v l0="$load_before" -v l1="$load_after" -v pr="$precision" -v bf="$bf16_flag" 'BEGIN {
   # A training step costs about 3x the forward FLOPs (forward, input gradients, weight gradients).
@@ -100,11 +102,13 @@ table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait"
   printf "| Python, channels-last fp32, %s | %.2fx | %.2fx | %.2f | |\n", pcla, pcl / pb, pcl / c32, pcl;
   printf "| Python, fp32 NCHW, %s | %.2fx | %.2fx | %.2f | |\n", pa, p / pb, p / c32, p;
   printf "| network only, C++, bf16 + channels-last | %.2fx | %.2fx | %.2f | |\n", nbc / pb, nbc / c32, nbc;
-  printf "| network only, C++, bf16 NCHW | %.2fx | %.2fx | %.2f | |\n", nb / pb, nb / c32, nb;
-  printf "| network only, C++, fp32 NCHW | %.2fx | %.2fx | %.2f | |\n", nt / pb, nt / c32, nt;
+  printf "| network only, C++, bf16 + channels-last, ATen batch norm + add + ReLU (`--aten-batch-norm`) | %.2fx | %.2fx | %.2f | |\n", nba / pb, nba / c32, nba;
+  printf "| network only, C++, bf16 NCHW (ATen batch norm: the kernel is channels-last) | %.2fx | %.2fx | %.2f | |\n", nb / pb, nb / c32, nb;
+  printf "| network only, C++, fp32 NCHW (ATen batch norm) | %.2fx | %.2fx | %.2f | |\n", nt / pb, nt / c32, nt;
   printf "| network only, C++, fp32 channels-last | %.2fx | %.2fx | %.2f | |\n", ncl / pb, ncl / c32, ncl;
   printf "| network only, C++, fp32, glibc default allocator | %.2fx | %.2fx | %.2f | |\n", nd / pb, nd / c32, nd;
   printf "| the loader alone (`train detect --loader-only`, 1 thread) | | | %.2f | |\n", ld;
+  printf "\nThe fused batch norm kernel alone (network only, bf16 + channels-last, with it / with ATen'"'"'s): **%.2fx**.\n", nbc / nba;
   printf "\nPython rows: the better of tcmalloc and tuned jemalloc preloaded (bench/lib/python_best.sh),\n";
   printf "with the DataLoader worker count that was fastest for bf16 + channels-last: %s.\n", sweep;
   printf "\nForward: %.1f GFLOP per batch of 8 512x512 crops (torch.profiler); training at %.2f crops/s\n", g, c;
@@ -130,12 +134,15 @@ mkdir -p "$root/docs/bench"
   echo
   echo "Where Python stands: on glibc's malloc it page-faults every activation again each step (glibc"
   echo "serves each one over its mmap threshold with a fresh mmap); preloading tcmalloc or a tuned"
-  echo "jemalloc, as PyTorch's CPU guide says, removes that, and then the same LibTorch kernels run at"
-  echo "the same speed on both sides: training is level with Python at its best (the ratio in the first"
-  echo "row). What is left is in the kernels: HRNet's thin layers are memory bound (in the Python profile"
-  echo "batch norm, ReLU and add take 63 % of the fp32 forward, convolutions 32 %), which is why the step"
-  echo "reaches only the share of the conv peak above. \`airtrack\` installs its caching allocator"
-  echo "itself (core/runtime.cpp: no preload to remember), and its loader threads build batches with"
-  echo "OpenCV and plain copies, never ATen operators, so they do not start a second OpenMP team beside"
-  echo "the step (train/detect_job.cpp); the share of the step spent waiting for data is in the table."
+  echo "jemalloc, as PyTorch's CPU guide says, removes that, and then both sides run the same oneDNN"
+  echo "convolutions. What is ours: in ATen 1.13 batch norm takes almost as long as the convolutions"
+  echo "(a bf16 + channels-last training step of this network in Python, tcmalloc, under torch.profiler:"
+  echo "convolutions 51 %, batch norm 37 % of which its backward 29 %, ReLU 3 %, adds 2 %): its"
+  echo "channels-last kernels vectorise over the channels, which the 18- and 36-channel branches fill"
+  echo "badly. airtrack trains with one fused kernel per block end (batch norm + add +"
+  echo "ReLU forward, and one backward: models/batchnorm_cpu.hpp), the ratio above. \`airtrack\`"
+  echo "installs its caching allocator itself (core/runtime.cpp: no preload to remember), and its"
+  echo "loader threads build batches with OpenCV and plain copies, never ATen operators, so they do not"
+  echo "start a second OpenMP team beside the step (train/detect_job.cpp); the share of the step spent"
+  echo "waiting for data is in the table."
 } > "$root/docs/bench/detector.md"

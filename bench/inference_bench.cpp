@@ -5,6 +5,7 @@
 //
 //   inference_bench [--net primary|secondary|classifier|flownet] [--shape N,C,H,W] [--threads 2]
 //                   [--reps 2] [--warmup 1] [--modes eager,eager_cl,autocast_cl,...]
+//                   [--batch-norm fused|aten]
 // Prints one JSON object: {mode: {seconds, max_rel_diff_vs_fp32}}.
 #include <chrono>
 #include <iostream>
@@ -21,6 +22,7 @@
 #include "export/network.hpp"
 #include "export/torchscript.hpp"
 #include "models/batchnorm.hpp"
+#include "models/batchnorm_cpu.hpp"
 #include "models/classifier.hpp"
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
@@ -58,6 +60,7 @@ int main(int argc, char** argv) {
                   "eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,bf16_cl,frozen,"
                   "frozen_cl,frozen_bf16_cl",
               shape_text;
+  std::string batch_norm = "fused";
   int threads = 2, reps = 2, warmup = 1;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string a = argv[i], v = argv[i + 1];
@@ -73,11 +76,19 @@ int main(int argc, char** argv) {
       warmup = std::stoi(v);
     else if (a == "--modes")
       modes = v;
+    else if (a == "--batch-norm")  // fused (default) or aten: models/batchnorm_cpu.hpp
+      batch_norm = v;
     else {
       std::cerr << "inference_bench: unknown option " << a << "\n";
       return 2;
     }
   }
+  if (batch_norm != "fused" && batch_norm != "aten") {
+    std::cerr << "inference_bench: --batch-norm: expected fused or aten, got " << batch_norm
+              << "\n";
+    return 2;
+  }
+  airtrack::models::set_batch_norm_act_cpu_enabled(batch_norm == "fused");
   configure_allocator();
   torch::set_num_threads(threads);
   torch::manual_seed(0);

@@ -96,6 +96,17 @@ torch::Tensor FoldableBatchNorm2dImpl::forward_relu(const torch::Tensor& x,
 torch::Tensor FoldableBatchNorm2dImpl::normalise(const torch::Tensor& x,
                                                  const torch::Tensor& residual, bool relu) {
   TORCH_CHECK(x.dim() == 4, "FoldableBatchNorm2d: expected a 4-D input, got ", x.sizes());
+  // Eval mode on the CPU without gradients (validation during training; inference unfolded):
+  // the running statistics' affine map, add and ReLU in one pass. Once folded, ATen's add and
+  // ReLU are as fast in bf16 (bench/inference_bench --batch-norm aten).
+  if (!folded_ && !is_training() && options.track_running_stats() &&
+      affine_act_cpu_applies(x, residual)) {
+    torch::Tensor scale = (running_var.to(torch::kDouble) + options.eps()).rsqrt();
+    if (options.affine()) scale = scale * weight.to(torch::kDouble);
+    torch::Tensor shift = -running_mean.to(torch::kDouble) * scale;
+    if (options.affine()) shift = shift + bias.to(torch::kDouble);
+    return affine_act_cpu(x, scale.to(torch::kFloat), shift.to(torch::kFloat), residual, relu);
+  }
   torch::Tensor y;
   if (folded_) {
     y = x;

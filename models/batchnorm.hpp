@@ -45,8 +45,8 @@ class FoldableBatchNorm2dImpl : public torch::nn::Cloneable<FoldableBatchNorm2dI
   torch::Tensor forward(const torch::Tensor& x);
 
   /// relu(forward(x) + residual) (no add when `residual` is undefined): what ends most residual
-  /// blocks. In training on the CPU (channels-last fp32 or bf16) one fused kernel
-  /// (models/batchnorm_cpu.hpp); otherwise the three ATen operators.
+  /// blocks. On the CPU (channels-last fp32 or bf16) one fused kernel, in training and, unfolded,
+  /// in eval mode without gradients (models/batchnorm_cpu.hpp); otherwise the ATen operators.
   torch::Tensor forward_relu(const torch::Tensor& x, const torch::Tensor& residual = {});
 
   /// Merges this layer's eval-mode transform into `conv` (whose output it normalises) and

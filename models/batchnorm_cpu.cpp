@@ -410,6 +410,24 @@ bool batch_norm_act_cpu_applies(const torch::Tensor& x, const torch::Tensor& res
           residual.device().is_cpu() && channels_last(residual));
 }
 
+bool affine_act_cpu_applies(const torch::Tensor& x, const torch::Tensor& residual) {
+  if (torch::GradMode::is_enabled()) return false;
+  const torch::Tensor c = torch::empty({x.defined() && x.dim() == 4 ? x.size(1) : 0});
+  return batch_norm_act_cpu_applies(x, residual, c, c, c, c);
+}
+
+torch::Tensor affine_act_cpu(const torch::Tensor& x, const torch::Tensor& scale,
+                             const torch::Tensor& shift, const torch::Tensor& residual, bool relu) {
+  TORCH_CHECK(affine_act_cpu_applies(x, residual) && scale.numel() == x.size(1) &&
+                  shift.numel() == x.size(1),
+              "affine_act_cpu: inputs it does not take (", x.sizes(), ", ", x.scalar_type(), ")");
+  const Layout l(x);
+  Tensor y = torch::empty_like(x, torch::MemoryFormat::ChannelsLast);
+  const std::vector<double> a = to_vector(scale), b = to_vector(shift);
+  by_dtype(x, [&](auto t) { affine_all<decltype(t)>(x, residual, y, l, a, b, relu); });
+  return y;
+}
+
 torch::Tensor batch_norm_act_cpu(const torch::Tensor& x, const torch::Tensor& weight,
                                  const torch::Tensor& bias, const torch::Tensor& residual,
                                  const torch::Tensor& running_mean,

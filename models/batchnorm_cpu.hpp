@@ -42,4 +42,14 @@ torch::Tensor batch_norm_act_cpu(const torch::Tensor& x, const torch::Tensor& we
                                  const torch::Tensor& running_var, double momentum, double eps,
                                  bool relu);
 
+/// Whether affine_act_cpu takes these: the kernel on, no gradients recorded, not tracing, and `x`,
+/// `residual` as batch_norm_act_cpu_applies.
+bool affine_act_cpu_applies(const torch::Tensor& x, const torch::Tensor& residual);
+
+/// relu(x scale + shift + residual) per channel in one pass, without gradients: batch norm in
+/// eval mode (scale, shift from the running statistics) with the block's add (when `residual` is
+/// defined) and ReLU (when `relu`). `scale`, `shift`: [C] fp32.
+torch::Tensor affine_act_cpu(const torch::Tensor& x, const torch::Tensor& scale,
+                             const torch::Tensor& shift, const torch::Tensor& residual, bool relu);
+
 }  // namespace airtrack::models

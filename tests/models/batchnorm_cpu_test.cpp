@@ -2,7 +2,8 @@
 // torch::batch_norm(training) + add + torch::relu in outputs, all four gradients and the running
 // statistics for channel counts that fill the vector lanes badly (3, 18), evenly (64) and rows
 // that leave a tail after the last full run; bf16 against the fp32 reference of the same values;
-// far-from-zero means (the shifted sums); which inputs it takes; FoldableBatchNorm2d's use of it.
+// far-from-zero means (the shifted sums); which inputs it takes; the inference pass
+// (affine_act_cpu); FoldableBatchNorm2d's use of both, folded or not.
 #include "models/batchnorm_cpu.hpp"
 
 #include <cmath>
@@ -165,7 +166,29 @@ TEST(BatchNormCpu, TakesChannelsLastFp32AndBf16Only) {
   EXPECT_THROW(batch_norm_act_cpu(one, w, b, {}, rm, rv, 0.1, 1e-5, true), c10::Error);
 }
 
-TEST(BatchNormCpu, FoldableBatchNormUsesItInTrainingOnly) {
+TEST(BatchNormCpu, AffineActEqualsTheAtenOpsWithoutGradients) {
+  torch::manual_seed(11);
+  torch::NoGradGuard no_grad;
+  const torch::Tensor scale = torch::rand({18}) + 0.5, shift = torch::randn({18});
+  for (const auto dtype : {torch::kFloat, torch::kBFloat16})
+    for (const bool relu : {false, true}) {
+      const torch::Tensor x = torch::randn({2, 18, 5, 7}).to(dtype).contiguous(kCl);
+      const torch::Tensor res = torch::randn({2, 18, 5, 7}).to(dtype).contiguous(kCl);
+      torch::Tensor want = x.to(torch::kFloat) * scale.view({1, -1, 1, 1}) +
+                           shift.view({1, -1, 1, 1}) + res.to(torch::kFloat);
+      if (relu) want = torch::relu(want);
+      const torch::Tensor got = affine_act_cpu(x, scale, shift, res, relu);
+      EXPECT_EQ(got.scalar_type(), dtype);
+      EXPECT_TRUE(got.is_contiguous(kCl));
+      EXPECT_LT(rel_err(got, want), dtype == torch::kFloat ? 1e-6 : 1.0 / 128) << dtype << relu;
+    }
+  const torch::Tensor x = torch::randn({1, 18, 2, 2}).contiguous(kCl);
+  EXPECT_TRUE(affine_act_cpu_applies(x, {}));
+  torch::AutoGradMode grad(true);  // inference only: with gradients, ATen's operators
+  EXPECT_FALSE(affine_act_cpu_applies(x, {}));
+}
+
+TEST(BatchNormCpu, FoldableBatchNormUsesItOnTheCpu) {
   torch::manual_seed(10);
   FoldableBatchNorm2d fused(18), plain(18);
   torch::NoGradGuard no_grad;
@@ -187,6 +210,16 @@ TEST(BatchNormCpu, FoldableBatchNormUsesItInTrainingOnly) {
       rel_err(fused->forward_relu(x, res), plain->forward_relu(x.contiguous(), res.contiguous())),
       1e-6);
   EXPECT_LT(rel_err(fused->forward(x), plain->forward(x.contiguous())), 1e-6);
+  // Folded into a conv: the conv's output, the add and the ReLU.
+  torch::nn::Conv2d conv(torch::nn::Conv2dOptions(18, 18, 1).bias(false));
+  torch::nn::Conv2d conv_plain(torch::nn::Conv2dOptions(18, 18, 1).bias(false));
+  conv_plain->weight.copy_(conv->weight);
+  conv->weight.set_data(conv->weight.contiguous(kCl));
+  fused->fold_into(*conv);
+  plain->fold_into(*conv_plain);
+  EXPECT_LT(rel_err(fused->forward_relu(conv(x), res),
+                    plain->forward_relu(conv_plain(x.contiguous()), res.contiguous())),
+            1e-5);
 }
 
 }  // namespace

@@ -234,7 +234,7 @@ print("included: %.3f (%.1f s)." % (c["frames_per_s"], c["seconds"]))
 after = ["%.0f %s" % (py[k]["ms_per_frame_after_first_pair"]["total"], k) for _, k in runs + fn_runs
          if k in py]
 print("Python without the first pair (the cold first forward), ms per frame: %s." % ", ".join(after))
-print("airtrack's own malloc: jemalloc, linked in with the same settings (apps/airtrack/"
+print("airtrack's own malloc: jemalloc, linked in with the same settings (apps/"
       "jemalloc_conf.cpp; `ldd airtrack`: %s), tensors through its caching allocator." %
       ("yes" if jemalloc == "1" else "NO, glibc malloc"))
 print("Python frames/s per allocator: %s." % "; ".join(

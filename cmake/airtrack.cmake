@@ -64,3 +64,21 @@ function(airtrack_test file)
                        PROPERTIES ENVIRONMENT "AIRTRACK_BIN=${CMAKE_BINARY_DIR}/airtrack"
                        DISCOVERY_TIMEOUT 60)
 endfunction()
+
+# airtrack_use_jemalloc(<target>): jemalloc (Debian libjemalloc2) as the executable's malloc,
+# tuned by apps/jemalloc_conf.cpp (OpenCV's buffers, the loaders', oneDNN's scratch buffers;
+# tensors go through core/runtime.cpp's caching allocator either way). The airtrack command and
+# the benchmarks that time its networks use it, so that they measure what the command runs.
+option(AIRTRACK_JEMALLOC "Link jemalloc (Debian libjemalloc2) into the airtrack command and benchmarks" ON)
+function(airtrack_use_jemalloc target)
+  if(NOT AIRTRACK_JEMALLOC)
+    return()
+  endif()
+  find_library(AIRTRACK_JEMALLOC_LIBRARY NAMES jemalloc libjemalloc.so.2)
+  if(AIRTRACK_JEMALLOC_LIBRARY)
+    target_sources(${target} PRIVATE ${PROJECT_SOURCE_DIR}/apps/jemalloc_conf.cpp)
+    target_link_libraries(${target} PRIVATE ${AIRTRACK_JEMALLOC_LIBRARY})
+  else()
+    message(WARNING "jemalloc not found (apt-get install libjemalloc2): ${target} uses glibc malloc")
+  endif()
+endfunction()

@@ -17,11 +17,17 @@ std::string Inference::describe() const {
          (fold_batchnorm ? ", BN folded" : "") + " on " + device.str();
 }
 
+torch::Tensor channels_last(const torch::Tensor& t) {
+  if (t.dim() != 4 || t.suggest_memory_format() == at::MemoryFormat::ChannelsLast) return t;
+  return torch::empty(t.sizes(), t.options().memory_format(at::MemoryFormat::ChannelsLast))
+      .copy_(t);
+}
+
 void to_channels_last(torch::nn::Module& module) {
   for (torch::Tensor& t : module.parameters())
-    if (t.dim() == 4) t.set_data(t.data().contiguous(at::MemoryFormat::ChannelsLast));
+    if (t.dim() == 4) t.set_data(channels_last(t.data()));
   for (torch::Tensor& t : module.buffers())
-    if (t.dim() == 4) t.set_data(t.data().contiguous(at::MemoryFormat::ChannelsLast));
+    if (t.dim() == 4) t.set_data(channels_last(t.data()));
 }
 
 void prepare(torch::nn::Module& module, const Inference& inference) {
@@ -34,7 +40,7 @@ void prepare(torch::nn::Module& module, const Inference& inference) {
 torch::Tensor prepare_input(const torch::Tensor& x, const Inference& inference) {
   const torch::Tensor on = x.to(inference.device);
   if (!inference.channels_last || on.dim() != 4) return on;
-  return on.contiguous(at::MemoryFormat::ChannelsLast);
+  return channels_last(on);
 }
 
 torch::Tensor to_float(const torch::Tensor& t) {

@@ -69,6 +69,13 @@ struct Inference {
 /// NCHW), slower in fp32 (1.98 against 2.33), because batch norm is slow in that layout.
 void to_channels_last(torch::nn::Module& module);
 
+/// `t` (4-D) with channels-last strides, also where a size-1 dimension makes the layout
+/// ambiguous: `contiguous(ChannelsLast)` leaves a [N, 1, H, W] tensor with its NCHW strides
+/// (both layouts are contiguous), and oneDNN then runs a convolution on it, and every layer
+/// after it, in NCHW (FlowNet's 1-channel stem: its output, then each add and ReLU of
+/// layer1 mixing the two layouts). 1-D to 3-D and 5-D tensors are returned as they are.
+torch::Tensor channels_last(const torch::Tensor& t);
+
 /// Readies an inference-only copy of a network: moves `module` to the device, with
 /// channels_last its 4-D weights to channels-last, eval mode, and with fold_batchnorm its batch
 /// norm folded into its convs (it can no longer be trained).

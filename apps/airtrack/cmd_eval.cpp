@@ -48,6 +48,11 @@ void add_eval_align(CLI::App& eval) {
                   "(I_{t-1}'s features warped)")
       ->check(CLI::IsMember({"image", "features"}))
       ->capture_default_str();
+  cmd->add_option("--first-pass-scale", args->options.first_pass_scale,
+                  "the first pass on the crops resized by this factor (coarse to fine; 1 = full "
+                  "size)")
+      ->check(CLI::Range(0.125, 1.0))
+      ->capture_default_str();
   cmd->add_option("--precision", args->options.precision,
                   "FlowNet's precision: fp32, bf16, fp16 (CUDA) or auto (bf16 where the CPU has "
                   "it; channels-last with bf16)")

@@ -114,6 +114,30 @@ TEST(Inference, ChannelsLastSurvivesToTheHeads) {
   }
 }
 
+TEST(Inference, OneChannelTensorsGetChannelsLastStrides) {
+  // [2, 1, 3, 4]: contiguous(ChannelsLast) keeps the NCHW strides {12, 12, 4, 1} (both layouts
+  // are contiguous); channels_last gives N, H, W, C strides {12, 1, 4, 1}, the same values.
+  const torch::Tensor t = torch::arange(24, torch::kFloat).reshape({2, 1, 3, 4});
+  EXPECT_EQ(t.contiguous(at::MemoryFormat::ChannelsLast).strides().vec(),
+            (std::vector<std::int64_t>{12, 12, 4, 1}));
+  const torch::Tensor c = channels_last(t);
+  EXPECT_EQ(c.strides().vec(), (std::vector<std::int64_t>{12, 1, 4, 1}));
+  EXPECT_TRUE(torch::equal(c, t));
+  EXPECT_EQ(channels_last(torch::rand({3, 4})).dim(), 2);
+  // FlowNet's stem takes one frame: after prepare its weight [32, 1, 7, 7] and so its output are
+  // channels-last (they were NCHW, and with them the whole of layer1).
+  torch::NoGradGuard no_grad;
+  FlowNetOptions o;
+  o.matching = "correlation";
+  o.input_norm = "local";
+  o.head_channels = 16;
+  FlowNet net(o);
+  prepare(*net, Inference(torch::kCPU, Precision::kFp32, true));
+  EXPECT_EQ(net->trunk->conv1->weight.suggest_memory_format(), at::MemoryFormat::ChannelsLast);
+  const torch::Tensor y = net->trunk->conv1->forward(torch::rand({1, 1, 64, 96}));
+  EXPECT_EQ(y.suggest_memory_format(), at::MemoryFormat::ChannelsLast);
+}
+
 TEST(Inference, SettingsResolveAndDescribeThemselves) {
   InferenceConfig c;
   c.precision = "fp32";

@@ -23,6 +23,7 @@ pipeline::AlignEvalResult evaluate_aligner(const std::filesystem::path& checkpoi
   params.lk = config.sample.lk;
   params.passes = options.passes;
   params.refine = options.refine;
+  params.first_pass_scale = options.first_pass_scale;
   models::InferenceConfig ic;
   ic.precision = options.precision;
   ic.channels_last = options.precision != "fp32";

@@ -18,6 +18,8 @@ struct AlignEvalOptions {
   double confidence_threshold = -1;  ///< -1: the checkpoint config's
   int passes = pipeline::AlignerParams{}.passes;          ///< FlowNet passes (pipeline::Aligner)
   std::string refine = pipeline::AlignerParams{}.refine;  ///< "image" or "features"
+  /// The first pass's crop scale (pipeline::AlignerParams::first_pass_scale).
+  double first_pass_scale = pipeline::AlignerParams{}.first_pass_scale;
   /// FlowNet's precision (fp32, bf16, fp16, auto); channels-last unless fp32.
   std::string precision = "fp32";
 };

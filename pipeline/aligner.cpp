@@ -1,6 +1,7 @@
 #include "pipeline/aligner.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <vector>
 
@@ -70,6 +71,11 @@ const char* method_name(AlignMethod m) {
 
 Aligner::Aligner(AlignerParams params, models::FlowNet net, models::Inference inference)
     : params_(std::move(params)), net_(std::move(net)), inference_(inference) {
+  if (params_.refine == "features" && params_.first_pass_scale < 1.0)
+    usage_error(
+        "Aligner: refine \"features\" warps the first pass's features, which "
+        "first_pass_scale " +
+        std::to_string(params_.first_pass_scale) + " makes coarse: use 1 or refine \"image\"");
   if (!net_.is_empty()) models::prepare(*net_, inference_);
 }
 
@@ -82,6 +88,23 @@ torch::Tensor to_tensor(const cv::Mat& m) {
 bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
   return !a.empty() && a.size() == b.size() && a.type() == b.type() && a.isContinuous() &&
          b.isContinuous() && std::memcmp(a.data, b.data, a.total() * a.elemSize()) == 0;
+}
+
+/// The crop size of the first pass: each side times `scale`, to the nearest multiple of 32 px
+/// (FlowNet's output stride), at least 32; the crop itself at scale 1.
+cv::Size coarse_size(cv::Size crop, double scale) {
+  if (scale >= 1.0) return crop;
+  auto side = [scale](int n) { return std::max(1L, std::lround(n * scale / 32.0)) * 32; };
+  return {int(side(crop.width)), int(side(crop.height))};
+}
+
+/// An affine in the pixels of a crop resized from `crop` to `coarse` (cv::resize's pixel
+/// centres: coarse x = sx (x + 0.5) - 0.5) as an affine in crop pixels: T^-1 A T.
+cv::Matx23d coarse_to_crop(const cv::Matx23d& a, cv::Size coarse, cv::Size crop) {
+  const double sx = double(coarse.width) / crop.width, sy = double(coarse.height) / crop.height;
+  const cv::Matx33d t(sx, 0, 0.5 * sx - 0.5, 0, sy, 0.5 * sy - 0.5, 0, 0, 1);
+  const cv::Matx33d h = t.inv() * data::to_homography(a) * t;
+  return cv::Matx23d(h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2));
 }
 
 }  // namespace
@@ -157,20 +180,31 @@ std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv
   const cv::Mat c = cur(crop).clone();
   const bool reuse = net_->has_frame_features();
   torch::Tensor cur_features, prev_features;
-  std::optional<cv::Matx23d> a;
-  if (reuse) {
-    const cv::Mat p = prev(crop).clone();
-    prev_features = crop_features(p, /*reuse=*/true);
-    cur_features = crop_features(c, /*reuse=*/false);
+  // The first pass on (c1, p1): with frame features, I_{t-1}'s kept from the last pair when its
+  // crop has the same pixels, I_t's kept for the next.
+  auto first_pass = [&](const cv::Mat& c1, const cv::Mat& p1) -> std::optional<cv::Matx23d> {
+    if (!reuse) return net_pass(c1, p1, support);
+    prev_features = crop_features(p1, /*reuse=*/true);
+    cur_features = crop_features(c1, /*reuse=*/false);
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      kept_crop_ = c;
+      kept_crop_ = c1;
       kept_features_ = cur_features;
     }
-    a = feature_pass(cur_features, prev_features, support);
-  } else {
-    a = net_pass(c, prev(crop).clone(), support);
+    return feature_pass(cur_features, prev_features, support);
+  };
+  std::optional<cv::Matx23d> a;
+  const cv::Size coarse = coarse_size(crop.size(), params_.first_pass_scale);
+  if (coarse != crop.size()) {
+    cv::Mat c1, p1;
+    cv::resize(c, c1, coarse, 0, 0, cv::INTER_AREA);
+    cv::resize(prev(crop), p1, coarse, 0, 0, cv::INTER_AREA);
+    a = first_pass(c1, p1);
+    if (a) a = coarse_to_crop(*a, coarse, crop.size());
+    // The later passes compare with I_t's features at full size.
+    if (a && reuse && params_.passes > 1) cur_features = crop_features(c, /*reuse=*/false);
   }
+  if (!a) a = first_pass(c, prev(crop).clone());  // at full size (also when the coarse one failed)
   if (!a) return std::nullopt;
   for (int pass = 1; pass < params_.passes; ++pass) {
     // I_{t-1} warped by the estimate so far (the whole frame, so the crop's borders see image

@@ -29,6 +29,12 @@ struct AlignerParams {
   /// the residual the net sees (coarse to fine: the residual is small, where the net is most
   /// precise).
   int passes = 2;
+  /// The first pass runs on the crops resized by this factor (each side to the nearest multiple
+  /// of 32 px; INTER_AREA), its estimate brought back to crop pixels, and the later passes at
+  /// full size: 0.5 costs the first pass a quarter of its pixels, and the second pass, which
+  /// sees I_{t-1} warped by that estimate, refines it as it refines a full-size first pass
+  /// (coarse to fine). 1: every pass at full size.
+  double first_pass_scale = 1.0;
   /// What a later pass compares with I_t's features: "image" (the features of I_{t-1} warped by
   /// the estimate: a trunk pass per extra pass) or "features" (I_{t-1}'s features warped by the
   /// estimate at their 1/8 scale, bilinear: no trunk pass; with frame features only).
@@ -42,6 +48,7 @@ struct AlignerParams {
     v("ransac_threshold_px", ransac_threshold_px, config::in_range(0.01, 1000.0));
     v("min_cells", min_cells, config::in_range(3, 1000000));
     v("passes", passes, config::in_range(1, 8));
+    v("first_pass_scale", first_pass_scale, config::in_range(0.125, 1.0));
     v("refine", refine, config::one_of({"image", "features"}));
     v("lk_fallback", lk_fallback);
     v("lk", lk);

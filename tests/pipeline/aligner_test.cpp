@@ -90,6 +90,32 @@ TEST(Aligner, LaterPassesAddTheResidualOfTheWarpedFrame) {
   }
 }
 
+TEST(Aligner, ACoarseFirstPassIsBroughtBackToCropPixels) {
+  // first_pass_scale 0.5 on the 256x160 crop of a 320x256 frame: the first pass sees 128x96
+  // (each side to the nearest multiple of 32: 80 -> 96), so a coarse translation (5, -3) is
+  // (5 / 0.5, -3 / 0.6) = (10, -5) crop pixels; the full-size second pass adds its (5, -3).
+  const auto [prev, cur] = shifted_pair(5, -3);
+  for (const int passes : {1, 2}) {
+    models::FlowNet net = tiny_net();
+    set_heads(net, 5, -3, 10);
+    AlignerParams p;
+    p.passes = passes;
+    p.first_pass_scale = 0.5;
+    const AlignResult r = Aligner(p, net).estimate(prev, cur);
+    EXPECT_EQ(r.method, AlignMethod::kFlowNet);
+    EXPECT_NEAR(r.affine(0, 2), passes == 1 ? 10 : 15, 1e-4) << passes;
+    EXPECT_NEAR(r.affine(1, 2), passes == 1 ? -5 : -8, 1e-4) << passes;
+    EXPECT_NEAR(r.affine(0, 0), 1, 1e-6);
+    EXPECT_NEAR(r.affine(1, 1), 1, 1e-6);
+    EXPECT_EQ(r.support, passes == 1 ? 4 * 3 : 8 * 5);  // the cells of the pass that answered
+  }
+  // Warping features in later passes needs full-size ones.
+  AlignerParams p;
+  p.first_pass_scale = 0.5;
+  p.refine = "features";
+  EXPECT_THROW(Aligner(p, tiny_net()), Error);
+}
+
 TEST(Aligner, FrameFeaturesAreComputedOncePerFrameAndGiveTheSameFlow) {
   // A correlation net (its matching features depend on one frame alone), every cell confident,
   // over a sequence of 4 frames drifting by (1.5, -1) px a frame: one Aligner run along the
@@ -162,6 +188,21 @@ TEST(Aligner, FrameFeaturesAreComputedOncePerFrameAndGiveTheSameFlow) {
   }
   EXPECT_EQ(quick.feature_passes(), 2 + 1 + 1);
   EXPECT_EQ(quick.feature_reuses(), 2);
+  // A coarse first pass: I_t's coarse features are kept for the next pair, its full-size ones
+  // are computed for the second pass (4 trunk passes for the first pair, 3 for each later one),
+  // with the same answer as a fresh Aligner per pair.
+  AlignerParams coarse;
+  coarse.first_pass_scale = 0.5;
+  const Aligner pyramid(coarse, net);
+  for (int k = 1; k < 4; ++k) {
+    const AlignResult r = pyramid.estimate(frames[k - 1], frames[k]);
+    const AlignResult ref = Aligner(coarse, net).estimate(frames[k - 1], frames[k]);
+    ASSERT_EQ(r.method, AlignMethod::kFlowNet);
+    for (int i = 0; i < 2; ++i)
+      for (int j = 0; j < 3; ++j) EXPECT_NEAR(r.affine(i, j), ref.affine(i, j), 1e-5) << k;
+  }
+  EXPECT_EQ(pyramid.feature_passes(), 4 + 3 + 3);
+  EXPECT_EQ(pyramid.feature_reuses(), 2);
   // The two-frame forward of the stack and the features' forward agree (fp32).
   torch::NoGradGuard g;
   auto t = [](const cv::Mat& m) {

@@ -10,7 +10,9 @@
 //   flownet_bench --checkpoint ALIGN.pt [--height 1280] [--width 2048] [--threads 2]
 //                 [--reps 3] [--warmup 1] [--precisions fp32,bf16] [--profile TRACE.json]
 // Prints one JSON object: per precision, ms of each stage, and the ms of one pair as the Aligner
-// runs a sequence with 2 passes (2 frame_features + 2 forward_features); --profile writes one
+// runs a sequence with 2 passes (2 frame_features + 2 forward_features; with the first pass at
+// half size, first_pass_scale 0.5: pair_coarse_first_ms, from the stages on half-size frames
+// too: frame_features_half_ms, forward_features_half_ms); --profile writes one
 // more frame_features + forward_features per precision as a chrome://tracing JSON (PREC.TRACE).
 #include <chrono>
 #include <iostream>
@@ -92,10 +94,10 @@ int main(int argc, char** argv) {
     airtrack::models::prepare(*net, inference);
     torch::Tensor fc, fp;
     const double features_ms = mean_ms(warmup, reps, [&] {
-      fc = airtrack::models::infer(
+      fc = airtrack::models::infer_raw(
           inference, [&](const torch::Tensor& x) { return net->frame_features(x); }, cur);
     });
-    fp = airtrack::models::infer(
+    fp = airtrack::models::infer_raw(
         inference, [&](const torch::Tensor& x) { return net->frame_features(x); }, prev);
     const std::int64_t c = fc.size(1), d = net->options.max_displacement;
     const torch::Tensor channel_mean = torch::full({1, c, 1, 1}, 1.0 / double(c));
@@ -139,17 +141,36 @@ int main(int argc, char** argv) {
       torch::autograd::profiler::RecordProfile record(p + "." + profile);
       torch::NoGradGuard no_grad;
       const torch::Tensor b = airtrack::models::prepare_input(fc, inference);
-      airtrack::models::infer(
+      airtrack::models::infer_raw(
           inference, [&](const torch::Tensor& x) { return net->frame_features(x); }, cur);
       airtrack::models::infer(
           inference, [&](const torch::Tensor& x) { return net->forward_features(x, b); }, fp);
     }
+    // The same two stages on half-size frames: the Aligner's coarse first pass
+    // (first_pass_scale 0.5), whose sequence pair is 1 coarse frame_features + 1 coarse
+    // forward_features + 2 frame_features + 1 forward_features at full size.
+    const torch::Tensor cur_half = torch::rand({1, 1, height / 2, width / 2});
+    torch::Tensor fc_half;
+    const double features_half_ms = mean_ms(warmup, reps, [&] {
+      fc_half = airtrack::models::infer_raw(
+          inference, [&](const torch::Tensor& x) { return net->frame_features(x); }, cur_half);
+    });
+    const double rest_half_ms = mean_ms(warmup, reps, [&] {
+      torch::NoGradGuard no_grad;
+      const torch::Tensor b = airtrack::models::prepare_input(fc_half, inference);
+      airtrack::models::infer(
+          inference, [&](const torch::Tensor& x) { return net->forward_features(x, b); }, fc_half);
+    });
     std::cout << ", \"" << p << "\": {\"inference\": \"" << inference.describe()
               << "\", \"frame_features_ms\": " << features_ms << ", \"cost_volume_ms\": " << cost_ms
               << ", \"cost_volume_aten_ms\": " << cost_aten_ms << ", \"stem_pool_ms\": " << pool_ms
               << ", \"stem_pool_aten_ms\": " << pool_aten_ms
               << ", \"forward_features_ms\": " << rest_ms
-              << ", \"pair_ms\": " << 2 * features_ms + 2 * rest_ms << "}";
+              << ", \"pair_ms\": " << 2 * features_ms + 2 * rest_ms
+              << ", \"frame_features_half_ms\": " << features_half_ms
+              << ", \"forward_features_half_ms\": " << rest_half_ms
+              << ", \"pair_coarse_first_ms\": "
+              << features_half_ms + rest_half_ms + 2 * features_ms + rest_ms << "}";
   }
   std::cout << "}\n";
   return 0;

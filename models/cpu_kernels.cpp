@@ -196,4 +196,48 @@ torch::Tensor box_mean_cpu(const torch::Tensor& x, std::int64_t k) {
   return out;
 }
 
+namespace {
+
+AIRTRACK_CLONES float sum_squares(const float* __restrict v, std::int64_t n) {
+  float s = 0.0f;
+  for (std::int64_t i = 0; i < n; ++i) s += v[i] * v[i];
+  return s;
+}
+
+template <class T>
+void unit_rms_rows(const T* in, T* out, std::int64_t pixels, std::int64_t c, float eps) {
+  at::parallel_for(0, pixels, 256, [&](std::int64_t begin, std::int64_t end) {
+    std::vector<float> v(static_cast<std::size_t>(c));
+    for (std::int64_t p = begin; p < end; ++p) {
+      const T* src = in + p * c;
+      for (std::int64_t i = 0; i < c; ++i) v[i] = static_cast<float>(src[i]);
+      const float inv = 1.0f / std::sqrt(sum_squares(v.data(), c) / float(c) + eps);
+      T* dst = out + p * c;
+      for (std::int64_t i = 0; i < c; ++i) dst[i] = static_cast<T>(v[i] * inv);
+    }
+  });
+}
+
+}  // namespace
+
+bool unit_rms_cpu_applies(const torch::Tensor& x) {
+  return x.device().is_cpu() && !torch::GradMode::is_enabled() &&
+         !torch::jit::tracer::isTracing() && x.dim() == 4 &&
+         (x.scalar_type() == torch::kFloat || x.scalar_type() == torch::kBFloat16) &&
+         x.is_contiguous(torch::MemoryFormat::ChannelsLast);
+}
+
+torch::Tensor unit_rms_cpu(const torch::Tensor& x, double eps) {
+  TORCH_CHECK(unit_rms_cpu_applies(x), "unit_rms_cpu: expected a channels-last fp32 or bf16 CPU ",
+              "tensor, got ", x.sizes(), " ", x.scalar_type());
+  torch::Tensor out = torch::empty_like(x, torch::MemoryFormat::ChannelsLast);
+  const std::int64_t pixels = x.size(0) * x.size(2) * x.size(3), c = x.size(1);
+  if (x.scalar_type() == torch::kFloat)
+    unit_rms_rows(x.data_ptr<float>(), out.data_ptr<float>(), pixels, c, float(eps));
+  else
+    unit_rms_rows(x.data_ptr<c10::BFloat16>(), out.data_ptr<c10::BFloat16>(), pixels, c,
+                  float(eps));
+  return out;
+}
+
 }  // namespace airtrack::models

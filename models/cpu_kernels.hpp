@@ -10,7 +10,10 @@
 // - the box mean of local contrast normalisation (FlowNet's input_norm "local", a 31x31 window):
 //   avg_pool2d costs O(k) per pixel and, on a one-channel frame, runs on one thread; running
 //   sums cost O(1) per pixel, in double, rows in parallel then column blocks in parallel.
-// (models/correlation.hpp is the third: the cost volume.)
+// - FlowNet's unit-RMS matching features, f / sqrt(mean over channels of f^2 + eps): in ATen
+//   five operators (two of them 1x1 convolutions to and from one channel) over the whole map;
+//   here one pass per pixel over its channels (channels-last).
+// (models/correlation.hpp is another: the cost volume.)
 
 #include <cstdint>
 
@@ -30,5 +33,11 @@ torch::Tensor stem_max_pool(const torch::Tensor& x);
 /// divisor the number of window pixels inside the image (avg_pool2d with padding k / 2 and
 /// count_include_pad false, separable); `k` odd. Contiguous fp32 out.
 torch::Tensor box_mean_cpu(const torch::Tensor& x, std::int64_t k);
+
+/// x[n, c, y, x] / sqrt(mean over c of x[n, :, y, x]^2 + eps) of a channels-last [N, C, H, W]
+/// CPU tensor, fp32 or bf16 (the sums in fp32), in its dtype and layout.
+torch::Tensor unit_rms_cpu(const torch::Tensor& x, double eps);
+/// Whether unit_rms_cpu takes `x` (and inference: no gradients, not tracing).
+bool unit_rms_cpu_applies(const torch::Tensor& x);
 
 }  // namespace airtrack::models

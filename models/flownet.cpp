@@ -52,6 +52,15 @@ void check_cost_volume(const torch::Tensor& prev, const torch::Tensor& cur,
               "FlowNet: cost volume: channel_mean ", channel_mean.sizes(), " for ", prev.sizes());
 }
 
+/// Inference on the CPU (no gradients, not tracing) of fp32 or bf16 maps: the CPU kernel of
+/// models/correlation.hpp.
+bool correlation_kernel_applies(const torch::Tensor& prev, const torch::Tensor& cur) {
+  const auto t = prev.scalar_type();
+  return prev.device().is_cpu() && cur.device().is_cpu() && !torch::GradMode::is_enabled() &&
+         !torch::jit::tracer::isTracing() && cur.scalar_type() == t &&
+         (t == torch::kFloat || t == torch::kBFloat16);
+}
+
 }  // namespace
 
 FlowNetImpl::FlowNetImpl(FlowNetOptions o) : options(std::move(o)) {
@@ -139,6 +148,7 @@ torch::Tensor FlowNetImpl::normalise(const torch::Tensor& x) const {
 
 torch::Tensor FlowNetImpl::match_features(const torch::Tensor& frame) {
   const torch::Tensor f = projection(trunk(frame));
+  if (unit_rms_cpu_applies(f)) return unit_rms_cpu(f, 1e-6);  // inference: one pass
   const torch::Tensor rms = (torch::conv2d(f * f, channel_mean_) + 1e-6).sqrt();
   return f / torch::conv2d(rms, ones_);
 }
@@ -146,12 +156,9 @@ torch::Tensor FlowNetImpl::match_features(const torch::Tensor& frame) {
 torch::Tensor FlowNetImpl::cost_volume(const torch::Tensor& prev, const torch::Tensor& cur,
                                        std::int64_t d, const torch::Tensor& channel_mean) {
   // Inference on the CPU: the one-pass kernel; gradients, tracing and other devices: ATen.
-  if (prev.device().is_cpu() && cur.device().is_cpu() && !torch::GradMode::is_enabled() &&
-      !torch::jit::tracer::isTracing()) {
+  if (correlation_kernel_applies(prev, cur)) {
     check_cost_volume(prev, cur, channel_mean);
-    return correlation_cpu(prev, cur, d, channel_mean.flatten())
-        .to(prev.scalar_type())
-        .contiguous(prev.suggest_memory_format());
+    return correlation_cpu(prev, cur, d, channel_mean.flatten()).cost;
   }
   return cost_volume_aten(prev, cur, d, channel_mean);
 }
@@ -200,11 +207,22 @@ torch::Tensor FlowNetImpl::frame_features(const torch::Tensor& frame) {
 }
 
 FlowNetOutput FlowNetImpl::forward_features(const torch::Tensor& prev, const torch::Tensor& cur) {
-  const torch::Tensor cost = cost_volume(prev, cur, options.max_displacement, channel_mean_);
   // Soft-argmax: the expected displacement under softmax(temperature x cosine), per 1/8 cell;
-  // the mean of the 4 x 4 of them in each 1/32 cell is the base flow.
-  const torch::Tensor p = torch::softmax(cost * options.temperature, 1);
-  const torch::Tensor base = torch::avg_pool2d(torch::conv2d(p, displacements_), {4, 4}, {4, 4});
+  // the mean of the 4 x 4 of them in each 1/32 cell is the base flow. Inference on the CPU:
+  // the cost volume and the soft-argmax in one kernel (models/correlation.hpp), in fp32 whatever
+  // the maps' dtype; else ATen (as cost_volume).
+  torch::Tensor cost, expected;
+  if (correlation_kernel_applies(prev, cur)) {
+    check_cost_volume(prev, cur, channel_mean_);
+    Correlation c = correlation_cpu(prev, cur, options.max_displacement, channel_mean_.flatten(),
+                                    displacements_.flatten(1), options.temperature);
+    cost = std::move(c.cost);
+    expected = std::move(c.expected);
+  } else {
+    cost = cost_volume(prev, cur, options.max_displacement, channel_mean_);
+    expected = torch::conv2d(torch::softmax(cost * options.temperature, 1), displacements_);
+  }
+  const torch::Tensor base = torch::avg_pool2d(expected, {4, 4}, {4, 4});
   torch::Tensor g = torch::cat({cost, prev}, 1);
   for (const auto& stage : *post) g = stage->as<nn::Sequential>()->forward(g);
   return {base + flow_head->forward(g) * options.flow_scale, confidence_head->forward(g)};

@@ -35,6 +35,20 @@ void prepare(torch::nn::Module& module, const Inference& inference) {
   if (inference.channels_last) to_channels_last(module);
   module.eval();
   if (inference.fold_batchnorm) fold_batchnorm(module);
+  if (inference.precision == Precision::kFp32) return;
+  // Autocast casts each conv's and linear's fp32 weights to the low precision on every forward
+  // (its cast cache lasts one autocast region: one infer call; FlowNet's layer3 and layer4 are
+  // 5M weights a pass); cast once here, to the same values.
+  const torch::Dtype low =
+      inference.precision == Precision::kBf16 ? torch::kBFloat16 : torch::kHalf;
+  torch::NoGradGuard no_grad;
+  for (const auto& m : module.modules(/*include_self=*/true)) {
+    std::vector<torch::Tensor*> weights;
+    if (auto* conv = m->as<torch::nn::Conv2dImpl>()) weights = {&conv->weight, &conv->bias};
+    if (auto* linear = m->as<torch::nn::LinearImpl>()) weights = {&linear->weight, &linear->bias};
+    for (torch::Tensor* t : weights)
+      if (t->defined() && t->is_floating_point()) t->set_data(t->data().to(low));
+  }
 }
 
 torch::Tensor prepare_input(const torch::Tensor& x, const Inference& inference) {

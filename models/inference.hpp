@@ -77,8 +77,10 @@ void to_channels_last(torch::nn::Module& module);
 torch::Tensor channels_last(const torch::Tensor& t);
 
 /// Readies an inference-only copy of a network: moves `module` to the device, with
-/// channels_last its 4-D weights to channels-last, eval mode, and with fold_batchnorm its batch
-/// norm folded into its convs (it can no longer be trained).
+/// channels_last its 4-D weights to channels-last, eval mode, with fold_batchnorm its batch
+/// norm folded into its convs (it can no longer be trained), and at bf16 / fp16 its conv and
+/// linear weights cast to that dtype (what autocast would cast them to on every forward; the
+/// net then runs under `infer`'s autocast only).
 void prepare(torch::nn::Module& module, const Inference& inference);
 
 /// `x` on the device in the memory format (a 4-D tensor; others only moved).
@@ -89,13 +91,21 @@ torch::Tensor to_float(const torch::Tensor& t);
 DetectorOutput to_float(DetectorOutput o);
 FlowNetOutput to_float(FlowNetOutput o);
 
-/// forward(prepare_input(x)) under the precision's autocast, without gradients; fp32 outputs.
+/// forward(prepare_input(x)) under the precision's autocast, without gradients, its outputs as
+/// the network gives them (the precision's dtype, the memory format): for maps that go into
+/// the network again (FlowNet's frame features).
 template <class F>
-auto infer(const Inference& inference, F&& forward, const torch::Tensor& x) {
+auto infer_raw(const Inference& inference, F&& forward, const torch::Tensor& x) {
   torch::NoGradGuard no_grad;
   const torch::Tensor input = prepare_input(x, inference);
   AutocastGuard autocast(inference.device, inference.precision);
-  return to_float(std::forward<F>(forward)(input));
+  return std::forward<F>(forward)(input);
+}
+
+/// infer_raw with fp32 outputs in the default layout.
+template <class F>
+auto infer(const Inference& inference, F&& forward, const torch::Tensor& x) {
+  return to_float(infer_raw(inference, std::forward<F>(forward), x));
 }
 
 }  // namespace airtrack::models

@@ -54,7 +54,8 @@ torch::Tensor warp_features(const torch::Tensor& features, const cv::Matx23d& a,
                                .expand({f.size(0), 2, 3})
                                .to(f.device());
   const torch::Tensor grid = torch::affine_grid_generator(th, f.sizes(), /*align_corners=*/true);
-  return torch::grid_sampler(f, grid, /*bilinear=*/0, /*zeros=*/0, /*align_corners=*/true);
+  return torch::grid_sampler(f, grid, /*bilinear=*/0, /*zeros=*/0, /*align_corners=*/true)
+      .to(features.scalar_type());
 }
 
 const char* method_name(AlignMethod m) {
@@ -142,7 +143,8 @@ torch::Tensor Aligner::crop_features(const cv::Mat& crop, bool reuse) const {
     return kept_features_;
   }
   ++feature_passes_;
-  return models::infer(
+  // In the network's dtype and layout: they go into forward_features as they are.
+  return models::infer_raw(
       inference_, [this](const torch::Tensor& in) { return net_->frame_features(in); },
       to_tensor(crop).unsqueeze(0).unsqueeze(0));
 }

@@ -57,7 +57,8 @@ struct AlignerParams {
 
 /// Feature maps [N, C, h, w] of a crop at 1/`stride` (cell (u, v) centred on crop pixel
 /// (stride u + (stride - 1) / 2, likewise v)) warped by the crop-pixel affine `a` (t-1 -> t) as
-/// cv::warpAffine warps the crop: out(q) = features(A^-1 q), bilinear, zero outside; fp32.
+/// cv::warpAffine warps the crop: out(q) = features(A^-1 q), bilinear, zero outside; computed
+/// in fp32, returned in the features' dtype.
 torch::Tensor warp_features(const torch::Tensor& features, const cv::Matx23d& a, int stride = 8);
 
 enum class AlignMethod { kFlowNet, kLucasKanade, kIdentity };

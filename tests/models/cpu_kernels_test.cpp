@@ -93,5 +93,32 @@ TEST(BoxMean, EqualsTheSeparableAvgPool) {
   EXPECT_THROW(box_mean_cpu(torch::zeros({1, 1, 4, 4}, torch::kBFloat16), 3), c10::Error);
 }
 
+TEST(UnitRms, ByHandAndEqualToTheAtenFormulation) {
+  // One pixel (3, 4) over 2 channels: mean of squares 12.5, so (3, 4) / sqrt(12.5 + eps).
+  const auto cl = at::MemoryFormat::ChannelsLast;
+  torch::Tensor one = torch::zeros({1, 2, 1, 1});
+  one[0][0][0][0] = 3.0;
+  one[0][1][0][0] = 4.0;
+  torch::NoGradGuard no_grad;
+  const torch::Tensor r = unit_rms_cpu(one.contiguous(cl), 0.5);
+  EXPECT_NEAR(r[0][0][0][0].item<double>(), 3.0 / std::sqrt(13.0), 1e-6);
+  EXPECT_NEAR(r[0][1][0][0].item<double>(), 4.0 / std::sqrt(13.0), 1e-6);
+  // FlowNet's formulation (models/flownet.cpp) on 2 images x 64 channels, fp32 and bf16.
+  torch::manual_seed(3);
+  const torch::Tensor x = torch::randn({2, 64, 5, 7}).contiguous(cl);
+  const torch::Tensor ref = x / (x.pow(2).mean(1, true) + 1e-6).sqrt();
+  const torch::Tensor got = unit_rms_cpu(x, 1e-6);
+  EXPECT_TRUE(got.is_contiguous(cl));
+  EXPECT_LT((got - ref).abs().max().item<double>(), 1e-5);
+  const torch::Tensor xb = x.to(torch::kBFloat16);
+  const torch::Tensor refb =
+      xb.to(torch::kFloat) / (xb.to(torch::kFloat).pow(2).mean(1, true) + 1e-6).sqrt();
+  const torch::Tensor gotb = unit_rms_cpu(xb, 1e-6);
+  EXPECT_EQ(gotb.scalar_type(), torch::kBFloat16);
+  EXPECT_LT((gotb.to(torch::kFloat) - refb).abs().max().item<double>(), 2e-2);  // bf16 rounding
+  EXPECT_FALSE(unit_rms_cpu_applies(x.contiguous()));  // NCHW: ATen's formulation
+  EXPECT_THROW(unit_rms_cpu(x.contiguous(), 1e-6), c10::Error);
+}
+
 }  // namespace
 }  // namespace airtrack::models

@@ -95,14 +95,62 @@ TEST(FlowNet, CostVolumeKernelEqualsTheAtenFormulation) {
       FlowNetImpl::cost_volume(prev.contiguous(cl), cur.contiguous(cl), 2, weight);
   EXPECT_TRUE(c_cl.is_contiguous(cl));  // the inputs' layout
   EXPECT_LT((c_cl - ref).abs().max().item<double>(), 1e-5);
-  const torch::Tensor pb = prev.to(torch::kBFloat16), cb = cur.to(torch::kBFloat16);
-  const torch::Tensor c_bf = correlation_cpu(pb, cb, 2, weight.flatten());
-  EXPECT_EQ(c_bf.scalar_type(), torch::kFloat);
+  // bf16 maps (channels-last, as the bf16 network gives them): fp32 sums stored in bf16, so
+  // within bf16's rounding (2^-8 relative) of the fp32 costs of the same bf16 values.
+  const torch::Tensor pb = prev.to(torch::kBFloat16).contiguous(cl),
+                      cb = cur.to(torch::kBFloat16).contiguous(cl);
+  const torch::Tensor c_bf = correlation_cpu(pb, cb, 2, weight.flatten()).cost;
+  EXPECT_EQ(c_bf.scalar_type(), torch::kBFloat16);
+  EXPECT_TRUE(c_bf.is_contiguous(cl));
   const torch::Tensor ref_bf =
       FlowNetImpl::cost_volume_aten(pb.to(torch::kFloat), cb.to(torch::kFloat), 2, weight);
-  EXPECT_LT((c_bf - ref_bf).abs().max().item<double>(), 1e-5);
+  EXPECT_LT(((c_bf.to(torch::kFloat) - ref_bf).abs() - ref_bf.abs() / 256).max().item<double>(),
+            1e-6);
   EXPECT_THROW(correlation_cpu(prev, cur.slice(3, 1), 2, weight.flatten()), c10::Error);
   EXPECT_THROW(correlation_cpu(prev, cur, 2, weight.flatten().slice(0, 1)), c10::Error);
+  EXPECT_THROW(correlation_cpu(prev, cb, 2, weight.flatten()), c10::Error);  // mixed dtypes
+}
+
+TEST(FlowNet, SoftArgmaxKernelEqualsSoftmaxThenProduct) {
+  // expected[m] = sum_k softmax_k(t cost) values[m, k], against ATen's softmax and product,
+  // NCHW and channels-last, with costs large enough (t = 20) that the max shift matters.
+  torch::manual_seed(5);
+  const torch::Tensor prev = torch::randn({2, 6, 5, 9}), cur = torch::randn({2, 6, 5, 9});
+  const torch::Tensor weight = torch::full({1, 6, 1, 1}, 1.0 / 6.0);
+  const torch::Tensor values = torch::randn({2, 25});
+  const torch::Tensor cost = FlowNetImpl::cost_volume_aten(prev, cur, 2, weight);
+  const torch::Tensor ref =
+      torch::einsum("nkyx,mk->nmyx", {torch::softmax(cost * 20.0, 1), values});
+  torch::NoGradGuard no_grad;
+  for (const auto format : {at::MemoryFormat::Contiguous, at::MemoryFormat::ChannelsLast}) {
+    const Correlation c = correlation_cpu(prev.contiguous(format), cur.contiguous(format), 2,
+                                          weight.flatten(), values, 20.0);
+    ASSERT_EQ(c.expected.sizes(), (std::vector<std::int64_t>{2, 2, 5, 9}));
+    EXPECT_LT((c.expected - ref).abs().max().item<double>(), 1e-5);
+    EXPECT_LT((c.cost - cost).abs().max().item<double>(), 1e-5);
+  }
+  // One dominant displacement: its value exactly.
+  torch::Tensor one = torch::zeros({1, 1, 1, 1});
+  one[0][0][0][0] = 1.0;
+  const Correlation c =
+      correlation_cpu(one, one, 1, torch::ones({1}), torch::arange(9, torch::kFloat).view({1, 9}),
+                      100.0);  // cost 1 at k = 4 (no shift), 0 elsewhere: e^-100 ~ 0
+  EXPECT_NEAR(c.expected.item<double>(), 4.0, 1e-6);
+  EXPECT_THROW(correlation_cpu(prev, cur, 2, weight.flatten(), values.slice(1, 1), 20.0),
+               c10::Error);
+  // The whole forward: the kernel's (no gradients) equals ATen's (with them).
+  torch::manual_seed(1);
+  FlowNet net(tiny_correlation());
+  net->eval();
+  const torch::Tensor x = torch::rand({1, 2, 64, 96});
+  const FlowNetOutput fast = net->forward(x);
+  FlowNetOutput aten;
+  {
+    torch::AutoGradMode on(true);
+    aten = net->forward(x);
+  }
+  EXPECT_LT((fast.flow - aten.flow).abs().max().item<double>(), 1e-4);
+  EXPECT_LT((fast.confidence - aten.confidence).abs().max().item<double>(), 1e-4);
 }
 
 TEST(FlowNet, UntrainedCorrelationFindsAWholeCellShift) {

@@ -27,17 +27,24 @@ tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
 "$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$data" --split val --max-pairs 0 \
-  --json "$tmp/heldout.json" >/dev/null
+  --first-pass-scale 1 --json "$tmp/heldout.json" >/dev/null
 "$bin" --threads 2 generate --config "$root/configs/generate/default.json" --out "$tmp/full" \
   --set flights=1 --set frames_per_flight=$((pairs + 1)) --set camera.width=2448 \
   --set camera.height=2048 >/dev/null 2>&1
 "$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$tmp/full" --split all \
-  --max-pairs "$pairs" --json "$tmp/full.json" >/dev/null
-# The same at bf16 (autocast + channels-last), and where the time goes per stage.
+  --max-pairs "$pairs" --first-pass-scale 1 --json "$tmp/full.json" >/dev/null
+# Both passes at full size above; the same at bf16 (autocast + channels-last).
 "$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$data" --split val --max-pairs 0 \
-  --precision bf16 --json "$tmp/heldout_bf16.json" >/dev/null
+  --precision bf16 --first-pass-scale 1 --json "$tmp/heldout_bf16.json" >/dev/null
 "$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$tmp/full" --split all \
-  --max-pairs "$pairs" --precision bf16 --json "$tmp/full_bf16.json" >/dev/null
+  --max-pairs "$pairs" --precision bf16 --first-pass-scale 1 --json "$tmp/full_bf16.json" \
+  >/dev/null
+# bf16 with the first pass at half size (the Aligner's default first_pass_scale), and where
+# the time goes per stage.
+"$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$data" --split val --max-pairs 0 \
+  --precision bf16 --first-pass-scale 0.5 --json "$tmp/heldout_coarse.json" >/dev/null
+"$bin" --threads 2 eval align --checkpoint "$checkpoint" --data "$tmp/full" --split all \
+  --max-pairs "$pairs" --precision bf16 --first-pass-scale 0.5 --json "$tmp/full_coarse.json" >/dev/null
 "$build/bench/flownet_bench" --checkpoint "$checkpoint" --threads 2 >"$tmp/stages.json"
 load_after="$(cut -d' ' -f1-3 /proc/loadavg)"
 train_s=${ALIGN_TRAIN_S:-$(awk -F'\t' '$1 == "align" { print $2 }' "$work/times.tsv" 2>/dev/null || true)}
@@ -49,6 +56,8 @@ held = json.load(open(f"{tmp}/heldout.json"))
 full = json.load(open(f"{tmp}/full.json"))
 held_bf = json.load(open(f"{tmp}/heldout_bf16.json"))["flownet"]
 full_bf = json.load(open(f"{tmp}/full_bf16.json"))["flownet"]
+held_co = json.load(open(f"{tmp}/heldout_coarse.json"))["flownet"]
+full_co = json.load(open(f"{tmp}/full_coarse.json"))["flownet"]
 stages = json.load(open(f"{tmp}/stages.json"))
 cpu = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
 fn, lk, ident = held["flownet"], held["lk"], held["identity"]
@@ -72,7 +81,8 @@ out = [
     "| method | vs identity (median) | pairs | failed | median px | p95 px | mean px | ms/pair |",
     "|---|---:|---:|---:|---:|---:|---:|---:|",
 ]
-for name, r in (("flownet", held["flownet"]), ("flownet, bf16", held_bf), ("lk", held["lk"]),
+for name, r in (("flownet", held["flownet"]), ("flownet, bf16", held_bf),
+                ("flownet, bf16, first pass at half size", held_co), ("lk", held["lk"]),
                 ("identity", held["identity"])):
     ratio = ident["median_corner_error_px"] / max(r["median_corner_error_px"], 1e-9)
     out.append(f"| {name} | **{ratio:.1f}x** | {r['pairs']} | {r['failed']} | "
@@ -95,27 +105,36 @@ out += [
     f"| the same, FlowNet bf16 | **{full['lk']['ms_per_pair'] / max(full_bf['ms_per_pair'], 1e-9):.2f}x** | "
     f"{full_bf['ms_per_pair']:.0f} | {full['lk']['ms_per_pair']:.0f} | "
     f"{full_bf['median_corner_error_px']:.2f} | {full['lk']['median_corner_error_px']:.2f} |",
+    f"| the same, FlowNet bf16, first pass at half size | **{full['lk']['ms_per_pair'] / max(full_co['ms_per_pair'], 1e-9):.2f}x** | "
+    f"{full_co['ms_per_pair']:.0f} | {full['lk']['ms_per_pair']:.0f} | "
+    f"{full_co['median_corner_error_px']:.2f} | {full['lk']['median_corner_error_px']:.2f} |",
     "",
     "Where a pair's time goes (`bench/flownet_bench`, the same network on random 2048x1280 "
     "frames, ms; a pair of a sequence = 2 frame_features + 2 forward_features, the Aligner's 2 "
-    "passes with frame t's features kept):",
+    "passes with frame t's features kept; with the first pass at half size, 1 frame_features + "
+    "1 forward_features on 1024x640 and 2 + 1 at full size; target: at most 300 ms a frame):",
     "",
     "| precision | frame_features | forward_features | of which cost volume | cost volume, ATen "
-    "formulation | pair |",
-    "|---|---:|---:|---:|---:|---:|",
+    "formulation | pair | the same at 1024x640 | pair, first pass at half size |",
+    "|---|---:|---:|---:|---:|---:|---:|---:|",
 ] + [f"| {stages[p]['inference']} | {stages[p]['frame_features_ms']:.0f} | "
      f"{stages[p]['forward_features_ms']:.0f} | {stages[p]['cost_volume_ms']:.0f} | "
-     f"{stages[p]['cost_volume_aten_ms']:.0f} | {stages[p]['pair_ms']:.0f} |"
+     f"{stages[p]['cost_volume_aten_ms']:.0f} | {stages[p]['pair_ms']:.0f} | "
+     f"{stages[p]['frame_features_half_ms']:.0f} + {stages[p]['forward_features_half_ms']:.0f} | "
+     f"**{stages[p]['pair_coarse_first_ms']:.0f}** |"
      for p in ("fp32", "bf16") if p in stages] + [
     "",
     "The cost volume runs as models/correlation.hpp's one-pass CPU kernel at inference (one "
-    "task per output row, the products never stored); the ATen formulation (one product and one "
+    "task per output row, the products never stored, the soft-argmax taken from the row's "
+    "costs while they are in cache, the maps read and written in the network's bf16 and "
+    "channels-last); the ATen formulation (one product and one "
     "channel reduction per displacement, 81 of each) is what training, tracing and other devices "
     "run.",
     "",
     "FlowNet vs LK (time) = LK ms / FlowNet ms (above 1: FlowNet faster). FlowNet runs as the "
     "Aligner does (pipeline/aligner.cpp): batch norm folded, 2 passes (the second "
-    "on I_{t-1} warped by the first estimate); both on 2 threads. Machine: " + cpu + f"; load "
+    "on I_{t-1} warped by the first estimate; rows without \"first pass at half size\" run both "
+    "at full size: `--first-pass-scale 1`); both on 2 threads. Machine: " + cpu + f"; load "
     f"{load_before} before, {load_after} after.",
 ]
 print("\n".join(out))

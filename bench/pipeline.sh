@@ -219,7 +219,7 @@ table("LK + RANSAC alignment (`alignment=lk`):",
        lk_best))
 if "fn_track" in cpp:
     fn_best = best(["fn_track", "fn_track_overlap"])
-    table("FlowNet alignment (`--aligner`, configs/align/default.json's correlation FlowNet, 2 passes):",
+    table("FlowNet alignment (`--aligner`, configs/align/default.json's correlation FlowNet, 2 passes, the first at half size):",
           [("**airtrack track**, default (%s)" % cpp["fn_track"].get("inference", "?"), "fn_track"),
            ("airtrack track, default, `overlap=true`", "fn_track_overlap")], fn_runs,
           ("the faster airtrack default" + (" (overlap)" if fn_best is cpp.get("fn_track_overlap") else ""),
@@ -255,7 +255,8 @@ print("and loads the C++ checkpoints' state dicts into them (`--detector`, `--cl
 print("Alignment, LK table: `alignment=lk`, LK + RANSAC affine on the 2048x1280 alignment crop")
 print("with data::LkParams' defaults. FlowNet table: the Aligner of pipeline/aligner.cpp on that")
 print("crop on both sides (bench/python/pipeline.py FlowNetAligner: the same network, weights, two")
-print("passes, frame t's features kept for frame t+1, RANSAC on the confident cells, LK fallback);")
+print("passes, the first on the crops at half size, frame t's features kept for frame t+1, RANSAC on")
+print("the confident cells, LK fallback);")
 print("Python's cost volume is the usual loop of shifted products, ours the one-pass kernel")
 print("(models/correlation.hpp). FlowNet: %s. Then warpPerspective of I_{t-1}; SC off and SC on" %
       aligner_note)

@@ -33,8 +33,9 @@ struct AlignerParams {
   /// of 32 px; INTER_AREA), its estimate brought back to crop pixels, and the later passes at
   /// full size: 0.5 costs the first pass a quarter of its pixels, and the second pass, which
   /// sees I_{t-1} warped by that estimate, refines it as it refines a full-size first pass
-  /// (coarse to fine). 1: every pass at full size.
-  double first_pass_scale = 1.0;
+  /// (coarse to fine; on held-out pairs the same median corner error, a lower p95:
+  /// docs/bench/align.md). 1: every pass at full size (refine "features" needs it).
+  double first_pass_scale = 0.5;
   /// What a later pass compares with I_t's features: "image" (the features of I_{t-1} warped by
   /// the estimate: a trunk pass per extra pass) or "features" (I_{t-1}'s features warped by the
   /// estimate at their 1/8 scale, bilinear: no trunk pass; with frame features only).

@@ -45,7 +45,7 @@ void add_eval_align(CLI::App& eval) {
       ->capture_default_str();
   cmd->add_option("--refine", args->options.refine,
                   "what a later pass compares: image (the warped I_{t-1}'s features) or features "
-                  "(I_{t-1}'s features warped)")
+                  "(I_{t-1}'s features warped; with --first-pass-scale 1)")
       ->check(CLI::IsMember({"image", "features"}))
       ->capture_default_str();
   cmd->add_option("--first-pass-scale", args->options.first_pass_scale,

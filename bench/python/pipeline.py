@@ -132,7 +132,8 @@ def align(prev, cur, flownet=None):
 # contrast normalisation with avg_pool2d, the ResNet-34 front on each frame, the cost volume as
 # the usual loop of shifted products (PWC-Net's reference code without its CUDA extension), the
 # soft-argmax base flow, stages 3-4 and the heads. The Aligner's logic as pipeline/aligner.cpp
-# has it: two passes, frame t's features kept for frame t+1, cells over the confidence threshold
+# has it: two passes (the first on the crops at half size), frame t's features kept for frame
+# t+1, cells over the confidence threshold
 # fitted by RANSAC, LK when FlowNet's estimate is rejected, identity last.
 
 
@@ -216,7 +217,8 @@ class FlowNet(nn.Module):
         return base + self.flow_head(g) * self.flow_scale, self.confidence_head(g)
 
 
-ALIGNER = dict(confidence_threshold=0.5, ransac_threshold_px=2.0, min_cells=6, passes=2)
+ALIGNER = dict(confidence_threshold=0.5, ransac_threshold_px=2.0, min_cells=6, passes=2,
+               first_pass_scale=0.5)
 
 
 def fit_cells(flow, confidence, p=ALIGNER):
@@ -254,14 +256,28 @@ class FlowNetAligner:
         x = torch.from_numpy(crop).float().div_(255)[None, None]
         return self.net.frame_features(x.contiguous(memory_format=self.fmt))
 
-    def flownet_affine(self, prev, cur):
-        x, y, w, h = alignment_crop(prev.shape[1], prev.shape[0])
-        c, pc = cur[y:y + h, x:x + w], prev[y:y + h, x:x + w]
+    def first_pass(self, c, pc):
         same = self.kept_crop is not None and np.array_equal(self.kept_crop, pc)
         prev_f = self.kept_features if same else self.features(pc)
         cur_f = self.features(c)
         self.kept_crop, self.kept_features = c, cur_f
-        a = fit_cells(*self.net.forward_features(prev_f, cur_f))
+        return fit_cells(*self.net.forward_features(prev_f, cur_f)), cur_f
+
+    def flownet_affine(self, prev, cur):
+        x, y, w, h = alignment_crop(prev.shape[1], prev.shape[0])
+        c, pc = cur[y:y + h, x:x + w], prev[y:y + h, x:x + w]
+        a, s = None, self.p["first_pass_scale"]
+        if s < 1:  # coarse to fine: the first pass on the crops resized, back in crop pixels
+            cw, ch = (max(1, math.floor(n * s / 32 + 0.5)) * 32 for n in (w, h))  # as lround
+            a, _ = self.first_pass(cv2.resize(c, (cw, ch), interpolation=cv2.INTER_AREA),
+                                   cv2.resize(pc, (cw, ch), interpolation=cv2.INTER_AREA))
+            if a is not None:
+                sx, sy = cw / w, ch / h
+                t = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1]])
+                a = (np.linalg.inv(t) @ np.vstack([a, [0, 0, 1]]) @ t)[:2]
+                cur_f = self.features(c)
+        if a is None:
+            a, cur_f = self.first_pass(c, pc)
         if a is None:
             return None
         for _ in range(1, self.p["passes"]):

@@ -41,6 +41,13 @@ models::FlowNet tiny_net() {
   return models::FlowNet(o);
 }
 
+/// Every pass at full size (the default runs the first at half size).
+AlignerParams full_size() {
+  AlignerParams p;
+  p.first_pass_scale = 1.0;
+  return p;
+}
+
 /// Makes the heads constant: flow (dx, dy) px and confidence logit `c` in every cell.
 void set_heads(models::FlowNet& net, double dx, double dy, double c) {
   torch::NoGradGuard g;
@@ -56,7 +63,7 @@ TEST(Aligner, FlowNetPathRecoversTranslationAndWarpsOntoCur) {
   const auto [prev, cur] = shifted_pair(5, -3);
   models::FlowNet net = tiny_net();
   set_heads(net, 5, -3, 10);  // every cell confident, flow (5, -3)
-  AlignerParams one_pass;
+  AlignerParams one_pass = full_size();
   one_pass.passes = 1;
   const Aligner aligner(one_pass, net);
   const AlignResult r = aligner.align(prev, cur);
@@ -79,7 +86,7 @@ TEST(Aligner, LaterPassesAddTheResidualOfTheWarpedFrame) {
   for (const int passes : {2, 3}) {
     models::FlowNet net = tiny_net();
     set_heads(net, 5, -3, 10);
-    AlignerParams p;
+    AlignerParams p = full_size();
     p.passes = passes;
     const AlignResult r = Aligner(p, net).estimate(prev, cur);
     EXPECT_EQ(r.method, AlignMethod::kFlowNet);
@@ -111,7 +118,6 @@ TEST(Aligner, ACoarseFirstPassIsBroughtBackToCropPixels) {
   }
   // Warping features in later passes needs full-size ones.
   AlignerParams p;
-  p.first_pass_scale = 0.5;
   p.refine = "features";
   EXPECT_THROW(Aligner(p, tiny_net()), Error);
 }
@@ -145,10 +151,10 @@ TEST(Aligner, FrameFeaturesAreComputedOncePerFrameAndGiveTheSameFlow) {
                    cv::INTER_LINEAR, cv::BORDER_REFLECT);
     frames.push_back(next);
   }
-  const Aligner along(AlignerParams{}, net);  // 2 passes
+  const Aligner along(full_size(), net);  // 2 passes
   for (int k = 1; k < 4; ++k) {
     const AlignResult r = along.estimate(frames[k - 1], frames[k]);
-    const Aligner fresh(AlignerParams{}, net);
+    const Aligner fresh(full_size(), net);
     const AlignResult ref = fresh.estimate(frames[k - 1], frames[k]);
     ASSERT_EQ(r.method, AlignMethod::kFlowNet);
     EXPECT_EQ(ref.method, AlignMethod::kFlowNet);
@@ -166,14 +172,14 @@ TEST(Aligner, FrameFeaturesAreComputedOncePerFrameAndGiveTheSameFlow) {
   const AlignResult again = along.estimate(frames[0], frames[1]);
   EXPECT_EQ(along.feature_passes(), 7 + 3);
   EXPECT_EQ(along.feature_reuses(), 2);
-  const AlignResult first = Aligner(AlignerParams{}, net).estimate(frames[0], frames[1]);
+  const AlignResult first = Aligner(full_size(), net).estimate(frames[0], frames[1]);
   for (int i = 0; i < 2; ++i)
     for (int j = 0; j < 3; ++j) EXPECT_NEAR(again.affine(i, j), first.affine(i, j), 1e-5);
   // refine "features": later passes warp I_{t-1}'s features instead of computing the warped
   // frame's, so a sequence costs one trunk pass per frame after the first (its accuracy on a
   // trained FlowNet: `eval align --refine`, docs/bench/align.md). The second pass still moves
   // the estimate away from the first's.
-  AlignerParams by_features, one_pass;
+  AlignerParams by_features = full_size(), one_pass = full_size();
   by_features.refine = "features";
   one_pass.passes = 1;
   const Aligner quick(by_features, net);
@@ -191,8 +197,8 @@ TEST(Aligner, FrameFeaturesAreComputedOncePerFrameAndGiveTheSameFlow) {
   // A coarse first pass: I_t's coarse features are kept for the next pair, its full-size ones
   // are computed for the second pass (4 trunk passes for the first pair, 3 for each later one),
   // with the same answer as a fresh Aligner per pair.
-  AlignerParams coarse;
-  coarse.first_pass_scale = 0.5;
+  const AlignerParams coarse;  // the default: the first pass at half size
+  EXPECT_EQ(coarse.first_pass_scale, 0.5);
   const Aligner pyramid(coarse, net);
   for (int k = 1; k < 4; ++k) {
     const AlignResult r = pyramid.estimate(frames[k - 1], frames[k]);

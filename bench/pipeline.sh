@@ -67,19 +67,25 @@ fi
     --data "$tmp/small" --out "$tmp/det" --set trainer.steps=1 --set trainer.steps_per_epoch=1 \
     --set data.val_crops=0 --set data.val_frames=0 --set trainer.progress=false >/dev/null
 # `train classify` needs a bank with true and false positives on its train flights, which a
-# random detector does not find: PIPE_BANK (default: the demo's runs/demo/mined.bank, `make
-# demo`), else the smoke detector's, mined at threshold 0 (may hold no true positive).
+# random detector hardly finds: PIPE_BANK (default: the demo's runs/demo/mined.bank, `make
+# demo`), else the smoke detector's, mined at threshold 0 on the 2 small flights: its scores are
+# near 0 and 2 flights hold none out, so that bank trains with data.min_score 0 and no
+# validation (a 1-step classifier either way: speed does not depend on its weights).
 bank="${PIPE_BANK:-$root/runs/demo/mined.bank}"
+bank_flags=()
 if [ ! -f "$tmp/cls/checkpoints/last.pt" ] && [ ! -f "$bank" ]; then
   bank="$tmp/bank"
-  "$at" --threads "$threads" --log-level warn mine --detector "$tmp/det_smoke/checkpoints/last.pt" \
-    --data "$tmp/small" --out "$bank" --set threshold=0.0 >/dev/null
+  [ -f "$bank" ] ||
+    "$at" --threads "$threads" --log-level warn mine --detector "$tmp/det_smoke/checkpoints/last.pt" \
+      --data "$tmp/small" --out "$bank" --set threshold=0.0 >/dev/null
+  bank_flags=(--set data.min_score=0 --set data.val_fraction=0)
 fi
 [ -f "$tmp/cls/checkpoints/last.pt" ] ||
   "$at" --threads "$threads" --log-level warn train classify \
     --config "$root/configs/classify/default.json" --bank "$bank" --out "$tmp/cls" \
     --set trainer.steps=1 --set trainer.steps_per_epoch=1 --set batch_size=8 \
-    --set data.cache_mb=64 --set data.loader_threads=1 --set trainer.progress=false >/dev/null
+    --set data.cache_mb=64 --set data.loader_threads=1 --set trainer.progress=false \
+    "${bank_flags[@]}" >/dev/null
 
 # FlowNet: the given checkpoint, else a short training of the default recipe on the small set.
 steps="${PIPE_ALIGN_STEPS:-300}"

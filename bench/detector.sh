@@ -6,7 +6,8 @@
 # PNGs) at its best settings (bf16 autocast + channels-last) and its defaults, same machine, same
 # run, same threads. HRNet-W18-small-v2 + five heads, 512x512 crops, batch 8, SGD. Also: the
 # network alone (bench/detector_bench.cpp) per precision and memory format, with ATen's batch norm
-# in place of the fused kernel and with glibc's default allocator, the loader alone (`train detect
+# in place of the fused kernel and without airtrack's caching allocator (jemalloc, linked in as
+# in airtrack, does the rest), the loader alone (`train detect
 # --loader-only`), the share of the step spent waiting for data, and the achieved GFLOP/s against
 # a measured 3x3-conv peak.
 # Prints a markdown table and writes docs/bench/detector.md.
@@ -72,7 +73,7 @@ read -r python_default python_default_alloc <<<"$(pyrun default --workers "$best
 gflop="$(jq1 "$tmp/flops.json" forward_gflop)"
 
 net() {  # extra args; prints "crops_per_s conv_peak_gflops conv_peak_gflops_bf16_cl"
-  "$build/bench/detector_bench" --crop 512 --batch 8 --threads "$threads" --steps 2 --warmup 1 "$@" |
+  "$build/bench/detector_bench" --crop 512 --batch 8 --threads "$threads" --steps 4 --warmup 2 "$@" |
     "$py" -c 'import json,sys; j=json.loads(sys.stdin.read()); print(j["crops_per_s"], j["conv_peak_gflops"], j["conv_peak_gflops_bf16_cl"])'
 }
 read -r net_bf_cl peak peak_bf16 <<<"$(net --precision bf16 --channels-last)"
@@ -106,7 +107,7 @@ table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait"
   printf "| network only, C++, bf16 NCHW (ATen batch norm: the kernel is channels-last) | %.2fx | %.2fx | %.2f | |\n", nb / pb, nb / c32, nb;
   printf "| network only, C++, fp32 NCHW (ATen batch norm) | %.2fx | %.2fx | %.2f | |\n", nt / pb, nt / c32, nt;
   printf "| network only, C++, fp32 channels-last | %.2fx | %.2fx | %.2f | |\n", ncl / pb, ncl / c32, ncl;
-  printf "| network only, C++, fp32, glibc default allocator | %.2fx | %.2fx | %.2f | |\n", nd / pb, nd / c32, nd;
+  printf "| network only, C++, fp32, without the caching allocator (`--default-malloc`: jemalloc alone) | %.2fx | %.2fx | %.2f | |\n", nd / pb, nd / c32, nd;
   printf "| the loader alone (`train detect --loader-only`, 1 thread) | | | %.2f | |\n", ld;
   printf "\nThe fused batch norm kernel alone (network only, bf16 + channels-last, with it / with ATen'"'"'s): **%.2fx**.\n", nbc / nba;
   printf "\nPython rows: the better of tcmalloc and tuned jemalloc preloaded (bench/lib/python_best.sh),\n";

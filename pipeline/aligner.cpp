@@ -99,13 +99,18 @@ cv::Size coarse_size(cv::Size crop, double scale) {
   return {int(side(crop.width)), int(side(crop.height))};
 }
 
+/// The affine of a homography's top two rows (of one composed from affines: its last row is
+/// 0 0 1).
+cv::Matx23d top_rows(const cv::Matx33d& h) {
+  return cv::Matx23d(h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2));
+}
+
 /// An affine in the pixels of a crop resized from `crop` to `coarse` (cv::resize's pixel
 /// centres: coarse x = sx (x + 0.5) - 0.5) as an affine in crop pixels: T^-1 A T.
 cv::Matx23d coarse_to_crop(const cv::Matx23d& a, cv::Size coarse, cv::Size crop) {
   const double sx = double(coarse.width) / crop.width, sy = double(coarse.height) / crop.height;
   const cv::Matx33d t(sx, 0, 0.5 * sx - 0.5, 0, sy, 0.5 * sy - 0.5, 0, 0, 1);
-  const cv::Matx33d h = t.inv() * data::to_homography(a) * t;
-  return cv::Matx23d(h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2));
+  return top_rows(t.inv() * data::to_homography(a) * t);
 }
 
 }  // namespace
@@ -224,8 +229,7 @@ std::optional<cv::Matx23d> Aligner::flownet_affine(const cv::Mat& prev, const cv
     else
       r = feature_pass(cur_features, crop_features(w, /*reuse=*/false), &residual_support);
     if (!r) break;  // keep the coarser estimate
-    const cv::Matx33d h = data::to_homography(*r) * data::to_homography(*a);
-    a = cv::Matx23d(h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2));
+    a = top_rows(data::to_homography(*r) * data::to_homography(*a));
     if (support) *support = residual_support;
   }
   return crop_to_frame(*a, crop.tl());

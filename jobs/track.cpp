@@ -25,6 +25,7 @@
 #include "data/sidecar.hpp"
 #include "eval/track_report.hpp"
 #include "jobs/chain.hpp"
+#include "jobs/retrack.hpp"
 #include "models/decode.hpp"
 #include "models/input.hpp"
 #include "pipeline/secondary_filter.hpp"
@@ -36,13 +37,6 @@ using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-Json results_entry(const data::Flight& flight, const data::Frame& frame,
-                   const std::vector<Detection>& dets) {
-  Json list = Json::array();
-  for (const Detection& d : dets) list.push_back(to_json(d));
-  return {{"img_name", image_key(flight, frame)}, {"detections", std::move(list)}};
 }
 
 Json track_entry(const Detection& d, const pipeline::IntruderEstimate& e) {
@@ -126,6 +120,12 @@ std::string image_key(const data::Flight& flight, const data::Frame& frame) {
   return flight.id + "/" + frame.img_name;
 }
 
+Json results_entry(const std::string& img_name, const std::vector<Detection>& dets) {
+  Json list = Json::array();
+  for (const Detection& d : dets) list.push_back(to_json(d));
+  return {{"img_name", img_name}, {"detections", std::move(list)}};
+}
+
 void validate(const TrackConfig& config) {
   eval::validate(config.metrics.match);
   if (config.classifier_threshold < 0 && config.classifier_threshold != -1)
@@ -183,6 +183,7 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   if (classifier) run.classifier_threshold = classifier->threshold();
   eval::TrackMetricsCounter off_counter(config.metrics), on_counter(sc_on_metrics(config));
   Json results_off = Json::array(), results_on = Json::array(), tracks = Json::array();
+  Json tracker_inputs = Json::array();
   // The detector run's missing-image policy: under "skip" an unreadable frame gets no
   // detections (a miss for the metrics), the next frame starts a new alignment, and it is counted.
   data::ImageLoader loader(loaded.detector_config.reader);
@@ -195,6 +196,7 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
     FlightAnnotator annotator(config.annotate, out, flight);
 
     std::vector<std::vector<Detection>> per_frame_off, per_frame_on;
+    Json flight_inputs = Json::array();
     const std::int64_t t_first = flight.frames.empty() ? 0 : flight.frames.front().time_ns;
     // Stage one of frame k: decode, pair with frame k - 1 and align (chain.align). Called in
     // frame order; with `overlap`, frame k + 1's runs on a second thread while frame k is
@@ -249,8 +251,9 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
                         {"time_ns", frame.time_ns},
                         {"tracks", std::move(frame_tracks)}});
       if (!image.empty()) annotator.add(int(k), image, frame, chosen, est, t_s);
-      results_off.push_back(results_entry(flight, frame, o.sc_off));
-      if (classifier) results_on.push_back(results_entry(flight, frame, o.sc_on));
+      flight_inputs.push_back(tracker_input_frame(flight, frame, t_s, !image.empty(), o));
+      results_off.push_back(results_entry(image_key(flight, frame), o.sc_off));
+      if (classifier) results_on.push_back(results_entry(image_key(flight, frame), o.sc_on));
       per_frame_off.push_back(std::move(o.sc_off));
       per_frame_on.push_back(std::move(o.sc_on));
       ++run.frames;
@@ -258,6 +261,7 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
       progress.advance();
     }
     run.loop_seconds += seconds_since(t_loop);
+    tracker_inputs.push_back({{"id", flight.id}, {"frames", std::move(flight_inputs)}});
     annotator.finish();
     run.times += chain.times();
     off_counter.add_flight(flight, per_frame_off, truth ? &*truth : nullptr);
@@ -274,6 +278,9 @@ TrackRun track(const TrackConfig& config, const TrackInputs& inputs,
   write_json_atomic(out / "results_sc_off.json", results_off);
   write_json_atomic(out / "results.json", classifier ? results_on : results_off);
   write_json_atomic(out / "tracks.json", tracks);
+  write_json_atomic(out / kTrackerInputsFile, {{"version", kTrackerInputsVersion},
+                                               {"has_sc", classifier != nullptr},
+                                               {"flights", std::move(tracker_inputs)}});
   write_json_atomic(out / "metrics.json",
                     {{"sc_off", eval::to_json(run.sc_off)},
                      {"sc_on", classifier ? eval::to_json(run.sc_on) : Json()},

@@ -28,6 +28,8 @@
 //   branch).
 // - `metrics.json`: {"sc_off": TrackMetrics, "sc_on": TrackMetrics or null} (eval/track_metrics),
 //   the same as score_results gives for the results files.
+// - `tracker_inputs.json`: what each tracking branch was fed, frame by frame, so that
+//   `airtrack eval retrack` replays the trackers with other parameters (jobs/retrack.hpp).
 // - `config.resolved.json`.
 
 #include <cstdint>
@@ -128,6 +130,8 @@ struct ChainModels;  // jobs/chain.hpp
 
 /// A frame's img_name in the results files: "<flight_id>/<img_name>".
 std::string image_key(const data::Flight& flight, const data::Frame& frame);
+/// One frame's entry of a results file: {"img_name", "detections": [AOT detection...]}.
+Json results_entry(const std::string& img_name, const std::vector<Detection>& dets);
 
 struct TrackRun {
   std::int64_t flights = 0, frames = 0;

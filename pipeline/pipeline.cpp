@@ -35,29 +35,29 @@ Pipeline::Pipeline(PipelineParams params, DetectFn detect, const Aligner* aligne
       detect_(std::move(detect)),
       aligner_(aligner),
       classifier_(classifier),
-      tracker_off_(params_.tracker),
-      tracker_on_(params_.tracker),
-      intruder_off_(params_.intruder),
-      intruder_on_(params_.intruder) {
+      off_(params_),
+      on_(params_) {
   if (!detect_) usage_error("Pipeline: no detector");
 }
 
 void Pipeline::reset() {
   prev_.release();
-  tracker_off_.reset();
-  tracker_on_.reset();
-  intruder_off_.reset();
-  intruder_on_.reset();
+  off_.reset();
+  on_.reset();
   times_ = {};
 }
 
-std::vector<Detection> Pipeline::track(OffsetTracker& tracker, IntruderState& state, double t_s,
-                                       const std::vector<Detection>& dets,
-                                       const cv::Matx33d& prev_to_cur, bool has_pair,
-                                       std::vector<IntruderEstimate>& estimates) {
+void TrackingBranch::reset() {
+  tracker_.reset();
+  intruder_.reset();
+}
+
+std::vector<Detection> TrackingBranch::update(double t_s, const std::vector<Detection>& dets,
+                                              const cv::Matx33d& prev_to_cur, bool has_pair,
+                                              std::vector<IntruderEstimate>& estimates) {
   std::vector<Detection> tracked =
-      has_pair ? tracker.update(dets, prev_to_cur) : tracker.update({});
-  estimates = state.update(t_s, tracked);
+      has_pair ? tracker_.update(dets, prev_to_cur) : tracker_.update({});
+  estimates = intruder_.update(t_s, tracked);
   std::size_t e = 0;
   for (Detection& d : tracked) {
     if (d.track_id < 0) continue;
@@ -116,21 +116,18 @@ FrameOutput Pipeline::finish(PairedFrame a) {
     out.times.detect = seconds_since(t0);
   }
 
-  std::vector<Detection> kept;
   if (classifier_ && out.has_pair) {
     t0 = Clock::now();
-    kept = classifier_->filter(frame, out.warped_prev, out.detections);
+    out.classified = classifier_->filter(frame, out.warped_prev, out.detections);
     out.times.classifier = seconds_since(t0);
   }
 
   t0 = Clock::now();
-  out.sc_off = track(tracker_off_, intruder_off_, a.t_s, out.detections, out.prev_to_cur,
-                     out.has_pair, out.estimates_off);
-  out.held_off = tracker_off_.last_held();
+  out.sc_off = off_.update(a.t_s, out.detections, out.prev_to_cur, out.has_pair, out.estimates_off);
+  out.held_off = off_.last_held();
   if (classifier_) {
-    out.sc_on = track(tracker_on_, intruder_on_, a.t_s, kept, out.prev_to_cur, out.has_pair,
-                      out.estimates_on);
-    out.held_on = tracker_on_.last_held();
+    out.sc_on = on_.update(a.t_s, out.classified, out.prev_to_cur, out.has_pair, out.estimates_on);
+    out.held_on = on_.last_held();
   }
   out.times.tracking = seconds_since(t0);
 

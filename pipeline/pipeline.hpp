@@ -52,6 +52,30 @@ struct PipelineParams {
   IntruderStateParams intruder;
 };
 
+/// One tracking branch (SC off, or SC on after the classifier): an OffsetTracker and the
+/// IntruderState of its tracks. Its input per frame is a detection list, the frame's warp and
+/// time, so a run can be replayed from stored inputs (`airtrack eval retrack`) with other
+/// tracker parameters and give what the chain would have given.
+class TrackingBranch {
+ public:
+  explicit TrackingBranch(const PipelineParams& params)
+      : tracker_(params.tracker), intruder_(params.intruder) {}
+
+  /// Frame at `t_s`: tracks `dets` (ignored without a pair: the tracks age), estimates each
+  /// tracked one and fills its range_m and angular_rate_deg_s (NaN before two updates).
+  /// `estimates`: one per returned detection with track_id >= 0, in order.
+  std::vector<Detection> update(double t_s, const std::vector<Detection>& dets,
+                                const cv::Matx33d& prev_to_cur, bool has_pair,
+                                std::vector<IntruderEstimate>& estimates);
+  /// What the tracker held back at the last update.
+  OffsetTracker::Held last_held() const { return tracker_.last_held(); }
+  void reset();
+
+ private:
+  OffsetTracker tracker_;
+  IntruderState intruder_;
+};
+
 /// One frame's output.
 struct FrameOutput {
   bool has_pair = false;  ///< the frame continued the previous one and was run
@@ -59,6 +83,8 @@ struct FrameOutput {
   cv::Mat warped_prev;                           ///< I_{t-1} on I_t (empty without a pair)
   std::string align_method;                      ///< PairedFrame::align_method
   std::vector<Detection> detections;             ///< the detector's, before tracking
+  /// Those the classifier kept: the SC-on branch's input (empty without a classifier).
+  std::vector<Detection> classified;
   /// Tracked detections of each branch (track_id >= 0 unless the tracker left one unmatched);
   /// sc_on is empty without a classifier.
   std::vector<Detection> sc_off, sc_on;
@@ -112,18 +138,11 @@ class Pipeline {
   const StageTimes& times() const { return times_; }
 
  private:
-  /// Tracks `dets` with `tracker`, estimates with `state`, and fills range and rate.
-  static std::vector<Detection> track(OffsetTracker& tracker, IntruderState& state, double t_s,
-                                      const std::vector<Detection>& dets,
-                                      const cv::Matx33d& prev_to_cur, bool has_pair,
-                                      std::vector<IntruderEstimate>& estimates);
-
   PipelineParams params_;
   DetectFn detect_;
   const Aligner* aligner_;
   SecondaryFilter* classifier_;
-  OffsetTracker tracker_off_, tracker_on_;
-  IntruderState intruder_off_, intruder_on_;
+  TrackingBranch off_, on_;
   cv::Mat prev_;
   StageTimes times_;
 };

@@ -1,4 +1,5 @@
-// `airtrack eval` and its subcommands `align`, `detect`, `classify`, `results`, `thresholds`.
+// `airtrack eval` and its subcommands `align`, `detect`, `classify`, `results`, `retrack`,
+// `thresholds`.
 #include <filesystem>
 #include <iostream>
 
@@ -11,6 +12,7 @@
 #include "jobs/eval_chain.hpp"
 #include "jobs/eval_classify.hpp"
 #include "jobs/eval_detect.hpp"
+#include "jobs/retrack.hpp"
 #include "pipeline/align_eval.hpp"
 
 namespace airtrack::cli {
@@ -241,6 +243,52 @@ void add_eval_results(CLI::App& eval) {
   });
 }
 
+struct EvalRetrackArgs {
+  ConfigArgs config;
+  std::string inputs, data, out, thresholds, json;
+  bool overwrite = false;
+};
+
+/// `airtrack eval retrack`: the tracking branches replayed from an eval's tracker inputs.
+void add_eval_retrack(CLI::App& eval) {
+  auto args = std::make_shared<EvalRetrackArgs>();
+  CLI::App* cmd = eval.add_subcommand(
+      "retrack",
+      "replay the chain's trackers and intruder states from an eval's tracker_inputs.json with "
+      "other tracker / intruder settings (seconds, no network): for tuning them on val");
+  cmd->footer(
+      "Detection and the classifier do not depend on the tracker, so the replay gives what "
+      "`airtrack eval` would give with the same --config / --set. Writes into --out: "
+      "results.json, results_sc_off.json, metrics.json, report.md and its plots, "
+      "config.resolved.json.");
+  args->config.add_to(*cmd, "configs/track/default.json");
+  cmd->add_option("--inputs", args->inputs,
+                  "tracker_inputs.json of an `airtrack eval` / `track` / `eval thresholds` run")
+      ->required();
+  cmd->add_option("--data", args->data, "the AOT-layout dataset that run read")->required();
+  cmd->add_option("--out", args->out, "output folder (new or empty)")->required();
+  cmd->add_flag("--overwrite", args->overwrite, "replace the outputs of an earlier run in --out");
+  cmd->add_option("--thresholds", args->thresholds,
+                  "a thresholds.json of `airtrack eval thresholds` (its SC-off and SC-on score "
+                  "thresholds replace metrics.score_threshold and sc_on_score_threshold)");
+  cmd->add_option("--json", args->json, "also write the metrics as JSON to this file");
+  on_run(*cmd, [args]() {
+    jobs::TrackConfig config = args->config.load<jobs::TrackConfig>();
+    if (!args->thresholds.empty()) jobs::apply_thresholds(args->thresholds, config);
+    const jobs::RetrackRun r =
+        jobs::retrack(config, args->inputs, args->data, args->out, args->overwrite);
+    std::vector<eval::ReportColumn> columns = {{"SC off", r.sc_off}};
+    if (r.has_sc) columns.push_back({"SC on", r.sc_on});
+    std::cout << eval::format_track_table(columns);
+    if (!args->json.empty())
+      write_json_atomic(args->json, {{"flights", r.flights},
+                                     {"frames", r.frames},
+                                     {"sc_off", eval::to_json(r.sc_off)},
+                                     {"sc_on", r.has_sc ? eval::to_json(r.sc_on) : Json()}});
+    return 0;
+  });
+}
+
 }  // namespace
 
 void add_eval_commands(CLI::App& app) {
@@ -253,6 +301,7 @@ void add_eval_commands(CLI::App& app) {
   add_eval_detect(*eval);
   add_eval_classify(*eval);
   add_eval_results(*eval);
+  add_eval_retrack(*eval);
   add_eval_thresholds(*eval);
 }
 

@@ -17,6 +17,7 @@
 #include "core/fs.hpp"
 #include "jobs/chain.hpp"
 #include "jobs/eval_chain.hpp"
+#include "jobs/retrack.hpp"
 #include "pipeline/frame_detector.hpp"
 #include "tests/train/fixtures.hpp"
 
@@ -55,6 +56,23 @@ class TrackJob : public ::testing::Test {
     return in;
   }
   static Json read(const fs::path& p) { return Json::parse(read_file(p)); }
+  /// A copy of the tiny set without flight 0's frame 2 image (a gap in the middle of a flight).
+  static fs::path data_without_frame(const std::string& name) {
+    const fs::path data = root_ / name;
+    fs::remove_all(data);
+    fs::copy(root_ / "data", data, fs::copy_options::recursive);
+    const data::Dataset ds = data::read_aot(data);
+    fs::remove(data / "Images" / ds.flights[0].id / ds.flights[0].frames[2].img_name);
+    return data;
+  }
+  /// The networks of `in`, with a copy of the detector run's config whose reader skips a
+  /// missing image (the run's own fails on it).
+  static jobs::ChainModels skipping_models(const jobs::TrackConfig& c,
+                                           const jobs::TrackInputs& in) {
+    jobs::ChainModels models = jobs::load_chain_models(c, in, c10::Device(c10::kCPU));
+    models.detector_config.reader.missing_images = "skip";
+    return models;
+  }
 
   static fs::path root_;
 };
@@ -148,20 +166,12 @@ TEST_F(TrackJob, OverlappedStagesGiveTheSameOutputsAsSequential) {
   // Decode + align of frame t+1 on a second thread beside detection + tracking of frame t: the
   // same results, tracks and metrics (LK alignment: the aligner really runs on that thread; a
   // missing image in the middle of a flight checks the pairing across the gap).
-  const fs::path data = root_ / "data_gap";
-  fs::remove_all(data);
-  fs::copy(root_ / "data", data, fs::copy_options::recursive);
-  const data::Dataset ds = data::read_aot(data);
-  fs::remove(data / "Images" / ds.flights[0].id / ds.flights[0].frames[2].img_name);
   jobs::TrackConfig c = config();
   c.alignment = "lk";
   jobs::TrackInputs in = inputs();
-  in.data = data;
+  in.data = data_without_frame("data_gap");
   in.classifier = root_ / "reject.pt";
-  in.flight.reset();
-  // The detector run's reader fails on a missing image; this copy of its config skips it.
-  jobs::ChainModels models = jobs::load_chain_models(c, in, c10::Device(c10::kCPU));
-  models.detector_config.reader.missing_images = "skip";
+  const jobs::ChainModels models = skipping_models(c, in);
   const auto run = [&](bool overlap, const fs::path& out) {
     c.overlap = overlap;
     return jobs::track(c, in, out, true, c10::Device(c10::kCPU), &models);
@@ -183,6 +193,88 @@ TEST_F(TrackJob, OverlappedStagesGiveTheSameOutputsAsSequential) {
   std::int64_t aligned = 0;  // LK, or identity where LK is rejected: the 4 frames with a pair
   for (const auto& [method, n] : seq.align_methods) aligned += n;
   EXPECT_EQ(aligned, 4);
+}
+
+TEST_F(TrackJob, RetrackReplaysTheTrackersExactlyWithAnyTrackerSettings) {
+  // A flight with a dropped frame (the preflight skips the unreadable image) and a classifier
+  // that rejects everything: the replay must feed SC on the classifier's survivors (none), not
+  // the detector's, and follow the chain's frames, not the dataset's.
+  const fs::path data = data_without_frame("data_retrack");
+  jobs::TrackInputs in = inputs();
+  in.data = data;
+  in.classifier = root_ / "reject.pt";
+  const jobs::TrackConfig c = config();
+  const jobs::ChainModels models = skipping_models(c, in);
+  const auto chain = [&](const jobs::TrackConfig& cfg, const fs::path& out) {
+    return jobs::track(cfg, in, out, true, c10::Device(c10::kCPU), &models);
+  };
+  const auto same_outputs = [&](const fs::path& a, const fs::path& b) {
+    for (const char* f : {"results.json", "results_sc_off.json"})
+      EXPECT_EQ(read(a / f), read(b / f)) << f;
+    for (const char* column : {"sc_off", "sc_on"})  // the chain's file also counts skipped frames
+      EXPECT_EQ(read(a / "metrics.json")[column], read(b / "metrics.json")[column]) << column;
+  };
+
+  // The chain's settings: the replay writes the chain's results and metrics.
+  const jobs::TrackRun run = chain(c, root_ / "rt_chain");
+  const fs::path inputs_file = root_ / "rt_chain" / jobs::kTrackerInputsFile;
+  const Json stored = read(inputs_file);
+  EXPECT_EQ(stored["version"], 1);
+  EXPECT_EQ(stored["has_sc"], true);
+  ASSERT_EQ(stored["flights"].size(), 2u);
+  EXPECT_EQ(stored["flights"][0]["frames"].size(), 3u);  // frame 2 dropped by the preflight
+  EXPECT_EQ(stored["flights"][1]["frames"].size(), 4u);
+  // Flight 1, frame 1: a pair, top_k = 3 detections, none past the classifier.
+  const Json& f11 = stored["flights"][1]["frames"][1];
+  EXPECT_EQ(f11["has_pair"], true);
+  EXPECT_EQ(f11["detections"].size(), 3u);
+  EXPECT_TRUE(f11["classified"].empty());
+  const jobs::RetrackRun same = jobs::retrack(c, inputs_file, data, root_ / "rt_same");
+  EXPECT_EQ(same.frames, run.frames);
+  EXPECT_TRUE(same.has_sc);
+  same_outputs(root_ / "rt_same", root_ / "rt_chain");
+  EXPECT_TRUE(fs::exists(root_ / "rt_same" / "report.md"));
+  // min_hits 1: every detection reported; 4 frames have a pair (flight 0's frame 1, flight 1's
+  // frames 1-3; flight 0's frame 3 follows the dropped one), 3 detections each.
+  std::size_t replayed = 0;
+  for (const Json& e : read(root_ / "rt_same" / "results_sc_off.json"))
+    replayed += e["detections"].size();
+  EXPECT_EQ(replayed, 12u);
+
+  // Other tracker and intruder settings: the replay equals the chain run with them.
+  jobs::TrackConfig other = c;
+  other.tracker.min_hits = 2;  // the first detection of each track held back
+  other.tracker.kappa = 2;
+  other.tracker.kappa_size = 0;
+  other.intruder.range_alpha = 0.9;
+  chain(other, root_ / "rt_chain2");
+  const jobs::RetrackRun r2 = jobs::retrack(other, inputs_file, data, root_ / "rt_other");
+  same_outputs(root_ / "rt_other", root_ / "rt_chain2");
+  // ... and differs from the first settings' (min_hits 2 holds back detections).
+  EXPECT_LT(r2.sc_off.true_positives + r2.sc_off.false_positives,
+            same.sc_off.true_positives + same.sc_off.false_positives);
+  EXPECT_THROW(jobs::retrack(c, inputs_file, data, root_ / "rt_same"), Error);  // not empty
+
+  // Malformed inputs: an input error naming the file and the entry.
+  const fs::path bad = root_ / "bad_inputs.json";
+  Json wrong_flight = stored, wrong_frame = stored, no_warp = stored;
+  wrong_flight["flights"][0]["id"] = "nope";
+  wrong_frame["flights"][1]["frames"][2]["img_name"] = "x/y.png";
+  no_warp["flights"][1]["frames"][1]["prev_to_cur"] = Json::array({1, 0, 0});
+  for (const auto& [doc, field] : std::vector<std::pair<Json, std::string>>{
+           {Json{{"version", 2}, {"has_sc", false}, {"flights", Json::array()}}, "/version"},
+           {wrong_flight, "/flights/0/id"},
+           {wrong_frame, "/flights/1/frames/2/img_name"},
+           {no_warp, "/flights/1/frames/1/prev_to_cur"}}) {
+    write_file_atomic(bad, doc.dump());
+    try {
+      jobs::retrack(c, bad, data, root_ / "rt_bad", true);
+      FAIL() << field;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::kInput);
+      EXPECT_NE(std::string(e.what()).find(bad.string() + field), std::string::npos) << e.what();
+    }
+  }
 }
 
 TEST_F(TrackJob, ARejectingClassifierEmptiesScOnOnly) {

@@ -4,7 +4,8 @@
 # packages other than the test set's), train the alignment network, the primary detector (and,
 # with SECONDARY=1, a secondary detector for the cascade) and the classifier with their default presets, mine the
 # detector's train flights, retrain it with what it mined and mine again, twice (the paper's loop;
-# MINE_ROUNDS, default 3 mining rounds; RETRAIN_STEPS, default 600), then run the whole chain (`airtrack eval`, SC off and SC on in one
+# MINE_ROUNDS, default 3 mining rounds; RETRAIN_STEPS, default 600; DETECT_STEPS, the first
+# detector's steps, default its preset's), then run the whole chain (`airtrack eval`, SC off and SC on in one
 # pass) on two held-out TEST sets that no training or threshold ever saw:
 #   - `test`: configs/generate/test.json, its own seed (40 flights x 100 frames, procedural skies);
 #   - `test_photos`: configs/generate/test_photos.json, the same kind of encounters drawn into the
@@ -12,7 +13,11 @@
 # Thresholds come from training data only: the chain's score thresholds (SC off, SC on) are chosen
 # by `airtrack eval thresholds` on the detector run's val flights of the training set (the track
 # preset's rule: the highest recall at val precision >= 0.95, else the highest F1), the
-# classifier's is its run's operating point on its own val flights. Every figure is printed with its 95 % Wilson interval and the
+# classifier's is its run's operating point on its own val flights. The tracker's association and
+# its intruder state (Kalman filter) are then tuned on the same val flights by replaying the
+# thresholds run's tracking branches (bench/tune_tracker.py over `airtrack eval retrack`;
+# TUNE_TRACKER=0 keeps configs/track/default.json), and each test set is also replayed with the
+# default settings, so the report shows what the tuning changed. Every figure is printed with its 95 % Wilson interval and the
 # objects and encounters behind it. Writes docs/bench/$QUALITY_REPORT.md and plots under
 # docs/bench/$QUALITY_REPORT/ (default QUALITY_REPORT=quality; name another for an experiment, so
 # that the default recipe's report stays).
@@ -122,8 +127,11 @@ case $chain_align in
   *) echo "CHAIN_ALIGN: expected auto, flownet or lk, got $chain_align" >&2; exit 2 ;;
 esac
 echo "== chain alignment: $chain_align"
+detect_steps=()
+if [ -n "${DETECT_STEPS:-}" ]; then detect_steps=(--set trainer.steps="$DETECT_STEPS"); fi
 stage detect "$detector" \
-  $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect"
+  $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect" \
+  "${detect_steps[@]}"
 cascade=()
 if [ "${SECONDARY:-0}" = 1 ]; then
   stage secondary "$work/secondary/checkpoints/best.pt" \
@@ -161,6 +169,14 @@ thresholds="$work/thresholds/thresholds.json"
 stage thresholds "$thresholds" \
   $bin eval thresholds --detector "$detector" "${align_flags[@]}" --classifier "$classifier" \
   --data "$data" --split val --out "$work/thresholds" --overwrite
+# The tracker and intruder-state settings, tuned on the same val flights by replay.
+track_config=configs/track/default.json
+if [ "${TUNE_TRACKER:-1}" = 1 ]; then
+  track_config="$work/tune_tracker/track.json"
+  stage tune_tracker "$track_config" \
+    /usr/bin/python3 bench/tune_tracker.py --bin "$bin" --run "$work/thresholds" --data "$data" \
+    --out "$work/tune_tracker"
+fi
 # The held-out test sets: generated from their own seeds, never trained or tuned on.
 stage test_data "$work/test/ImageSets/groundtruth.json" \
   $bin generate --config configs/generate/test.json --out "$work/test"
@@ -170,14 +186,22 @@ stage test_photos_data "$work/test_photos/ImageSets/groundtruth.json" \
   --set background.photos="$work/photos/lomiri-wallpapers-16.04"
 for set in ${QUALITY_SETS:-test test_photos}; do
   stage "eval_$set" "$work/eval_$set/report.md" \
-    $bin eval --detector "$detector" "${cascade[@]}" "${align_flags[@]}" --classifier "$classifier" \
-    --thresholds "$thresholds" --data "$work/$set" --split all --out "$work/eval_$set" --overwrite \
-    --set annotate.every="${EVAL_FRAMES_EVERY:-200}" --json "$work/eval_$set.json"
+    $bin eval --config "$track_config" --detector "$detector" "${cascade[@]}" "${align_flags[@]}" \
+    --classifier "$classifier" --thresholds "$thresholds" --data "$work/$set" --split all \
+    --out "$work/eval_$set" --overwrite --set annotate.every="${EVAL_FRAMES_EVERY:-200}" \
+    --json "$work/eval_$set.json"
+  # The same chain with the default tracker settings, replayed from its tracker inputs.
+  if [ "$track_config" != configs/track/default.json ]; then
+    stage "retrack_${set}_default" "$work/retrack_${set}_default/metrics.json" \
+      $bin eval retrack --inputs "$work/eval_$set/tracker_inputs.json" --data "$work/$set" \
+      --thresholds "$thresholds" --out "$work/retrack_${set}_default" --overwrite \
+      --json "$work/retrack_${set}_default.json"
+  fi
   # With the cascade, the primary alone as well: what the secondary adds (or costs).
   if [ "${SECONDARY:-0}" = 1 ]; then
     stage "eval_${set}_primary" "$work/eval_${set}_primary/report.md" \
-      $bin eval --detector "$detector" "${align_flags[@]}" --classifier "$classifier" \
-      --thresholds "$thresholds" --data "$work/$set" --split all \
+      $bin eval --config "$track_config" --detector "$detector" "${align_flags[@]}" \
+      --classifier "$classifier" --thresholds "$thresholds" --data "$work/$set" --split all \
       --out "$work/eval_${set}_primary" --overwrite --set annotate.every=0 \
       --json "$work/eval_${set}_primary.json"
   fi
@@ -192,9 +216,13 @@ for d in "$work"/eval_test*/; do
   cp "$d/range_error_vs_range.png" "docs/bench/$report/range_error_vs_range_${name#eval_}.png"
 done
 /usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" "$chain_align" \
-  "${QUALITY_NOTE:-}" "$report" "$data" "$train_photos" <<'PY'
+  "${QUALITY_NOTE:-}" "$report" "$data" "$train_photos" "${DETECT_STEPS:-}" "${RETRAIN_STEPS:-600}" \
+  "${MINE_ROUNDS:-3}" <<'PY'
 import glob, json, os, sys
-work, times, detector, classifier, secondary, chain_align, note, report_name, data, photos = sys.argv[1:]
+(work, times, detector, classifier, secondary, chain_align, note, report_name, data, photos,
+ detect_steps, retrain_steps, mine_rounds) = sys.argv[1:]
+if not detect_steps:
+    detect_steps = json.load(open("configs/detect/default.json"))["trainer"]["steps"]
 flights = [json.load(open(f)).get("background", "procedural")
            for f in glob.glob(f"{data}/Sidecar/*.json")]
 on_photo = sum(b.startswith("photo:") for b in flights)
@@ -213,6 +241,9 @@ lines = [
     "`test_photos` (configs/generate/test_photos.json: the same kind of encounters in the real "
     "photographs of the Debian package lomiri-wallpapers-16.04). Thresholds from training data "
     "only (below), never from a test set.",
+    "",
+    f"Detector training: {detect_steps} steps, then {int(mine_rounds) - 1} mining retrain(s) of "
+    f"{retrain_steps} steps each (`DETECT_STEPS`, `RETRAIN_STEPS`, `MINE_ROUNDS`).",
     "",
     f"Detector `{detector}`, classifier `{classifier}`. Chain alignment: "
     + {"flownet": f"FlowNet `{work}/align/checkpoints/best.pt`",
@@ -251,6 +282,45 @@ for col in ("sc_off", "sc_on"):
                  f"{cell(p['recall'])} | {cell(p['fppi'])} | {p['true_positives']} | "
                  f"{p['false_positives']} |")
 lines += ["", f"![threshold sweep](bench/{report_name}/threshold_sweep.png)", ""]
+tune_file = f"{work}/tune_tracker/tuning.json"
+def track_row(name, m):
+    m = m["sc_on"] or m["sc_off"]
+    are = "-" if m["are_deg_s"] is None else f"{m['are_deg_s']:.3f}"
+    return (f"| {name} | {cell(m['precision'])} | {cell(m['recall'])} | {m['idspi']:.4f} | "
+            f"{m['id_switches']} | {m['fppi']:.3f} | {are} | "
+            f"{m['tracked_encounters']} / {m['observable_encounters']} |")
+track_head = ["| settings | P | R | IDSPI | ID switches | FPPI | ARE (deg/s) | EDR (tracked / observable) |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|"]
+if os.path.exists(tune_file):
+    tu = json.load(open(tune_file))
+    def settings(d):
+        return ", ".join(f"{k} {v}" for k, v in d.items())
+    lines += [
+        "**Tracker and intruder state, tuned on the same val flights** (`bench/tune_tracker.py`: "
+        "the thresholds run's tracking branches replayed by `airtrack eval retrack`, SC on, at the "
+        f"thresholds above). Association: {len(tu['association'])} candidates; rule: the lowest "
+        f"IDSPI among those within {tu['tolerance']} of the default's R and P. Intruder state: "
+        f"{len(tu['intruder'])} candidates, the lowest ARE. Chosen: tracker "
+        f"{settings(tu['tracker'])}; intruder {settings(tu['intruder_settings'])}.",
+        "",
+    ] + track_head
+    def val_row(name, r):
+        return track_row(name, {"sc_on": r, "sc_off": None})
+    lines.append(val_row("val, default", tu["base"]))
+    if tu["association_chosen"]:
+        lines.append(val_row("val, association tuned", tu["association_chosen"]))
+    if tu["intruder_chosen"]:
+        lines.append(val_row("val, association + intruder tuned", tu["intruder_chosen"]))
+    lines.append("")
+    for name in ("test", "test_photos"):
+        default = f"{work}/retrack_{name}_default.json"
+        tuned = f"{work}/eval_{name}.json"
+        if os.path.exists(default) and os.path.exists(tuned):
+            lines += [f"Test set `{name}` (SC on), the same detections tracked with each setting "
+                      "(the default by replay):", ""] + track_head
+            lines.append(track_row("default (configs/track/default.json)", json.load(open(default))))
+            lines.append(track_row("tuned on val (the chain below)", json.load(open(tuned))))
+            lines.append("")
 align_eval = f"{work}/align_eval.json"
 if os.path.exists(align_eval):
     a = json.load(open(align_eval))

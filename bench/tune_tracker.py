@@ -1,0 +1,132 @@
+#!/usr/bin/python3
+"""Tunes the chain's tracker and intruder-state settings on val, by replay.
+
+`airtrack eval retrack` replays an eval's tracking branches from its tracker_inputs.json
+(jobs/retrack.hpp) in seconds, so every candidate is scored as the whole chain would score it.
+Run on the val flights of the training set (the `eval thresholds` run's folder), never a test
+set, at the score thresholds chosen there.
+
+1. Association (offset tracker): every combination of kappa, kappa_size, max_age, min_hits and
+   prefer. Rule: the lowest SC-on IDSPI among the candidates whose SC-on recall and precision
+   are within --tolerance of the current settings' (ties: the higher recall).
+2. Intruder state (Kalman filter): measurement_sigma_px x acceleration_noise with the chosen
+   association. Rule: the lowest SC-on ARE (the association is unchanged by these, so
+   P, R and IDSPI are too).
+
+Writes OUT/track.json (the base track config with the chosen settings: `airtrack eval
+--config OUT/track.json`), OUT/tuning.json (every candidate's figures) and prints both tables.
+    bench/tune_tracker.py --bin build/airtrack --run RUN_DIR --data DATA --out OUT
+        [--base configs/track/default.json] [--tolerance 0.005]
+"""
+import argparse
+import itertools
+import json
+import os
+import subprocess
+import sys
+
+ASSOCIATION = {
+    "kappa": [10.0, 20.0, 40.0],
+    "kappa_size": [0.25, 0.5, 1.0],
+    "max_age": [2, 5, 10],
+    "min_hits": [2, 3, 4],
+    "prefer": ["nearest", "established"],
+}
+INTRUDER = {
+    "measurement_sigma_px": [0.5, 1.0, 2.0, 4.0],
+    "acceleration_noise": [1.0, 2.0, 5.0, 10.0, 20.0],
+}
+
+
+def replay(args, config, name):
+    """The SC-on (SC-off without a classifier) metrics of one candidate config."""
+    folder = os.path.join(args.out, "candidates", name)
+    cfg_file = folder + ".json"
+    os.makedirs(os.path.dirname(cfg_file), exist_ok=True)
+    with open(cfg_file, "w") as f:
+        json.dump(config, f)
+    metrics = folder + ".metrics.json"
+    subprocess.run([args.bin, "--log-level", "warn", "eval", "retrack", "--config", cfg_file,
+                    "--inputs", os.path.join(args.run, "tracker_inputs.json"), "--data", args.data,
+                    "--thresholds", os.path.join(args.run, "thresholds.json"), "--out", folder,
+                    "--overwrite", "--json", metrics], check=True, stdout=subprocess.DEVNULL)
+    m = json.load(open(metrics))
+    return m["sc_on"] or m["sc_off"]
+
+
+def figures(m):
+    return {k: m[k] for k in ("precision", "recall", "idspi", "id_switches", "fppi", "are_deg_s",
+                              "tracked_encounters", "observable_encounters")}
+
+
+def label(settings):
+    return ",".join(f"{k}={v}" for k, v in settings.items())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--bin", required=True, help="the airtrack binary")
+    ap.add_argument("--run", required=True,
+                    help="an `eval thresholds` output folder (tracker_inputs.json, thresholds.json)")
+    ap.add_argument("--data", required=True, help="the dataset that run read")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--base", default="configs/track/default.json")
+    ap.add_argument("--tolerance", type=float, default=0.005)
+    args = ap.parse_args()
+    base = json.load(open(args.base))
+    os.makedirs(args.out, exist_ok=True)
+
+    current = figures(replay(args, base, "base"))
+    rows = []
+    for values in itertools.product(*ASSOCIATION.values()):
+        settings = dict(zip(ASSOCIATION, values))
+        cfg = json.loads(json.dumps(base))
+        cfg["tracker"].update(settings)
+        rows.append({"settings": settings, **figures(replay(args, cfg, "a_" + label(settings)))})
+    ok = [r for r in rows if r["recall"] is not None and r["precision"] is not None
+          and r["recall"] >= current["recall"] - args.tolerance
+          and r["precision"] >= current["precision"] - args.tolerance]
+    chosen_a = min(ok, key=lambda r: (r["idspi"], -r["recall"])) if ok else None
+    tracker = dict(base["tracker"], **(chosen_a["settings"] if chosen_a else {}))
+
+    rows_i = []
+    for values in itertools.product(*INTRUDER.values()):
+        settings = dict(zip(INTRUDER, values))
+        cfg = json.loads(json.dumps(base))
+        cfg["tracker"] = tracker
+        cfg["intruder"].update(settings)
+        rows_i.append({"settings": settings, **figures(replay(args, cfg, "i_" + label(settings)))})
+    finite = [r for r in rows_i if r["are_deg_s"] is not None]
+    chosen_i = min(finite, key=lambda r: r["are_deg_s"]) if finite else None
+
+    tuned = json.loads(json.dumps(base))
+    tuned["tracker"] = tracker
+    if chosen_i:
+        tuned["intruder"].update(chosen_i["settings"])
+    with open(os.path.join(args.out, "track.json.tmp"), "w") as f:
+        json.dump(tuned, f, indent=2)
+    os.replace(os.path.join(args.out, "track.json.tmp"), os.path.join(args.out, "track.json"))
+    summary = {"base": current, "tolerance": args.tolerance, "association": rows,
+               "association_chosen": chosen_a, "intruder": rows_i, "intruder_chosen": chosen_i,
+               "tracker": tracker, "intruder_settings": tuned["intruder"]}
+    with open(os.path.join(args.out, "tuning.json.tmp"), "w") as f:
+        json.dump(summary, f, indent=1)
+    os.replace(os.path.join(args.out, "tuning.json.tmp"), os.path.join(args.out, "tuning.json"))
+
+    def show(r):
+        return (f"P {r['precision']:.3f} R {r['recall']:.3f} IDSPI {r['idspi']:.4f} "
+                f"({r['id_switches']} IDSW) FPPI {r['fppi']:.3f} ARE "
+                + ("-" if r["are_deg_s"] is None else f"{r['are_deg_s']:.3f}")
+                + f" EDR {r['tracked_encounters']}/{r['observable_encounters']}")
+    print("base:", show(current))
+    print(f"association: {len(rows)} candidates, {len(ok)} within {args.tolerance} of base R and P")
+    if chosen_a:
+        print("  chosen", label(chosen_a["settings"]), show(chosen_a))
+    if chosen_i:
+        print(f"intruder: {len(rows_i)} candidates; chosen", label(chosen_i["settings"]),
+              show(chosen_i))
+    print("wrote", os.path.join(args.out, "track.json"))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -301,7 +301,10 @@ if os.path.exists(tune_file):
         f"thresholds above). Association: {len(tu['association'])} candidates; rule: the lowest "
         f"IDSPI among those within {tu['tolerance']} of the default's R and P. Intruder state: "
         f"{len(tu['intruder'])} candidates, the lowest ARE. Chosen: tracker "
-        f"{settings(tu['tracker'])}; intruder {settings(tu['intruder_settings'])}.",
+        f"{settings(tu['tracker'])}; intruder {settings(tu['intruder_settings'])}."
+        + "".join(f" {what} kept: {why}." for what, why in
+                  (("Association", tu.get("association_kept_because")),
+                   ("Intruder state", tu.get("intruder_kept_because"))) if why),
         "",
     ] + track_head
     def val_row(name, r):

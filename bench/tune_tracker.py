@@ -8,15 +8,21 @@ set, at the score thresholds chosen there.
 
 1. Association (offset tracker): every combination of kappa, kappa_size, max_age, min_hits and
    prefer. Rule: the lowest SC-on IDSPI among the candidates whose SC-on recall and precision
-   are within --tolerance of the current settings' (ties: the higher recall).
+   are within --tolerance of the current settings' (ties: the higher recall), and only when the
+   val flights hold at least --min-id-switches ID switches with the current settings: with
+   fewer, IDSPI cannot rank the candidates and the tie-break alone would pick one (on the
+   default set's 8 val flights, 0 ID switches: the tie-break chose min_hits 2 and kappa 40,
+   which on the test set gave R +0.026 but ID switches 24 -> 35 and ARE 0.98 -> 1.05).
 2. Intruder state (Kalman filter): measurement_sigma_px x acceleration_noise with the chosen
    association. Rule: the lowest SC-on ARE (the association is unchanged by these, so
-   P, R and IDSPI are too).
+   P, R and IDSPI are too), kept only when it beats the current settings' ARE by at least
+   --min-are-gain (relative).
 
 Writes OUT/track.json (the base track config with the chosen settings: `airtrack eval
 --config OUT/track.json`), OUT/tuning.json (every candidate's figures) and prints both tables.
     bench/tune_tracker.py --bin build/airtrack --run RUN_DIR --data DATA --out OUT
-        [--base configs/track/default.json] [--tolerance 0.005]
+        [--base configs/track/default.json] [--tolerance 0.005] [--min-id-switches 10]
+        [--min-are-gain 0.03]
 """
 import argparse
 import itertools
@@ -72,6 +78,8 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--base", default="configs/track/default.json")
     ap.add_argument("--tolerance", type=float, default=0.005)
+    ap.add_argument("--min-id-switches", type=int, default=10)
+    ap.add_argument("--min-are-gain", type=float, default=0.03)
     args = ap.parse_args()
     base = json.load(open(args.base))
     os.makedirs(args.out, exist_ok=True)
@@ -87,6 +95,11 @@ def main():
           and r["recall"] >= current["recall"] - args.tolerance
           and r["precision"] >= current["precision"] - args.tolerance]
     chosen_a = min(ok, key=lambda r: (r["idspi"], -r["recall"])) if ok else None
+    kept_a = None
+    if current["id_switches"] < args.min_id_switches:
+        kept_a = (f"the current settings have {current['id_switches']} ID switch(es) on these "
+                  f"flights, fewer than {args.min_id_switches}: IDSPI cannot rank the candidates")
+        chosen_a = None
     tracker = dict(base["tracker"], **(chosen_a["settings"] if chosen_a else {}))
 
     rows_i = []
@@ -98,6 +111,14 @@ def main():
         rows_i.append({"settings": settings, **figures(replay(args, cfg, "i_" + label(settings)))})
     finite = [r for r in rows_i if r["are_deg_s"] is not None]
     chosen_i = min(finite, key=lambda r: r["are_deg_s"]) if finite else None
+    reference = next((r for r in rows_i if r["settings"] == {k: base["intruder"][k]
+                                                             for k in INTRUDER}), None)
+    kept_i = None
+    if chosen_i and reference and reference["are_deg_s"] is not None and \
+            chosen_i["are_deg_s"] > reference["are_deg_s"] * (1 - args.min_are_gain):
+        kept_i = (f"the best ARE {chosen_i['are_deg_s']:.3f} is within {args.min_are_gain:.0%} "
+                  f"of the current settings' {reference['are_deg_s']:.3f}")
+        chosen_i = None
 
     tuned = json.loads(json.dumps(base))
     tuned["tracker"] = tracker
@@ -107,7 +128,8 @@ def main():
         json.dump(tuned, f, indent=2)
     os.replace(os.path.join(args.out, "track.json.tmp"), os.path.join(args.out, "track.json"))
     summary = {"base": current, "tolerance": args.tolerance, "association": rows,
-               "association_chosen": chosen_a, "intruder": rows_i, "intruder_chosen": chosen_i,
+               "association_chosen": chosen_a, "association_kept_because": kept_a,
+               "intruder": rows_i, "intruder_chosen": chosen_i, "intruder_kept_because": kept_i,
                "tracker": tracker, "intruder_settings": tuned["intruder"]}
     with open(os.path.join(args.out, "tuning.json.tmp"), "w") as f:
         json.dump(summary, f, indent=1)
@@ -122,9 +144,13 @@ def main():
     print(f"association: {len(rows)} candidates, {len(ok)} within {args.tolerance} of base R and P")
     if chosen_a:
         print("  chosen", label(chosen_a["settings"]), show(chosen_a))
+    if kept_a:
+        print("  kept the current association:", kept_a)
     if chosen_i:
         print(f"intruder: {len(rows_i)} candidates; chosen", label(chosen_i["settings"]),
               show(chosen_i))
+    if kept_i:
+        print(f"intruder: {len(rows_i)} candidates; kept the current settings:", kept_i)
     print("wrote", os.path.join(args.out, "track.json"))
 
 

@@ -17,15 +17,6 @@ namespace airtrack::jobs {
 
 namespace {
 
-/// A JSON file the user gave; an input error naming it when it does not parse.
-Json read_json_input(const std::filesystem::path& file) {
-  try {
-    return Json::parse(read_file(file));
-  } catch (const Json::exception& e) {
-    input_error(file.string() + ": not JSON: " + e.what());
-  }
-}
-
 /// An AOT results file read against a dataset: per flight index, the detections of each frame.
 struct LoadedResults {
   data::Dataset dataset;
@@ -154,6 +145,14 @@ plot::Chart sweep_chart(const ThresholdTuning& t) {
 }
 
 }  // namespace
+
+Json read_json_input(const std::filesystem::path& file) {
+  try {
+    return Json::parse(read_file(file));
+  } catch (const Json::exception& e) {
+    input_error(file.string() + ": not JSON: " + e.what());
+  }
+}
 
 eval::TrackMetrics score_results(const std::filesystem::path& results_json,
                                  const std::filesystem::path& data,

@@ -18,6 +18,9 @@
 
 namespace airtrack::jobs {
 
+/// A JSON file the user gave; an input error naming it when it does not parse.
+Json read_json_input(const std::filesystem::path& file);
+
 /// Scores an AOT results file (jobs/track.hpp's results format; a bare AOT img_name is looked up
 /// across the flights) against the ground truth of `data`. Only flights with at least one entry are
 /// scored; their frames without an entry count as frames without detections. An input error

@@ -8,6 +8,7 @@
 #include "core/fs.hpp"
 #include "data/aot.hpp"
 #include "data/sidecar.hpp"
+#include "jobs/eval_chain.hpp"
 
 namespace airtrack::jobs {
 namespace {
@@ -83,12 +84,7 @@ RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& input
                    bool overwrite) {
   validate(config);
   const std::string name = inputs_json.string();
-  Json inputs;
-  try {
-    inputs = Json::parse(read_file(inputs_json));
-  } catch (const Json::exception& e) {
-    input_error(name + ": not JSON: " + e.what());
-  }
+  const Json inputs = read_json_input(inputs_json);
   if (number(inputs, "version", name) != kTrackerInputsVersion)
     input_error(name + "/version: expected " + std::to_string(kTrackerInputsVersion) + ", got " +
                 inputs["version"].dump());

@@ -83,8 +83,9 @@ detector=${DETECTOR:-$work/detect/checkpoints/best.pt}
 classifier=${CLASSIFIER:-$work/classify/checkpoints/best.pt}
 # Photographs in the training set (TRAIN_PHOTOS: Debian packages, each PACKAGE or
 # PACKAGE:FOLDER for the images below one folder of it, see scripts/fetch-photos; "" =
-# procedural skies only): a PHOTO_FRACTION share of TRAIN_FLIGHTS flights is drawn into them, the
-# rest as in default.json (whose 40 flights keep their seeds). Never lomiri-wallpapers*
+# procedural skies only): a PHOTO_FRACTION share of TRAIN_FLIGHTS flights (default 56 with photos,
+# default.json's 40 without) is drawn into them, the rest as in default.json (whose 40 flights
+# keep their seeds). Never lomiri-wallpapers*
 # (test_photos) and never the two packages reserved for the independent check
 # (scripts/fetch-photos refuses those).
 train_photos=${TRAIN_PHOTOS:-}
@@ -101,7 +102,12 @@ if [ -n "$train_photos" ]; then
   done
   photo_flags=(--set background.photos="$work/train_photos"
     --set background.photo_fraction="${PHOTO_FRACTION:-0.3}" --set flights="${TRAIN_FLIGHTS:-56}")
+elif [ -n "${TRAIN_FLIGHTS:-}" ]; then
+  photo_flags=(--set flights="$TRAIN_FLIGHTS")
 fi
+# TRAIN_FRAMES: frames per training flight (default.json's 50); with TRAIN_FLIGHTS it trades
+# length for variety (more, shorter flights: more skies and intruders for the same frames).
+if [ -n "${TRAIN_FRAMES:-}" ]; then photo_flags+=(--set frames_per_flight="$TRAIN_FRAMES"); fi
 stage generate "$data/ImageSets/groundtruth.json" \
   $bin generate --config configs/generate/default.json --out "$data" "${photo_flags[@]}"
 align_flags=()
@@ -223,14 +229,16 @@ import glob, json, os, sys
  detect_steps, retrain_steps, mine_rounds) = sys.argv[1:]
 if not detect_steps:
     detect_steps = json.load(open("configs/detect/default.json"))["trainer"]["steps"]
-flights = [json.load(open(f)).get("background", "procedural")
-           for f in glob.glob(f"{data}/Sidecar/*.json")]
+sidecars = [json.load(open(f)) for f in glob.glob(f"{data}/Sidecar/*.json")]
+flights = [s.get("background", "procedural") for s in sidecars]
 on_photo = sum(b.startswith("photo:") for b in flights)
+train_frames = sum(len(s["frames"]) for s in sidecars)
 lines = [
     "# Quality: the whole chain on two held-out test sets (`bench/quality.sh`)",
     "",
     "Training data: the `default` synthetic set (configs/generate/default.json"
-    + (f"; {len(flights)} flights, {on_photo} of them drawn into the images of the Debian "
+    + f"; {len(flights)} flights, {train_frames} frames"
+    + (f", {on_photo} of the flights drawn into the images of the Debian "
        f"package(s) {', '.join('`' + p + '`' for p in photos.split())}" if photos else "")
     + "). Models: their "
     "default presets (`configs/{align,detect,classify}/default.json`"

@@ -284,10 +284,14 @@ TrackMetrics TrackMetricsCounter::metrics() const {
   m.precision_ci = wilson_interval(tp_, tp_ + fp_);
   m.recall_ci = wilson_interval(tp_, truth_);
   m.edr_ci = wilson_interval(tracked_encounters_, observable_encounters_);
-  m.above = {truth_above_, tp_above_, ratio(double(tp_above_), double(tp_above_ + fp_)),
-             ratio(double(tp_above_), double(truth_above_))};
-  m.below = {truth_below_, tp_below_, ratio(double(tp_below_), double(tp_below_ + fp_)),
-             ratio(double(tp_below_), double(truth_below_))};
+  // A side without objects (e.g. a set whose horizon is unclear throughout) has no precision:
+  // 0 / (0 + FP) would read as a detector that is wrong there.
+  const auto split = [this](std::int64_t truth, std::int64_t tp) {
+    return HorizonSplit{truth, tp, truth > 0 ? ratio(double(tp), double(tp + fp_)) : kNaN,
+                        ratio(double(tp), double(truth))};
+  };
+  m.above = split(truth_above_, tp_above_);
+  m.below = split(truth_below_, tp_below_);
   m.false_positives_by_source = fp_sources_;
   m.are_samples = are_samples_;
   m.are_deg_s = ratio(are_sum_, double(are_samples_));

@@ -145,7 +145,8 @@ struct RangeTrackBin {
 /// P and R of the objects on one side of the horizon (see the file comment for FPs).
 struct HorizonSplit {
   std::int64_t truth = 0, true_positives = 0;
-  double precision = std::numeric_limits<double>::quiet_NaN();  ///< TP / (TP + all FP)
+  /// TP / (TP + all FP); NaN without objects on this side
+  double precision = std::numeric_limits<double>::quiet_NaN();
   double recall = std::numeric_limits<double>::quiet_NaN();
 };
 

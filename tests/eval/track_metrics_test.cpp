@@ -145,6 +145,27 @@ TEST(TrackMetrics, PrecisionRecallFppiByHand) {
   EXPECT_TRUE(j["edr_ci"].is_null());
 }
 
+/// Objects whose horizon is unclear (photographs without one) count in P and R but in neither
+/// side of Table III; a side without objects has no precision, not 0 / (0 + FP).
+TEST(TrackMetrics, HorizonSideWithoutObjectsHasNoPrecision) {
+  data::Flight f = flight("f", {0, 1});
+  f.frames[0].objects = {object("Airplane1", 100, 100)};
+  f.frames[1].objects = {object("Airplane1", 100, 100)};
+  TrackMetricsCounter c({});
+  c.add_flight(f, {{det(100, 100, 1)}, {det(400, 400, 2)}});
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.precision, 0.5);  // 1 TP, 1 FP
+  EXPECT_EQ(m.recall, 0.5);
+  EXPECT_EQ(m.above.truth, 0);
+  EXPECT_EQ(m.below.truth, 0);
+  EXPECT_TRUE(std::isnan(m.above.precision));
+  EXPECT_TRUE(std::isnan(m.below.precision));
+  EXPECT_TRUE(std::isnan(m.above.recall));
+  const Json j = to_json(m);
+  EXPECT_TRUE(j["horizon"]["above"]["precision"].is_null());
+  EXPECT_TRUE(j["horizon"]["below"]["recall"].is_null());
+}
+
 /// A in 5 frames matched by tracks 7, 7, (none), 8, 8: one switch (7 -> 8, across the unmatched
 /// frame, which does not reset the memory): IDSPI = 1 / 5. Control: 7 throughout: 0.
 TEST(TrackMetrics, IdSwitchesCountedAgainstTheLastMatchedTrack) {

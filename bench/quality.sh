@@ -4,10 +4,10 @@
 # packages other than the test set's), train the alignment network, the primary detector (and,
 # with SECONDARY=1, a secondary detector for the cascade) and the classifier with their default presets, mine the
 # detector's train flights, retrain it with what it mined and mine again, twice (the paper's loop;
-# MINE_ROUNDS, default 3 mining rounds; RETRAIN_STEPS, default 600; DETECT_STEPS, the first
+# MINE_ROUNDS, default 3 mining rounds; RETRAIN_STEPS, default 650; DETECT_STEPS, the first
 # detector's steps, default its preset's), then run the whole chain (`airtrack eval`, SC off and SC on in one
 # pass) on two held-out TEST sets that no training or threshold ever saw:
-#   - `test`: configs/generate/test.json, its own seed (40 flights x 100 frames, procedural skies);
+#   - `test`: configs/generate/test.json, its own seed (50 flights x 100 frames, procedural skies);
 #   - `test_photos`: configs/generate/test_photos.json, the same kind of encounters drawn into the
 #     real photographs of the Debian package lomiri-wallpapers-16.04 (scripts/fetch-photos).
 # Thresholds come from training data only: the chain's score thresholds (SC off, SC on) are chosen
@@ -83,13 +83,12 @@ detector=${DETECTOR:-$work/detect/checkpoints/best.pt}
 classifier=${CLASSIFIER:-$work/classify/checkpoints/best.pt}
 # Photographs in the training set (TRAIN_PHOTOS: Debian packages, each PACKAGE or
 # PACKAGE:FOLDER for the images below one folder of it, see scripts/fetch-photos; "" =
-# procedural skies only): a PHOTO_FRACTION share of TRAIN_FLIGHTS flights (default 56 with photos,
-# default.json's 40 without) is drawn into them, the rest as in default.json (whose 40 flights
-# keep their seeds). Never lomiri-wallpapers*
+# procedural skies only): a PHOTO_FRACTION share of the training flights is drawn into them, the
+# rest as in default.json (whose flights keep their seeds). Never lomiri-wallpapers*
 # (test_photos) and never the two packages reserved for the independent check
 # (scripts/fetch-photos refuses those).
 train_photos=${TRAIN_PHOTOS:-}
-photo_flags=()
+data_flags=()
 if [ -n "$train_photos" ]; then
   for source in $train_photos; do
     package=${source%%:*}
@@ -100,16 +99,15 @@ if [ -n "$train_photos" ]; then
     esac
     scripts/fetch-photos "$package" "$work/train_photos/$package" "${folder[@]}"
   done
-  photo_flags=(--set background.photos="$work/train_photos"
-    --set background.photo_fraction="${PHOTO_FRACTION:-0.3}" --set flights="${TRAIN_FLIGHTS:-56}")
-elif [ -n "${TRAIN_FLIGHTS:-}" ]; then
-  photo_flags=(--set flights="$TRAIN_FLIGHTS")
+  data_flags=(--set background.photos="$work/train_photos"
+    --set background.photo_fraction="${PHOTO_FRACTION:-0.3}")
 fi
-# TRAIN_FRAMES: frames per training flight (default.json's 50); with TRAIN_FLIGHTS it trades
-# length for variety (more, shorter flights: more skies and intruders for the same frames).
-if [ -n "${TRAIN_FRAMES:-}" ]; then photo_flags+=(--set frames_per_flight="$TRAIN_FRAMES"); fi
+# TRAIN_FLIGHTS, TRAIN_FRAMES: the training set's flights and frames per flight (default.json's
+# 120 x 25: more, shorter flights give more skies and intruders for the same frames).
+if [ -n "${TRAIN_FLIGHTS:-}" ]; then data_flags+=(--set flights="$TRAIN_FLIGHTS"); fi
+if [ -n "${TRAIN_FRAMES:-}" ]; then data_flags+=(--set frames_per_flight="$TRAIN_FRAMES"); fi
 stage generate "$data/ImageSets/groundtruth.json" \
-  $bin generate --config configs/generate/default.json --out "$data" "${photo_flags[@]}"
+  $bin generate --config configs/generate/default.json --out "$data" "${data_flags[@]}"
 align_flags=()
 if [ "${ALIGN:-1}" = 1 ]; then
   stage align "$work/align/checkpoints/best.pt" \
@@ -159,7 +157,7 @@ if [ -z "${CLASSIFIER:-}" ]; then
   for ((r = 2; r <= ${MINE_ROUNDS:-3}; r++)); do
     stage "detect_r$r" "$work/detect_r$r/checkpoints/best.pt" \
       $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect_r$r" \
-      --init "$detector" --bank "$bank" --set trainer.steps="${RETRAIN_STEPS:-600}"
+      --init "$detector" --bank "$bank" --set trainer.steps="${RETRAIN_STEPS:-650}"
     detector="$work/detect_r$r/checkpoints/best.pt"
     bank="$work/train_r$r.bank"
     stage "mine_r$r" "$bank" \
@@ -222,7 +220,7 @@ for d in "$work"/eval_test*/; do
   cp "$d/range_error_vs_range.png" "docs/bench/$report/range_error_vs_range_${name#eval_}.png"
 done
 /usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" "$chain_align" \
-  "${QUALITY_NOTE:-}" "$report" "$data" "$train_photos" "${DETECT_STEPS:-}" "${RETRAIN_STEPS:-600}" \
+  "${QUALITY_NOTE:-}" "$report" "$data" "$train_photos" "${DETECT_STEPS:-}" "${RETRAIN_STEPS:-650}" \
   "${MINE_ROUNDS:-3}" <<'PY'
 import glob, json, os, sys
 (work, times, detector, classifier, secondary, chain_align, note, report_name, data, photos,

@@ -13,7 +13,7 @@ all=(reader generator detector inference export distributed pipeline)
 # Sections joined into docs/BENCHMARKS.md: the scripts' and the long ones run by name
 # (detector_quality: a 12-minute training run, its commands in the section;
 # secondary_classifier: `bench/run.sh secondary_classifier`, 25-40 minutes; quality: the whole
-# chain's, `bench/run.sh quality`, about an hour; align: after quality, `bench/run.sh align`).
+# chain's, `bench/run.sh quality`, about 2 hours; align: after quality, `bench/run.sh align`).
 sections=(reader generator detector inference detector_quality secondary_classifier quality align export distributed pipeline)
 selected=("$@")
 [ ${#selected[@]} -eq 0 ] && selected=("${all[@]}")

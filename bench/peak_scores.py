@@ -1,0 +1,67 @@
+#!/usr/bin/env python3
+"""Where a chain's recall goes, by range: for every labelled aircraft frame of an eval, the best
+detector score on the object (a detection whose centre lies in its box grown by 4 px, at least
+8 px each side of its centre), from the run's tracker_inputs.json (the detector's output above
+its decode threshold, before any tracking). A range bin whose objects mostly have a peak above
+the decode threshold but below the chain's score threshold loses its recall to the scores; one
+whose objects have no peak at all loses it to the detector.
+
+    bench/peak_scores.py --run RUN_DIR --data DATA [--threshold 0.525]
+
+RUN_DIR: an `airtrack eval` / `track` / `eval thresholds` output (its tracker_inputs.json);
+DATA: the AOT-layout dataset it read. Prints one row per range bin.
+"""
+import argparse
+import json
+import statistics
+import sys
+
+BINS = [0, 400, 700, 1000, 1500, 3000]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--run", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--threshold", type=float, default=0.525, help="the chain's score threshold")
+    a = ap.parse_args()
+    try:
+        inputs = json.load(open(f"{a.run}/tracker_inputs.json"))["flights"]
+        samples = json.load(open(f"{a.data}/ImageSets/groundtruth.json"))["samples"]
+    except (OSError, KeyError, ValueError) as e:
+        sys.exit(f"peak_scores.py: {e}")
+    flights = inputs.values() if isinstance(inputs, dict) else inputs
+    dets = {fr["img_name"].split("/")[-1]: fr.get("detections", [])
+            for fl in flights for fr in fl["frames"] if fr.get("run", True)}
+    floor = min((d["s"] for ds in dets.values() for d in ds), default=float("nan"))
+    best_by_bin = [[] for _ in BINS[:-1]]
+    for sample in samples.values():
+        for e in sample["entities"]:
+            r = e.get("blob", {}).get("range_distance_m")
+            if "bb" not in e or r is None or r != r or e["img_name"] not in dets:
+                continue
+            x, y, w, h = e["bb"]
+            cx, cy = x + w / 2, y + h / 2
+            best = 0.0
+            for d in dets[e["img_name"]]:
+                bx, by, bw, bh = d["box"]
+                if (abs(bx + bw / 2 - cx) < max(8, w / 2 + 4)
+                        and abs(by + bh / 2 - cy) < max(8, h / 2 + 4)):
+                    best = max(best, d["s"])
+            k = max(i for i in range(len(BINS) - 1) if r >= BINS[i] or i == 0)
+            best_by_bin[min(k, len(BINS) - 2)].append(best)
+    print(f"{len(dets)} frames, lowest detection score {floor:.3f} (the decode threshold)")
+    print(f"| range (m) | object frames | no peak | peak >= {floor:.2f} | peak >= {a.threshold} "
+          "| median best score |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for i, v in enumerate(best_by_bin):
+        if not v:
+            continue
+        n = len(v)
+        print(f"| {BINS[i]}-{BINS[i + 1]} | {n} | {sum(s == 0 for s in v) / n:.2f} "
+              f"| {sum(s > 0 for s in v) / n:.2f} | {sum(s >= a.threshold for s in v) / n:.2f} "
+              f"| {statistics.median(v):.3f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -12,11 +12,25 @@ RUN_DIR: an `airtrack eval` / `track` / `eval thresholds` output (its tracker_in
 DATA: the AOT-layout dataset it read. Prints one row per range bin.
 """
 import argparse
+import bisect
 import json
 import statistics
 import sys
 
 BINS = [0, 400, 700, 1000, 1500, 3000]
+
+
+def load(path, field):
+    """FIELD of the JSON file PATH; exits with one line naming both when it cannot."""
+    try:
+        with open(path) as f:
+            return json.load(f)[field]
+    except OSError as e:
+        sys.exit(f"peak_scores.py: {path}: {e.strerror}")
+    except ValueError as e:
+        sys.exit(f"peak_scores.py: {path}: not JSON: {e}")
+    except (KeyError, TypeError):
+        sys.exit(f"peak_scores.py: {path}: no field '{field}'")
 
 
 def main():
@@ -25,11 +39,8 @@ def main():
     ap.add_argument("--data", required=True)
     ap.add_argument("--threshold", type=float, default=0.525, help="the chain's score threshold")
     a = ap.parse_args()
-    try:
-        inputs = json.load(open(f"{a.run}/tracker_inputs.json"))["flights"]
-        samples = json.load(open(f"{a.data}/ImageSets/groundtruth.json"))["samples"]
-    except (OSError, KeyError, ValueError) as e:
-        sys.exit(f"peak_scores.py: {e}")
+    inputs = load(f"{a.run}/tracker_inputs.json", "flights")
+    samples = load(f"{a.data}/ImageSets/groundtruth.json", "samples")
     flights = inputs.values() if isinstance(inputs, dict) else inputs
     dets = {fr["img_name"].split("/")[-1]: fr.get("detections", [])
             for fl in flights for fr in fl["frames"] if fr.get("run", True)}
@@ -48,8 +59,7 @@ def main():
                 if (abs(bx + bw / 2 - cx) < max(8, w / 2 + 4)
                         and abs(by + bh / 2 - cy) < max(8, h / 2 + 4)):
                     best = max(best, d["s"])
-            k = max(i for i in range(len(BINS) - 1) if r >= BINS[i] or i == 0)
-            best_by_bin[min(k, len(BINS) - 2)].append(best)
+            best_by_bin[min(bisect.bisect_right(BINS, r) - 1, len(BINS) - 2)].append(best)
     print(f"{len(dets)} frames, lowest detection score {floor:.3f} (the decode threshold)")
     print(f"| range (m) | object frames | no peak | peak >= {floor:.2f} | peak >= {a.threshold} "
           "| median best score |")

@@ -110,8 +110,9 @@ cv::Mat extract_crop(const cv::Mat& image, cv::Rect rect) {
   return out;
 }
 
-double draw_scale(const CropParams& params, std::mt19937_64& rng) {
+double draw_scale(const CropParams& params, CropKind kind, std::mt19937_64& rng) {
   if (params.scale_probability <= 0 || (params.scale_min == 1 && params.scale_max == 1)) return 1;
+  if (params.scale_crops == "positive" && kind != CropKind::kPositive) return 1;
   std::uniform_real_distribution<double> u(0, 1);
   if (u(rng) >= params.scale_probability) return 1;
   const double lo = std::log(params.scale_min), hi = std::log(params.scale_max);

@@ -5,6 +5,7 @@
 // and objects. Rects are in full-frame pixels, pixel (i, j) covering [j, j + 1) x [i, i + 1).
 
 #include <random>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -32,6 +33,10 @@ struct CropParams {
   /// aircraft a dataset holds few of. 0: every crop at the frame's own scale.
   double scale_probability = 0;
   double scale_min = 1, scale_max = 1;
+  /// Which crops may be scaled: "all", or "positive" (only the crops around true aircraft, so
+  /// the random and hard-negative crops keep the background, glare and buildings at the frame's
+  /// scale, where the chain meets them).
+  std::string scale_crops = "all";
 
   template <class V>
   void fields(V& v) {
@@ -44,6 +49,7 @@ struct CropParams {
     v("scale_probability", scale_probability, config::in_range(0.0, 1.0));
     v("scale_min", scale_min, config::in_range(0.05, 20.0));
     v("scale_max", scale_max, config::in_range(0.05, 20.0));
+    v("scale_crops", scale_crops, config::one_of({"all", "positive"}));
   }
 };
 
@@ -77,10 +83,11 @@ cv::Rect crop_around(cv::Point2d point, cv::Size frame, cv::Size crop, double ji
 /// continuous Mat of rect.size().
 cv::Mat extract_crop(const cv::Mat& image, cv::Rect rect);
 
-/// The scale of one crop: 1, or with probability scale_probability a factor log-uniform in
-/// [scale_min, scale_max]. Draws nothing from `rng` when the params cannot scale (probability 0
-/// or both bounds 1), so such a config's batches are those of a config without the fields.
-double draw_scale(const CropParams& params, std::mt19937_64& rng);
+/// The scale of one crop of `kind`: 1, or with probability scale_probability a factor
+/// log-uniform in [scale_min, scale_max]. Draws nothing from `rng` when the params cannot scale
+/// (probability 0 or both bounds 1) or do not scale this kind (scale_crops), so such a config's
+/// batches are those of a config without the fields.
+double draw_scale(const CropParams& params, CropKind kind, std::mt19937_64& rng);
 
 /// Where a training crop comes from: `rect` in the pixels of the frame resized by `scale`, so
 /// that a frame point p (continuous pixel coordinates) lands at scale * p - rect.tl() in the

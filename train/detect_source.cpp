@@ -86,7 +86,7 @@ DetBatch DetSource::batch(std::int64_t step, const std::vector<data::MinedDetect
       data::batch_composition(config_.batch_size, config_.crops, bank.empty(), has_positives());
   std::vector<DetSample> samples;
   for (std::int64_t i = 0; i < std::int64_t(kinds.size()); ++i) {
-    const double scale = data::draw_scale(config_.crops, rng);
+    const double scale = data::draw_scale(config_.crops, kinds[std::size_t(i)], rng);
     const CropPlan plan = this->plan(kinds[std::size_t(i)], bank, scale, rng);
     if (i >= shard.begin && i < shard.end)
       samples.push_back(sample(plan.pair, plan.window, plan.kind));

@@ -70,14 +70,14 @@ TEST(CropParams, ValidateNamesTheField) {
 TEST(DrawScale, OffDrawsNothingOnLogUniformWithItsProbability) {
   std::mt19937_64 rng(3), same(3);
   CropParams p;  // probability 0
-  EXPECT_EQ(draw_scale(p, rng), 1.0);
+  EXPECT_EQ(draw_scale(p, CropKind::kRandom, rng), 1.0);
   p.scale_probability = 1;  // bounds 1, 1
-  EXPECT_EQ(draw_scale(p, rng), 1.0);
+  EXPECT_EQ(draw_scale(p, CropKind::kRandom, rng), 1.0);
   EXPECT_EQ(rng(), same());  // neither consumed the stream
   p.scale_min = 0.5, p.scale_max = 2;
   int below = 0, unscaled = 0;
   for (int i = 0; i < 2000; ++i) {
-    const double s = draw_scale(p, rng);
+    const double s = draw_scale(p, CropKind::kRandom, rng);
     ASSERT_GE(s, 0.5);
     ASSERT_LE(s, 2.0);
     below += s < 1;
@@ -85,8 +85,20 @@ TEST(DrawScale, OffDrawsNothingOnLogUniformWithItsProbability) {
   // Log-uniform on [1/2, 2]: the median is 1.
   EXPECT_NEAR(below / 2000.0, 0.5, 0.05);
   p.scale_probability = 0.25;
-  for (int i = 0; i < 2000; ++i) unscaled += draw_scale(p, rng) == 1.0;
+  for (int i = 0; i < 2000; ++i) unscaled += draw_scale(p, CropKind::kRandom, rng) == 1.0;
   EXPECT_NEAR(unscaled / 2000.0, 0.75, 0.05);
+}
+
+TEST(DrawScale, PositiveOnlyScalesPositiveCropsAndDrawsNothingForTheOthers) {
+  std::mt19937_64 rng(5), same(5);
+  CropParams p;
+  p.scale_probability = 1, p.scale_min = 1.5, p.scale_max = 1.5, p.scale_crops = "positive";
+  EXPECT_EQ(draw_scale(p, CropKind::kRandom, rng), 1.0);
+  EXPECT_EQ(draw_scale(p, CropKind::kHardNegative, rng), 1.0);
+  EXPECT_EQ(rng(), same());  // neither consumed the stream
+  EXPECT_EQ(draw_scale(p, CropKind::kPositive, rng), 1.5);
+  p.scale_crops = "all";
+  EXPECT_EQ(draw_scale(p, CropKind::kRandom, rng), 1.5);
 }
 
 TEST(CropWindow, MapsPointsAndBoxesBetweenFrameAndCrop) {

@@ -68,6 +68,18 @@ class DetectJob : public ::testing::Test {
     return c;
   }
 
+  /// The fixture's train split as the trainer's DetSource sees it, with its aligner.
+  struct TrainSource {
+    explicit TrainSource(const recipe::DetectConfig& c)
+        : train(data::select_split(data::read_aot(root_ / "data", c.reader), "train", c.split(),
+                                   "data")),
+          aligner(pipeline::make_aligner(c.alignment, c10::Device(c10::kCPU))),
+          source(train, c, aligner.get()) {}
+    data::Dataset train;
+    std::unique_ptr<pipeline::Aligner> aligner;
+    DetSource source;
+  };
+
   static fs::path root_;
 };
 
@@ -263,11 +275,8 @@ TEST_F(DetectJob, ScaledCropsCarryTheirScaleAndTargetsOfTheResizedFrame) {
   recipe::DetectConfig c = tiny();
   c.crops.random = 0, c.crops.hard_negative = 0, c.crops.positive = 1;
   c.crops.scale_probability = 1, c.crops.scale_min = 2, c.crops.scale_max = 2;
-  const data::Dataset train =
-      data::select_split(data::read_aot(root_ / "data", c.reader), "train", c.split(), "data");
-  const std::unique_ptr<pipeline::Aligner> aligner =
-      pipeline::make_aligner(c.alignment, c10::Device(c10::kCPU));
-  DetSource source(train, c, aligner.get());
+  TrainSource train(c);
+  DetSource& source = train.source;
   const DetBatch b = source.batch(0, {}, Shard{0, c.batch_size});
   ASSERT_EQ(b.crops.size(), std::size_t(c.batch_size));
   int checked = 0;
@@ -292,6 +301,25 @@ TEST_F(DetectJob, ScaledCropsCarryTheirScaleAndTargetsOfTheResizedFrame) {
     ++checked;
   }
   EXPECT_EQ(checked, c.batch_size);
+}
+
+TEST_F(DetectJob, PositiveOnlyScalingZoomsThePositiveCropsAlone) {
+  // crops.scale_crops "positive": half the batch around aircraft, zoomed by 2; the random half
+  // at the frame's own scale, as the chain sees its background.
+  recipe::DetectConfig c = tiny();
+  c.crops.random = 0.5, c.crops.hard_negative = 0, c.crops.positive = 0.5;
+  c.crops.scale_probability = 1, c.crops.scale_min = 2, c.crops.scale_max = 2;
+  c.crops.scale_crops = "positive";
+  TrainSource train(c);
+  DetSource& source = train.source;
+  const DetBatch b = source.batch(0, {}, Shard{0, c.batch_size});
+  int positives = 0;
+  for (const CropInfo& crop : b.crops) {
+    const bool positive = crop.kind == data::CropKind::kPositive;
+    positives += positive;
+    EXPECT_EQ(crop.window.scale, positive ? 2.0 : 1.0);
+  }
+  EXPECT_EQ(positives, c.batch_size / 2);
 }
 
 TEST_F(DetectJob, ATrainingLogsTheShareOfTimeSpentWaitingForData) {

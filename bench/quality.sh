@@ -10,10 +10,11 @@
 #   - `test`: configs/generate/test.json, its own seed (50 flights x 100 frames, procedural skies);
 #   - `test_photos`: configs/generate/test_photos.json, the same kind of encounters drawn into the
 #     real photographs of the Debian package lomiri-wallpapers-16.04 (scripts/fetch-photos).
-# Thresholds come from training data only: the chain's score thresholds (SC off, SC on) are chosen
-# by `airtrack eval thresholds` on the detector run's val flights of the training set (the track
-# preset's rule: the highest recall at val precision >= 0.95, else the highest F1), the
-# classifier's is its run's operating point on its own val flights. The tracker's association and
+# Thresholds come from data no test set shares: the chain's score thresholds (SC off, SC on) are
+# chosen by `airtrack eval thresholds` on the val set (configs/generate/val.json: 16 flights x 100
+# frames like the test sets', its own seed, never trained on; VAL=split: the detector run's val
+# flights of the training set instead), by the track preset's rule (the highest recall at val
+# precision >= 0.95, else the highest F1); the classifier's is its run's operating point on its own val flights. The tracker's association and
 # its intruder state (Kalman filter) are then tuned on the same val flights by replaying the
 # thresholds run's tracking branches (bench/tune_tracker.py over `airtrack eval retrack`;
 # TUNE_TRACKER=0 keeps configs/track/default.json), and each test set is also replayed with the
@@ -168,18 +169,28 @@ if [ -z "${CLASSIFIER:-}" ]; then
     $bin train classify --config configs/classify/default.json --bank "$bank" \
     --out "$work/classify"
 fi
-# The score thresholds, chosen on the training set's val flights (never a test set).
+# The val set: configs/generate/val.json, the test sets' kind of flights (100 frames, so whole
+# encounters, ID switches and EDR) from its own seed; no model trains on it. VAL=split picks the
+# training set's own val flights instead (25-frame flights: no observable encounter).
+if [ "${VAL:-set}" = split ]; then
+  val_data="$data" val_split=val
+else
+  val_data="$work/val" val_split=all
+  stage val_data "$val_data/ImageSets/groundtruth.json" \
+    $bin generate --config configs/generate/val.json --out "$val_data"
+fi
+# The score thresholds, chosen on the val flights (never a test set).
 thresholds="$work/thresholds/thresholds.json"
 stage thresholds "$thresholds" \
   $bin eval thresholds --detector "$detector" "${align_flags[@]}" --classifier "$classifier" \
-  --data "$data" --split val --out "$work/thresholds" --overwrite
+  --data "$val_data" --split "$val_split" --out "$work/thresholds" --overwrite
 # The tracker and intruder-state settings, tuned on the same val flights by replay.
 track_config=configs/track/default.json
 if [ "${TUNE_TRACKER:-1}" = 1 ]; then
   track_config="$work/tune_tracker/track.json"
   stage tune_tracker "$track_config" \
-    /usr/bin/python3 bench/tune_tracker.py --bin "$bin" --run "$work/thresholds" --data "$data" \
-    --out "$work/tune_tracker"
+    /usr/bin/python3 bench/tune_tracker.py --bin "$bin" --run "$work/thresholds" \
+    --data "$val_data" --out "$work/tune_tracker"
 fi
 # The held-out test sets: generated from their own seeds, never trained or tuned on.
 stage test_data "$work/test/ImageSets/groundtruth.json" \
@@ -221,10 +232,13 @@ for d in "$work"/eval_test*/; do
 done
 /usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" "$chain_align" \
   "${QUALITY_NOTE:-}" "$report" "$data" "$train_photos" "${DETECT_STEPS:-}" "${RETRAIN_STEPS:-650}" \
-  "${MINE_ROUNDS:-3}" <<'PY'
+  "${MINE_ROUNDS:-3}" "${VAL:-set}" <<'PY'
 import glob, json, os, sys
 (work, times, detector, classifier, secondary, chain_align, note, report_name, data, photos,
- detect_steps, retrain_steps, mine_rounds) = sys.argv[1:]
+ detect_steps, retrain_steps, mine_rounds, val_mode) = sys.argv[1:]
+val_text = ("the training set's val flights" if val_mode == "split" else
+            "the val set (configs/generate/val.json: the test sets' kind of 100-frame flights, "
+            "its own seed, never trained on)")
 if not detect_steps:
     detect_steps = json.load(open("configs/detect/default.json"))["trainer"]["steps"]
 sidecars = [json.load(open(f)) for f in glob.glob(f"{data}/Sidecar/*.json")]
@@ -245,8 +259,8 @@ lines = [
     + "), the classifier trained on the detector's mined train flights. Test sets, never trained "
     "or tuned on: `test` (configs/generate/test.json, procedural skies, its own seed) and "
     "`test_photos` (configs/generate/test_photos.json: the same kind of encounters in the real "
-    "photographs of the Debian package lomiri-wallpapers-16.04). Thresholds from training data "
-    "only (below), never from a test set.",
+    "photographs of the Debian package lomiri-wallpapers-16.04). Thresholds and tracker settings "
+    f"from {val_text} (below), never from a test set.",
     "",
     f"Detector training: {detect_steps} steps, then {int(mine_rounds) - 1} mining retrain(s) of "
     f"{retrain_steps} steps each (`DETECT_STEPS`, `RETRAIN_STEPS`, `MINE_ROUNDS`).",
@@ -267,8 +281,8 @@ rule = th["rule"]
 rule_text = (f"the highest recall at precision >= {rule['min_precision']}, else the highest F1"
              if rule["rule"] == "min_precision" else "the highest F1")
 lines += [
-    f"**Thresholds** (`airtrack eval thresholds`, {th['flights']} val flight(s) of the training "
-    f"set, {th['frames']} frames; rule: {rule_text}, candidates every {rule['step']} up to "
+    f"**Thresholds** (`airtrack eval thresholds`, {th['flights']} flight(s) of {val_text}, "
+    f"{th['frames']} frames; rule: {rule_text}, candidates every {rule['step']} up to "
     f"{rule['max_threshold']}). Classifier threshold "
     + (f"{th['classifier_threshold']:.3f}" if th["classifier_threshold"] is not None else "-")
     + " (its run's val operating point).",

@@ -3,8 +3,8 @@
 
 `airtrack eval retrack` replays an eval's tracking branches from its tracker_inputs.json
 (jobs/retrack.hpp) in seconds, so every candidate is scored as the whole chain would score it.
-Run on the val flights of the training set (the `eval thresholds` run's folder), never a test
-set, at the score thresholds chosen there.
+Run on val (the `eval thresholds` run's folder: bench/quality.sh's val set of 100-frame
+flights, configs/generate/val.json), never a test set, at the score thresholds chosen there.
 
 1. Association (offset tracker): every combination of kappa, kappa_size, max_age, min_hits and
    prefer. Rule: the lowest SC-on IDSPI among the candidates whose SC-on recall and precision

@@ -14,8 +14,9 @@
 # chosen by `airtrack eval thresholds` on the val set (configs/generate/val.json: 16 flights x 100
 # frames like the test sets', its own seed, never trained on; VAL=split: the detector run's val
 # flights of the training set instead), by the track preset's rule (the highest recall at val
-# precision >= 0.95, else the highest F1); the classifier's is its run's operating point on its own val flights. The tracker's association and
-# its intruder state (Kalman filter) are then tuned on the same val flights by replaying the
+# precision >= 0.95, else the highest F1); the classifier's is its run's operating point on its
+# own val flights. The tracker's association and its intruder state (Kalman filter) are then
+# tuned on the same val flights by replaying the
 # thresholds run's tracking branches (bench/tune_tracker.py over `airtrack eval retrack`;
 # TUNE_TRACKER=0 keeps configs/track/default.json), and each test set is also replayed with the
 # default settings, so the report shows what the tuning changed. Every figure is printed with its 95 % Wilson interval and the

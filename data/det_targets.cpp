@@ -19,18 +19,24 @@ double gaussian_radius(double height, double width, double min_overlap) {
 }
 
 void draw_gaussian(cv::Mat& heatmap, cv::Point centre, int radius) {
+  draw_gaussian(heatmap, centre, radius, radius);
+}
+
+void draw_gaussian(cv::Mat& heatmap, cv::Point centre, int radius_x, int radius_y) {
   CV_Assert(heatmap.type() == CV_32FC1);
-  if (radius < 0) return;
-  const double sigma = (2 * radius + 1) / 6.0;
-  const int x0 = std::max(centre.x - radius, 0), x1 = std::min(centre.x + radius, heatmap.cols - 1);
-  const int y0 = std::max(centre.y - radius, 0), y1 = std::min(centre.y + radius, heatmap.rows - 1);
+  if (radius_x < 0 || radius_y < 0) return;
+  const double sx = (2 * radius_x + 1) / 6.0, sy = (2 * radius_y + 1) / 6.0;
+  const int x0 = std::max(centre.x - radius_x, 0),
+            x1 = std::min(centre.x + radius_x, heatmap.cols - 1);
+  const int y0 = std::max(centre.y - radius_y, 0),
+            y1 = std::min(centre.y + radius_y, heatmap.rows - 1);
   for (int y = y0; y <= y1; ++y) {
     float* row = heatmap.ptr<float>(y);
     const int dy = y - centre.y;
     for (int x = x0; x <= x1; ++x) {
       const int dx = x - centre.x;
       // exp(-0) is exactly 1, so the centre is a positive of the focal loss (target == 1).
-      const float g = float(std::exp(-(dx * dx + dy * dy) / (2 * sigma * sigma)));
+      const float g = float(std::exp(-(dx * dx) / (2 * sx * sx) - (dy * dy) / (2 * sy * sy)));
       row[x] = std::max(row[x], g);
     }
   }
@@ -61,13 +67,19 @@ DetTargets render_targets(const std::vector<TargetObject>& objects, cv::Size cro
     // decoded box of a tiny object is the box the heatmap was drawn for.
     const double w = std::max(o.box.w, params.min_box_px) / s;
     const double h = std::max(o.box.h, params.min_box_px) / s;
-    const int radius =
-        std::max(params.min_radius, int(std::floor(gaussian_radius(h, w, params.min_overlap))));
+    int rx, ry;
+    if (params.shape == "elliptical") {
+      rx = std::max(params.min_radius, int(std::floor(params.alpha * w / 2)));
+      ry = std::max(params.min_radius, int(std::floor(params.alpha * h / 2)));
+    } else {
+      rx = ry =
+          std::max(params.min_radius, int(std::floor(gaussian_radius(h, w, params.min_overlap))));
+    }
     const double fx = cx / s, fy = cy / s;
     // Clamped only against the rounding of c / s for c just under the crop edge.
     const int gx = std::min(int(std::floor(fx)), w8 - 1),
               gy = std::min(int(std::floor(fy)), h8 - 1);
-    draw_gaussian(t.heatmap, {gx, gy}, radius);
+    draw_gaussian(t.heatmap, {gx, gy}, rx, ry);
     if (t.count == params.max_objects) continue;
 
     const std::size_t k = std::size_t(t.count++);

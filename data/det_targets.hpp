@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <limits>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -41,6 +42,11 @@ double gaussian_radius(double height, double width, double min_overlap = 0.7);
 /// draws nothing.
 void draw_gaussian(cv::Mat& heatmap, cv::Point centre, int radius);
 
+/// The same with a radius per axis (TTFNet's elliptical Gaussian): sigma_x = (2 rx + 1) / 6 over
+/// columns centre.x +- rx, sigma_y = (2 ry + 1) / 6 over rows centre.y +- ry. rx == ry is the
+/// round one above; a negative radius draws nothing.
+void draw_gaussian(cv::Mat& heatmap, cv::Point centre, int radius_x, int radius_y);
+
 struct TargetParams {
   int stride = 8;            ///< output stride of the heatmap, px
   double min_overlap = 0.7;  ///< IoU of gaussian_radius
@@ -49,6 +55,13 @@ struct TargetParams {
   /// single-cell peak); 1 renders every object at least 3x3 cells, the other reading of the
   /// paper's "minimum box size of 3x3 ... for center rendering".
   int min_radius = 0;
+  /// The peak's shape: "round" (CenterNet, CenterTrack: one radius, gaussian_radius of the box,
+  /// set by its shorter side) or "elliptical" (TTFNet: radius floor(alpha * w / 2) across and
+  /// floor(alpha * h / 2) down, in cells, each at least min_radius). A near aircraft spans many
+  /// cells; with "round" all but its centre cell are negatives of the focal loss, and the
+  /// detector learns to keep its peak low there.
+  std::string shape = "round";
+  double alpha = 0.54;   ///< the elliptical radius' share of the box (TTFNet's 0.54)
   int max_objects = 32;  ///< regression slots per crop
 
   template <class V>
@@ -57,6 +70,8 @@ struct TargetParams {
     v("min_overlap", min_overlap, config::in_range(0.01, 0.99));
     v("min_box_px", min_box_px, config::in_range(0.0, 1000.0));
     v("min_radius", min_radius, config::in_range(0, 64));
+    v("shape", shape, config::one_of({"round", "elliptical"}));
+    v("alpha", alpha, config::in_range(0.01, 4.0));
     v("max_objects", max_objects, config::in_range(1, 4096));
   }
 };

@@ -65,6 +65,22 @@ TEST(DrawGaussian, ClippedAtTheBorderAndRadiusZero) {
   EXPECT_EQ(cv::countNonZero(none), 0);
 }
 
+TEST(DrawGaussian, EllipticalHasARadiusAndASigmaPerAxis) {
+  cv::Mat hm = cv::Mat::zeros(7, 7, CV_32FC1);
+  draw_gaussian(hm, {3, 3}, 2, 1);
+  // rx = 2: sigma_x = 5 / 6, 2 sigma_x^2 = 50 / 36; ry = 1: sigma_y = 0.5, 2 sigma_y^2 = 0.5.
+  EXPECT_EQ(hm.at<float>(3, 3), 1.0f);
+  EXPECT_NEAR(hm.at<float>(3, 5), std::exp(-4 * 0.72), 1e-6);      // dx = 2, the edge across
+  EXPECT_NEAR(hm.at<float>(4, 3), std::exp(-2.0), 1e-6);           // dy = 1
+  EXPECT_NEAR(hm.at<float>(2, 5), std::exp(-4 * 0.72 - 2), 1e-6);  // corner of the 5 x 3 cells
+  EXPECT_EQ(hm.at<float>(5, 3), 0.0f);                             // dy = 2 > ry
+  EXPECT_EQ(hm.at<float>(3, 6), 0.0f);                             // dx = 3 > rx
+  EXPECT_EQ(cv::countNonZero(hm), 15);
+  cv::Mat none = cv::Mat::zeros(3, 3, CV_32FC1);
+  draw_gaussian(none, {1, 1}, 1, -1);
+  EXPECT_EQ(cv::countNonZero(none), 0);
+}
+
 TEST(RenderTargets, IndexOffsetAndSizeOfAKnownBox) {
   // Crop 60 x 44 at stride 8: heatmap ceil(44 / 8) x ceil(60 / 8) = 6 x 8.
   // Box (20, 10, 12, 6): centre (26, 13); /8 = (3.25, 1.625): cell (3, 1), offset (0.25, 0.625),
@@ -131,6 +147,38 @@ TEST(RenderTargets, MinRadiusFloorsTheGaussian) {
   EXPECT_NEAR(t.heatmap.at<float>(1, 0), std::exp(-2.0), 1e-6);
   EXPECT_NEAR(t.heatmap.at<float>(0, 0), std::exp(-4.0), 1e-6);
   EXPECT_EQ(t.heatmap.at<float>(3, 1), 0.0f);
+}
+
+TEST(RenderTargets, EllipticalShapeSpreadsTheOblongBoxOfANearAircraft) {
+  // A 100 x 35 px wing-on aircraft at stride 8: 12.5 x 4.375 cells, centre (64, 28) -> cell
+  // (8, 3) of the 8 x 20 map of a 160 x 64 crop. Round: gaussian_radius(4.375, 12.5) = 1.8
+  // (the third case, set by the short side): radius 1 both ways, so 3 cells from the centre is
+  // a negative.
+  const TargetObject near_aircraft = object(14, 10.5, 100, 35);
+  const DetTargets round = render_targets({near_aircraft}, {160, 64}, {});
+  EXPECT_EQ(round.heatmap.at<float>(3, 8), 1.0f);
+  EXPECT_EQ(round.heatmap.at<float>(3, 11), 0.0f);
+  EXPECT_EQ(cv::countNonZero(round.heatmap), 9);
+  // Elliptical (alpha 0.54): rx = floor(0.54 * 12.5 / 2) = floor(3.375) = 3 (sigma 7 / 6,
+  // 2 sigma^2 = 98 / 36), ry = floor(0.54 * 4.375 / 2) = floor(1.18) = 1 (sigma 0.5).
+  TargetParams p;
+  p.shape = "elliptical";
+  const DetTargets t = render_targets({near_aircraft}, {160, 64}, p);
+  EXPECT_EQ(t.heatmap.at<float>(3, 8), 1.0f);
+  EXPECT_NEAR(t.heatmap.at<float>(3, 11), std::exp(-9 * 36 / 98.0), 1e-6);
+  EXPECT_NEAR(t.heatmap.at<float>(3, 5), std::exp(-9 * 36 / 98.0), 1e-6);
+  EXPECT_EQ(t.heatmap.at<float>(3, 12), 0.0f);
+  EXPECT_NEAR(t.heatmap.at<float>(4, 8), std::exp(-2.0), 1e-6);
+  EXPECT_EQ(t.heatmap.at<float>(5, 8), 0.0f);
+  EXPECT_EQ(cv::countNonZero(t.heatmap), 7 * 3);
+  // The regression targets do not depend on the shape.
+  EXPECT_EQ(t.index, round.index);
+  EXPECT_EQ(t.size, round.size);
+  EXPECT_EQ(t.offset, round.offset);
+  // A small aircraft (16 x 5 px: 2 x 0.625 cells) gets floor(0.54) = 0 both ways: min_radius.
+  p.min_radius = 1;
+  const DetTargets small = render_targets({object(8, 8, 16, 5)}, {32, 32}, p);
+  EXPECT_EQ(cv::countNonZero(small.heatmap), 9);
 }
 
 TEST(RenderTargets, TrackOffsetOnlyWithAPreviousCentre) {

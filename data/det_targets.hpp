@@ -57,9 +57,9 @@ struct TargetParams {
   int min_radius = 0;
   /// The peak's shape: "round" (CenterNet, CenterTrack: one radius, gaussian_radius of the box,
   /// set by its shorter side) or "elliptical" (TTFNet: radius floor(alpha * w / 2) across and
-  /// floor(alpha * h / 2) down, in cells, each at least min_radius). A near aircraft spans many
-  /// cells; with "round" all but its centre cell are negatives of the focal loss, and the
-  /// detector learns to keep its peak low there.
+  /// floor(alpha * h / 2) down, in cells, each at least min_radius). With "round" all but the
+  /// centre cell of a near aircraft are focal-loss negatives; "elliptical" did not raise the
+  /// scores of big aircraft on val, though (README, `targets.shape`).
   std::string shape = "round";
   double alpha = 0.54;   ///< the elliptical radius' share of the box (TTFNet's 0.54)
   int max_objects = 32;  ///< regression slots per crop

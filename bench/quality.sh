@@ -293,6 +293,16 @@ lines += [
 ]
 def cell(v):
     return "-" if v is None else f"{v:.3f}"
+def size_text(edges, thresholds):
+    """'0.575 < 32 px, 0.4 >= 32 px': one threshold per band of a box's longer side."""
+    names = ([f"< {edges[0]:g} px"] + [f"{a:g}-{b:g} px" for a, b in zip(edges, edges[1:])]
+             + [f">= {edges[-1]:g} px"])
+    return ", ".join(f"{t:g} {n}" for t, n in zip(thresholds, names))
+def threshold_text(m):
+    """A metrics column's score threshold(s) as scored."""
+    if m.get("size_thresholds"):
+        return size_text(m["size_edges_px"], m["size_thresholds"])
+    return f"{m['score_threshold']:.3f}"
 for col in ("sc_off", "sc_on"):
     c = th[col]
     if c is None:
@@ -302,6 +312,13 @@ for col in ("sc_off", "sc_on"):
                  f"{'yes' if c['rule_met'] else 'no (highest F1)'} | {cell(p['precision'])} | "
                  f"{cell(p['recall'])} | {cell(p['fppi'])} | {p['true_positives']} | "
                  f"{p['false_positives']} |")
+    if c.get("bands"):  # thresholds.size_edges_px: one threshold per size band, chosen too
+        b = c["banded"]
+        met = ", ".join("yes" if x["rule_met"] else "no" for x in c["bands"])
+        lines.append(f"| {col.replace('_', ' ').upper()} by size | "
+                     f"{size_text(c['size_edges_px'], c['size_thresholds'])} | {met} | "
+                     f"{cell(b['precision'])} | {cell(b['recall'])} | {cell(b['fppi'])} | "
+                     f"{b['true_positives']} | {b['false_positives']} |")
 lines += ["", f"![threshold sweep](bench/{report_name}/threshold_sweep.png)", ""]
 tune_file = f"{work}/tune_tracker/tuning.json"
 def track_row(name, m):
@@ -408,8 +425,8 @@ for name, title in (("test", "procedural skies"), ("test_photos", "real photogra
             f"## Test set `{name}` ({title}): {what}",
             "",
             f"{run['flights']} flights, {run['frames']} frames; score threshold SC off "
-            f"{run['sc_off']['score_threshold']:.3f}"
-            + (f", SC on {run['sc_on']['score_threshold']:.3f}" if run["sc_on"] else "")
+            f"{threshold_text(run['sc_off'])}"
+            + (f"; SC on {threshold_text(run['sc_on'])}" if run["sc_on"] else "")
             + ", classifier threshold "
             + (f"{ct:.3f}" if isinstance(ct := run.get("classifier_threshold"), (int, float))
                else "-")

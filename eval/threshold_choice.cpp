@@ -69,20 +69,60 @@ ThresholdChoice choose_threshold(std::vector<ThresholdPoint> sweep, const Thresh
   return c;
 }
 
+void choose_band_thresholds(ThresholdChoice& one, const std::vector<double>& candidates,
+                            const ThresholdRule& rule, const BandScorer& score) {
+  if (rule.size_edges_px.empty()) return;
+  constexpr double kDropped = 2.0;  // above any score: the band is not kept
+  const std::size_t n = rule.size_edges_px.size() + 1;
+  one.size_edges_px = rule.size_edges_px;
+  one.bands.clear();
+  one.size_thresholds.clear();
+  for (std::size_t b = 0; b < n; ++b) {
+    std::vector<double> thresholds(n, kDropped);
+    std::vector<ThresholdPoint> sweep;
+    for (double t : candidates) {
+      thresholds[b] = t;
+      ThresholdPoint p = score(thresholds);
+      p.threshold = t;
+      sweep.push_back(std::move(p));
+    }
+    ThresholdChoice band = choose_threshold(std::move(sweep), rule);
+    one.size_thresholds.push_back(band.rule_met ? band.threshold : one.threshold);
+    one.bands.push_back(std::move(band));
+  }
+  one.banded = score(one.size_thresholds);
+}
+
+namespace {
+
+Json point_json(const ThresholdPoint& p) {
+  return {{"threshold", p.threshold},
+          {"true_positives", p.true_positives},
+          {"false_positives", p.false_positives},
+          {"truth", p.truth},
+          {"precision", number_or_null(p.precision)},
+          {"recall", number_or_null(p.recall)},
+          {"fppi", number_or_null(p.fppi)},
+          {"f1", number_or_null(p.f1)},
+          {"precision_ci", to_json(p.precision_ci)},
+          {"recall_ci", to_json(p.recall_ci)}};
+}
+
+}  // namespace
+
 Json to_json(const ThresholdChoice& c) {
   Json sweep = Json::array();
-  for (const ThresholdPoint& p : c.sweep)
-    sweep.push_back({{"threshold", p.threshold},
-                     {"true_positives", p.true_positives},
-                     {"false_positives", p.false_positives},
-                     {"truth", p.truth},
-                     {"precision", number_or_null(p.precision)},
-                     {"recall", number_or_null(p.recall)},
-                     {"fppi", number_or_null(p.fppi)},
-                     {"f1", number_or_null(p.f1)},
-                     {"precision_ci", to_json(p.precision_ci)},
-                     {"recall_ci", to_json(p.recall_ci)}});
-  return {{"threshold", c.threshold}, {"rule_met", c.rule_met}, {"sweep", sweep}};
+  for (const ThresholdPoint& p : c.sweep) sweep.push_back(point_json(p));
+  Json j = {{"threshold", c.threshold}, {"rule_met", c.rule_met}, {"sweep", sweep}};
+  if (!c.bands.empty()) {
+    Json bands = Json::array();
+    for (const ThresholdChoice& b : c.bands) bands.push_back(to_json(b));
+    j["size_edges_px"] = c.size_edges_px;
+    j["size_thresholds"] = c.size_thresholds;
+    j["bands"] = std::move(bands);
+    j["banded"] = point_json(c.banded);
+  }
+  return j;
 }
 
 std::string format_sweep(const ThresholdChoice& c) {
@@ -103,6 +143,21 @@ std::string format_sweep(const ThresholdChoice& c) {
                   (long long)p.false_positives);
     out += row + cell(p.precision) + cell(p.recall) + cell(p.fppi) + cell(p.f1) + counts;
   }
+  if (c.bands.empty()) return out;
+  TrackMetricsParams bands;
+  bands.size_edges_px = c.size_edges_px;
+  bands.size_thresholds = c.size_thresholds;
+  out += "by size: " + describe_thresholds(bands) + "\n";
+  for (std::size_t b = 0; b < c.bands.size(); ++b)
+    if (!c.bands[b].rule_met)
+      out += "  band " + std::to_string(b) + ": rule not met, takes the one threshold\n";
+  const ThresholdPoint& p = c.banded;
+  char row[96];
+  std::snprintf(row, sizeof row, "%-9s", "  by size");
+  char counts[48];
+  std::snprintf(counts, sizeof counts, "%8lld%8lld\n", (long long)p.true_positives,
+                (long long)p.false_positives);
+  out += row + cell(p.precision) + cell(p.recall) + cell(p.fppi) + cell(p.f1) + counts;
   return out;
 }
 

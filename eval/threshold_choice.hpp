@@ -11,8 +11,21 @@
 //   instead, and the choice says the rule was not met.
 // - "max_f1": the candidate with the highest F1 = 2PR / (P + R) (ties: the lowest threshold).
 // A candidate with no detection has no precision and never meets min_precision.
+//
+// Size bands (rule.size_edges_px, TrackMetricsParams' bands on a box's longer side): after the
+// one-threshold sweep, each band gets a sweep of its own, scoring the chain with only that
+// band's detections kept at each candidate (the others dropped) against all the truth, and the
+// rule picks that band's threshold from it; a band where the rule is not met takes the
+// one-threshold choice. A band's recall falls as its threshold rises, so min_precision takes
+// the lowest threshold at which that band's detections are precise enough, and the chain's
+// precision at the band thresholds is at least min_precision when each band's is. Why: a near
+// aircraft scores lower than the noise dots that make most false positives (48 procedural val
+// flights, SC on: boxes of 32 px and more reach P 0.975 at 0.40, those under 32 px P 0.79 there
+// and 0.96 at 0.55). On photographs big false positives (clouds, roofs) score like near
+// aircraft, so the bands need a val set with photographs (docs/bench/quality_size_bands.md).
 
 #include <cstdint>
+#include <functional>
 #include <limits>
 #include <string>
 #include <vector>
@@ -31,6 +44,9 @@ struct ThresholdRule {
   /// none above 0.8), so the grid is fine.
   double step = 0.025;
   double max_threshold = 0.95;
+  /// px, strictly ascending: choose one threshold per size band (see the file comment) as well
+  /// as the one for every size; empty: the one threshold alone.
+  std::vector<double> size_edges_px;
 
   template <class V>
   void fields(V& v) {
@@ -38,6 +54,7 @@ struct ThresholdRule {
     v("min_precision", min_precision, config::in_range(0.0, 1.0));
     v("step", step, config::in_range(0.001, 1.0));
     v("max_threshold", max_threshold, config::in_range(0.0, 1.0));
+    v("size_edges_px", size_edges_px, config::in_range(1e-9, 1e6));
   }
 };
 
@@ -64,16 +81,35 @@ struct ThresholdChoice {
   double threshold = 0;
   bool rule_met = false;  ///< false: the fallback (highest F1) was taken
   std::vector<ThresholdPoint> sweep;
+  /// With size bands (rule.size_edges_px): the edges, each band's own choice (its sweep scores
+  /// that band's detections alone), the threshold each band takes and the chain's figures at
+  /// those; empty without.
+  std::vector<double> size_edges_px;
+  std::vector<ThresholdChoice> bands;
+  std::vector<double> size_thresholds;
+  ThresholdPoint banded;
 };
 
 /// The rule applied to `sweep` (ascending thresholds; see the file comment). A usage error for
 /// an empty sweep.
 ThresholdChoice choose_threshold(std::vector<ThresholdPoint> sweep, const ThresholdRule& rule);
 
+/// The chain scored with one score threshold per size band (TrackMetricsParams::size_thresholds
+/// over rule.size_edges_px); a threshold above 1 drops that band.
+using BandScorer = std::function<ThresholdPoint(const std::vector<double>& size_thresholds)>;
+
+/// Adds the size bands' choices to `one` (the one-threshold choice over `candidates`) by the
+/// file comment's procedure; `one` unchanged when rule.size_edges_px is empty.
+void choose_band_thresholds(ThresholdChoice& one, const std::vector<double>& candidates,
+                            const ThresholdRule& rule, const BandScorer& score);
+
 /// {threshold, rule_met, sweep: [{threshold, true_positives, false_positives, truth, precision,
-/// recall, fppi, f1, precision_ci, recall_ci}]}; undefined ratios are null.
+/// recall, fppi, f1, precision_ci, recall_ci}]}, with size bands also size_edges_px,
+/// size_thresholds, bands: [{threshold, rule_met, sweep}] and banded: a sweep point; undefined
+/// ratios are null.
 Json to_json(const ThresholdChoice& c);
-/// The sweep as a text table (threshold, P, R, FPPI, F1), the chosen row marked with '*'.
+/// The sweep as a text table (threshold, P, R, FPPI, F1), the chosen row marked with '*'; with
+/// size bands, a line per band and the chain's figures at the band thresholds.
 std::string format_sweep(const ThresholdChoice& c);
 
 }  // namespace airtrack::eval

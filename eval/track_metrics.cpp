@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <map>
 #include <unordered_map>
 
@@ -25,10 +26,58 @@ struct EncounterRow {
   std::vector<std::int64_t> track_ids;
 };
 
+/// "0.55" for 0.55, "0.4" for 0.4: a threshold or an edge as a person writes it.
+std::string short_number(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g", v);
+  return b;
+}
+
 }  // namespace
 
+double TrackMetricsParams::threshold_for(const Box& box) const {
+  if (size_thresholds.empty()) return score_threshold;
+  const double side = std::max(box.w, box.h);
+  const auto band =
+      std::upper_bound(size_edges_px.begin(), size_edges_px.end(), side) - size_edges_px.begin();
+  return size_thresholds[std::size_t(band)];
+}
+
+void validate(const TrackMetricsParams& params) {
+  validate(params.match);
+  const auto& edges = params.size_edges_px;
+  for (std::size_t i = 0; i < edges.size(); ++i)
+    if (!(edges[i] > (i ? edges[i - 1] : 0.0)))
+      config_error("metrics.size_edges_px: expected strictly ascending edges > 0, got " +
+                   short_number(edges[i]) + " at [" + std::to_string(i) + "]");
+  if (!params.size_thresholds.empty() && params.size_thresholds.size() != edges.size() + 1)
+    config_error("metrics.size_thresholds: expected " + std::to_string(edges.size() + 1) +
+                 " thresholds (one per band of size_edges_px), got " +
+                 std::to_string(params.size_thresholds.size()));
+}
+
+std::string describe_thresholds(const TrackMetricsParams& params) {
+  const auto& t = params.size_thresholds;
+  if (t.empty()) return short_number(params.score_threshold);
+  const auto& e = params.size_edges_px;
+  std::string out;
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    if (i) out += ", ";
+    out += short_number(t[i]) + " ";
+    if (e.empty())
+      out += "any size";
+    else if (i == 0)
+      out += "< " + short_number(e[0]) + " px";
+    else if (i == e.size())
+      out += ">= " + short_number(e.back()) + " px";
+    else
+      out += short_number(e[i - 1]) + "-" + short_number(e[i]) + " px";
+  }
+  return out;
+}
+
 TrackMetricsCounter::TrackMetricsCounter(TrackMetricsParams params) : params_(std::move(params)) {
-  validate(params_.match);
+  validate(params_);
   const auto& bins = params_.range_bins_m;
   if (bins.size() < 2) config_error("metrics.range_bins_m: needs at least 2 edges");
   for (std::size_t i = 1; i < bins.size(); ++i)
@@ -122,7 +171,7 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
     std::vector<Detection> kept;
     std::vector<std::int64_t> track;
     for (const auto& d : per_frame[i]) {
-      if (double(d.score) < params_.score_threshold) continue;
+      if (double(d.score) < params_.threshold_for(d.box)) continue;
       kept.push_back(d);
       if (d.track_id >= 0) any_track_id_ = true;
       track.push_back(d.track_id >= 0 ? d.track_id : -2 - own_tracks_++);
@@ -266,6 +315,10 @@ bool TrackMetricsCounter::aot_detected(const Encounter& e) const {
 TrackMetrics TrackMetricsCounter::metrics() const {
   TrackMetrics m;
   m.score_threshold = params_.score_threshold;
+  if (!params_.size_thresholds.empty()) {
+    m.size_edges_px = params_.size_edges_px;
+    m.size_thresholds = params_.size_thresholds;
+  }
   m.frames = frames_;
   m.truth = truth_;
   m.objects = std::int64_t(objects_.size());
@@ -354,6 +407,10 @@ Json to_json(const TrackMetrics& m) {
   const AotMetrics& a = m.aot;
   Json j;
   j["score_threshold"] = m.score_threshold;
+  if (!m.size_thresholds.empty()) {
+    j["size_edges_px"] = m.size_edges_px;
+    j["size_thresholds"] = m.size_thresholds;
+  }
   j["frames"] = m.frames;
   j["flights"] = m.flights;
   j["truth"] = m.truth;

@@ -108,6 +108,18 @@ struct TrackMetricsParams {
   MatchParams match;
   /// Detections scoring below this are ignored (the evaluator keeps s >= threshold).
   double score_threshold = 0.5;
+  /// Size bands: edges in px (strictly ascending, > 0) on a detection box's longer side; band i
+  /// holds the boxes with edges[i-1] <= side < edges[i] (band 0: side < edges[0]; the last:
+  /// side >= edges.back()). Used only with size_thresholds.
+  std::vector<double> size_edges_px;
+  /// One score threshold per size band (size_edges_px.size() + 1 of them), replacing
+  /// score_threshold band by band; empty: score_threshold for every size. Above 1: that band is
+  /// never kept. `eval thresholds` chooses them on val (ThresholdRule::size_edges_px): a near
+  /// aircraft scores lower than the noise dots that make most false positives.
+  std::vector<double> size_thresholds;
+
+  /// The score a detection with box `box` must reach to be kept.
+  double threshold_for(const Box& box) const;
   /// Paper EDR: tracked for at least this long before the range falls below edr_range_m.
   double edr_seconds = 3.0;
   double edr_range_m = 609.6;  ///< 2000 ft
@@ -122,6 +134,8 @@ struct TrackMetricsParams {
   void fields(V& v) {
     v("match", match);
     v("score_threshold", score_threshold, config::in_range(0.0, 1.0));
+    v("size_edges_px", size_edges_px, config::in_range(1e-9, 1e6));
+    v("size_thresholds", size_thresholds, config::at_least(0.0));
     v("edr_seconds", edr_seconds, config::at_least(0.0));
     v("edr_range_m", edr_range_m, config::at_least(0.0));
     v("range_bins_m", range_bins_m, config::at_least(0.0));
@@ -166,8 +180,18 @@ struct AotMetrics {
   double afdr = std::numeric_limits<double>::quiet_NaN();
 };
 
+/// Cross-field checks: size_edges_px strictly ascending, size_thresholds empty or one per band,
+/// and the match parameters; a config Error naming the field.
+void validate(const TrackMetricsParams& params);
+
+/// The thresholds of `params` in words: "0.55", or "0.575 < 16 px, 0.45 16-32 px, 0.4 >= 32 px"
+/// with size bands.
+std::string describe_thresholds(const TrackMetricsParams& params);
+
 struct TrackMetrics {
   double score_threshold = 0;
+  /// The size bands scored at (TrackMetricsParams), empty without.
+  std::vector<double> size_edges_px, size_thresholds;
   std::int64_t frames = 0;
   std::int64_t truth = 0;    ///< objects with a non-empty box
   std::int64_t objects = 0;  ///< distinct objects (flight, id) behind `truth`: P's and R's sample
@@ -252,7 +276,8 @@ class TrackMetricsCounter {
 
 /// Keys precision, recall, edr, fppi, idspi, precision_ci, recall_ci, edr_ci ([lo, hi] or null),
 /// frames, flights, truth, objects, true_positives, false_positives,
-/// id_switches, encounters, observable_encounters, tracked_encounters, score_threshold, horizon:
+/// id_switches, encounters, observable_encounters, tracked_encounters, score_threshold (and,
+/// with size bands, size_edges_px and size_thresholds), horizon:
 /// {above, below: {truth, true_positives, precision, recall}}, aot: {edr_300, edr_300_ci, hfar,
 /// fppi, afdr, encounters, detected_encounters, flights, false_tracks, false_positives,
 /// max_encounter_range_m, afdr_truth, afdr_detected}, are_deg_s, are_samples, are_truth,

@@ -11,6 +11,7 @@
 #include "core/plot.hpp"
 #include "data/aot.hpp"
 #include "data/sidecar.hpp"
+#include "jobs/retrack.hpp"
 #include "models/checkpoint.hpp"
 
 namespace airtrack::jobs {
@@ -97,13 +98,22 @@ eval::ThresholdChoice sweep_results(const std::filesystem::path& results_json,
                                     const eval::TrackMetricsParams& params,
                                     const eval::ThresholdRule& rule, double lowest) {
   const LoadedResults loaded = load_results(results_json, data);
+  const std::vector<double> candidates = eval::candidate_thresholds(rule, lowest);
   std::vector<eval::ThresholdPoint> sweep;
-  for (double t : eval::candidate_thresholds(rule, lowest)) {
+  for (double t : candidates) {
     eval::TrackMetricsParams p = params;
     p.score_threshold = t;
+    p.size_thresholds.clear();
     sweep.push_back(eval::threshold_point(score(loaded, p)));
   }
-  return eval::choose_threshold(std::move(sweep), rule);
+  eval::ThresholdChoice choice = eval::choose_threshold(std::move(sweep), rule);
+  eval::choose_band_thresholds(choice, candidates, rule, [&](const std::vector<double>& t) {
+    eval::TrackMetricsParams p = params;
+    p.size_edges_px = rule.size_edges_px;
+    p.size_thresholds = t;
+    return eval::threshold_point(score(loaded, p));
+  });
+  return choice;
 }
 
 plot::Chart sweep_chart(const ThresholdTuning& t) {
@@ -175,9 +185,10 @@ TrackRun evaluate_chain(const TrackConfig& config, const TrackInputs& inputs,
       {"speed", speed},
       {"backend", r.backend},
       {"inference", r.inference},
-      {"score threshold", r.has_sc ? "SC off " + std::to_string(r.sc_off.score_threshold) +
-                                         ", SC on " + std::to_string(r.sc_on.score_threshold)
-                                   : std::to_string(r.sc_off.score_threshold)}};
+      {"score threshold", r.has_sc
+                              ? "SC off " + eval::describe_thresholds(config.metrics) + "; SC on " +
+                                    eval::describe_thresholds(sc_on_metrics(config))
+                              : eval::describe_thresholds(config.metrics)}};
   if (inputs.secondary) facts.insert(facts.begin() + 1, {"secondary", inputs.secondary->string()});
   if (inputs.classifier)
     facts.insert(facts.begin() + 1,
@@ -200,25 +211,56 @@ eval::TrackMetrics evaluate_results(const std::filesystem::path& results_json,
   return m;
 }
 
+namespace {
+
+/// The rule on the results `out` holds (SC off, and SC on when t.run.has_sc), into t; writes
+/// thresholds.json (to_json(t) plus `facts`) and the sweep plot.
+void choose_on_results(ThresholdTuning& t, const TrackConfig& config,
+                       const std::filesystem::path& data, const std::filesystem::path& out,
+                       const Json& facts) {
+  t.rule = config.thresholds;
+  // The results hold every tracked detection over the decode threshold: the lowest candidate.
+  const double lowest = config.decode.threshold;
+  t.sc_off = sweep_results(out / "results_sc_off.json", data, config.metrics, t.rule, lowest);
+  if (t.run.has_sc)
+    t.sc_on = sweep_results(out / "results.json", data, config.metrics, t.rule, lowest);
+  Json j = to_json(t);
+  j.update(facts);
+  write_json_atomic(out / kThresholdsFile, j);
+  write_file_atomic(out / kThresholdSweepPlot, plot::render_png(sweep_chart(t)));
+}
+
+}  // namespace
+
 ThresholdTuning tune_thresholds(const TrackConfig& config, const TrackInputs& inputs,
                                 const std::filesystem::path& out, bool overwrite,
                                 c10::Device device, const ChainModels* models) {
   ThresholdTuning t;
-  t.rule = config.thresholds;
   t.run = track(config, inputs, out, overwrite, device, models);
-  // The results hold every tracked detection over the decode threshold: the lowest candidate.
-  const double lowest = config.decode.threshold;
-  t.sc_off =
-      sweep_results(out / "results_sc_off.json", inputs.data, config.metrics, t.rule, lowest);
-  if (t.run.has_sc)
-    t.sc_on = sweep_results(out / "results.json", inputs.data, config.metrics, t.rule, lowest);
-  Json j = to_json(t);
-  j["detector"] = inputs.detector.string();
-  j["classifier"] = inputs.classifier ? Json(inputs.classifier->string()) : Json();
-  j["data"] = inputs.data.string();
-  j["split"] = inputs.split;
-  write_json_atomic(out / kThresholdsFile, j);
-  write_file_atomic(out / kThresholdSweepPlot, plot::render_png(sweep_chart(t)));
+  choose_on_results(t, config, inputs.data, out,
+                    {{"detector", inputs.detector.string()},
+                     {"classifier", inputs.classifier ? Json(inputs.classifier->string()) : Json()},
+                     {"data", inputs.data.string()},
+                     {"split", inputs.split}});
+  return t;
+}
+
+ThresholdTuning retune_thresholds(const TrackConfig& config,
+                                  const std::filesystem::path& inputs_json,
+                                  const std::filesystem::path& data,
+                                  const std::filesystem::path& out, bool overwrite) {
+  const RetrackRun r = retrack(config, inputs_json, data, out, overwrite);
+  ThresholdTuning t;
+  t.run.flights = r.flights;
+  t.run.frames = r.frames;
+  t.run.has_sc = r.has_sc;
+  t.run.classifier_threshold = kUnknownClassifierThreshold;
+  // The folder is then a thresholds run like any other (bench/tune_tracker.py replays it).
+  if (std::filesystem::weakly_canonical(inputs_json) !=
+      std::filesystem::weakly_canonical(out / kTrackerInputsFile))
+    write_file_atomic(out / kTrackerInputsFile, read_file(inputs_json));
+  choose_on_results(t, config, data, out,
+                    {{"inputs", inputs_json.string()}, {"data", data.string()}, {"split", "all"}});
   return t;
 }
 
@@ -226,7 +268,10 @@ Json to_json(const ThresholdTuning& t) {
   return {{"rule", config::to_json(t.rule)},
           {"flights", t.run.flights},
           {"frames", t.run.frames},
-          {"classifier_threshold", t.run.has_sc ? Json(t.run.classifier_threshold) : Json()},
+          {"classifier_threshold",
+           t.run.has_sc && t.run.classifier_threshold != kUnknownClassifierThreshold
+               ? Json(t.run.classifier_threshold)
+               : Json()},
           {"sc_off", eval::to_json(t.sc_off)},
           {"sc_on", t.run.has_sc ? eval::to_json(t.sc_on) : Json()}};
 }
@@ -269,10 +314,46 @@ void apply_thresholds(const std::filesystem::path& file, TrackConfig& config) {
                   c["threshold"].dump());
     return t;
   };
+  // With size bands: the column's size_thresholds and size_edges_px, checked as the config's.
+  auto bands_of = [&](const char* column) {
+    std::vector<double> edges, thresholds;
+    const Json& c = j[column];
+    if (c.is_null() || !c.contains("size_thresholds")) return std::pair{edges, thresholds};
+    auto numbers = [&](const char* field, std::vector<double>& out) {
+      const Json& a = c.contains(field) ? c[field] : Json();
+      if (!a.is_array())
+        input_error(name + ": " + column + "/" + field + ": expected a list of numbers, got " +
+                    a.dump());
+      for (const Json& x : a) {
+        if (!x.is_number() || !(x.get<double>() >= 0))
+          input_error(name + ": " + column + "/" + field + ": expected numbers >= 0, got " +
+                      a.dump());
+        out.push_back(x.get<double>());
+      }
+    };
+    numbers("size_edges_px", edges);
+    numbers("size_thresholds", thresholds);
+    eval::TrackMetricsParams check;
+    check.size_edges_px = edges;
+    check.size_thresholds = thresholds;
+    try {
+      eval::validate(check);
+    } catch (const Error& e) {
+      input_error(name + ": " + column + ": " + e.what());
+    }
+    return std::pair{edges, thresholds};
+  };
   const std::optional<double> off = threshold_of("sc_off");
   if (!off) input_error(name + ": sc_off: expected {threshold, ...}, got null");
   config.metrics.score_threshold = *off;
   config.sc_on_score_threshold = threshold_of("sc_on").value_or(-1);
+  const auto [edges_off, bands_off] = bands_of("sc_off");
+  const auto [edges_on, bands_on] = bands_of("sc_on");
+  if (!bands_off.empty() && !bands_on.empty() && edges_on != edges_off)
+    input_error(name + ": sc_on/size_edges_px: differ from sc_off's");
+  config.metrics.size_edges_px = bands_off.empty() ? edges_on : edges_off;
+  config.metrics.size_thresholds = bands_off;
+  config.sc_on_size_thresholds = bands_on;
 }
 
 }  // namespace airtrack::jobs

@@ -64,15 +64,30 @@ ThresholdTuning tune_thresholds(const TrackConfig& config, const TrackInputs& in
                                 c10::Device device = c10::Device(c10::kCPU),
                                 const ChainModels* models = nullptr);
 
-/// {rule, flights, frames, classifier_threshold (null without SC), sc_off, sc_on (null without
-/// SC): eval::to_json(ThresholdChoice)}.
+/// `airtrack eval thresholds --inputs`: the same choice on a replay of an earlier run's
+/// tracker_inputs.json (jobs/retrack.hpp: the tracker and intruder settings of `config`, no
+/// network, seconds) into `out`, which then also holds that file. For another rule, other size
+/// bands or a retuned tracker without running the detector again; the classifier's threshold is
+/// the one that run used (written as null: the inputs do not record it).
+ThresholdTuning retune_thresholds(const TrackConfig& config,
+                                  const std::filesystem::path& inputs_json,
+                                  const std::filesystem::path& data,
+                                  const std::filesystem::path& out, bool overwrite = false);
+
+/// TrackRun::classifier_threshold of a replay: not known.
+inline constexpr double kUnknownClassifierThreshold = -1;
+
+/// {rule, flights, frames, classifier_threshold (null without SC or unknown), sc_off, sc_on
+/// (null without SC): eval::to_json(ThresholdChoice)}.
 Json to_json(const ThresholdTuning& t);
 /// The choice per column and its sweep table.
 std::string format_tuning(const ThresholdTuning& t);
 
 /// Sets config.metrics.score_threshold from a thresholds file's sc_off/threshold and
-/// config.sc_on_score_threshold from its sc_on/threshold (-1 when it has none). An input error
-/// naming the file and the field for a file that is not one.
+/// config.sc_on_score_threshold from its sc_on/threshold (-1 when it has none), and with size
+/// bands metrics.size_edges_px, metrics.size_thresholds and sc_on_size_thresholds from their
+/// size_edges_px and size_thresholds (cleared without). An input error naming the file and the
+/// field for a file that is not one.
 void apply_thresholds(const std::filesystem::path& file, TrackConfig& config);
 
 }  // namespace airtrack::jobs

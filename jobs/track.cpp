@@ -127,7 +127,8 @@ Json results_entry(const std::string& img_name, const std::vector<Detection>& de
 }
 
 void validate(const TrackConfig& config) {
-  eval::validate(config.metrics.match);
+  eval::validate(config.metrics);
+  eval::validate(sc_on_metrics(config));
   if (config.classifier_threshold < 0 && config.classifier_threshold != -1)
     config_error("classifier_threshold: -1 (the classifier run's) or in [0, 1], got " +
                  std::to_string(config.classifier_threshold));
@@ -139,6 +140,7 @@ void validate(const TrackConfig& config) {
 eval::TrackMetricsParams sc_on_metrics(const TrackConfig& config) {
   eval::TrackMetricsParams params = config.metrics;
   if (config.sc_on_score_threshold >= 0) params.score_threshold = config.sc_on_score_threshold;
+  if (!config.sc_on_size_thresholds.empty()) params.size_thresholds = config.sc_on_size_thresholds;
   return params;
 }
 

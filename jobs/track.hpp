@@ -74,6 +74,9 @@ struct TrackConfig {
   /// The SC-on column's score threshold; -1: metrics.score_threshold. `eval thresholds` chooses
   /// both on the detector run's val flights (`--thresholds` applies its file).
   double sc_on_score_threshold = -1;
+  /// The SC-on column's thresholds per size band of metrics.size_edges_px; empty:
+  /// metrics.size_thresholds (eval::TrackMetricsParams).
+  std::vector<double> sc_on_size_thresholds;
   /// The rule `airtrack eval thresholds` chooses the score thresholds by
   /// (eval/threshold_choice.hpp).
   eval::ThresholdRule thresholds;
@@ -99,6 +102,7 @@ struct TrackConfig {
     v("intruder", intruder);
     v("metrics", metrics);
     v("sc_on_score_threshold", sc_on_score_threshold, config::in_range(-1.0, 1.0));
+    v("sc_on_size_thresholds", sc_on_size_thresholds, config::at_least(0.0));
     v("thresholds", thresholds);
     v("alignment", alignment,
       config::one_of({"onboard", "detector", "truth", "lk", "flownet", "none"}));
@@ -112,7 +116,8 @@ struct TrackConfig {
 /// of -1 or in [0, 1]); a config Error naming the field.
 void validate(const TrackConfig& config);
 
-/// The metrics parameters of the SC-on column: config.metrics at sc_on_score_threshold.
+/// The metrics parameters of the SC-on column: config.metrics at sc_on_score_threshold and
+/// sc_on_size_thresholds.
 eval::TrackMetricsParams sc_on_metrics(const TrackConfig& config);
 
 struct TrackInputs {

@@ -28,8 +28,9 @@ void ChainArgs::add_to(CLI::App& cmd, bool with_thresholds) {
   if (with_thresholds)
     cmd.add_option("--thresholds", thresholds,
                    "a thresholds.json of `airtrack eval thresholds`: the SC-off and SC-on score "
-                   "thresholds chosen on the detector run's val flights (replaces "
-                   "metrics.score_threshold and sc_on_score_threshold)");
+                   "thresholds chosen on the detector run's val flights, one per size band with "
+                   "thresholds.size_edges_px (replaces metrics.score_threshold, "
+                   "metrics.size_thresholds and sc_on_*)");
   cmd.add_option("--split", split, "all, or the detector run's train or val flights")
       ->check(CLI::IsMember({"all", "train", "val"}))
       ->capture_default_str();

@@ -190,6 +190,7 @@ void setup_eval(CLI::App& cmd) {
 /// thresholds chosen by the config's rule.
 void add_eval_thresholds(CLI::App& eval) {
   auto args = std::make_shared<ChainArgs>();
+  auto replay = std::make_shared<std::string>();
   args->split = "val";
   CLI::App* cmd = eval.add_subcommand(
       "thresholds",
@@ -200,16 +201,33 @@ void add_eval_thresholds(CLI::App& eval) {
       "run held out) into --out, scores its results at every threshold from decode.threshold "
       "to thresholds.max_threshold by thresholds.step and applies thresholds.rule (min_precision: "
       "the highest recall with P >= thresholds.min_precision, else the highest F1; max_f1). "
-      "Writes thresholds.json and threshold_sweep.png; `airtrack eval --thresholds "
-      "OUT/thresholds.json` (and `track`) then score at the chosen thresholds.");
+      "With thresholds.size_edges_px it also chooses one threshold per size band (the box's "
+      "longer side), each by the rule on that band's detections. Writes thresholds.json and "
+      "threshold_sweep.png; `airtrack eval --thresholds OUT/thresholds.json` (and `track`) then "
+      "score at the chosen thresholds. --inputs replays an earlier run's tracker inputs instead "
+      "of running the networks (another rule or size bands in seconds).");
   args->add_to(*cmd, false);
-  on_run(*cmd, [args]() {
+  cmd->add_option("--inputs", *replay,
+                  "tracker_inputs.json of an earlier `eval thresholds` (or `eval`) run on the same "
+                  "--data: replay it instead of running the networks");
+  on_run(*cmd, [args, replay]() {
     const jobs::TrackConfig config = args->load_config();
-    const c10::Device device = parse_device(runtime_options().device);
-    const jobs::ResolvedChain chain = args->resolve(config, device);
-    const jobs::ThresholdTuning t =
-        jobs::tune_thresholds(config, chain.inputs, args->out, args->overwrite, device,
-                              chain.models ? &*chain.models : nullptr);
+    auto choose = [&]() {
+      if (replay->empty()) {
+        const c10::Device device = parse_device(runtime_options().device);
+        const jobs::ResolvedChain chain = args->resolve(config, device);
+        return jobs::tune_thresholds(config, chain.inputs, args->out, args->overwrite, device,
+                                     chain.models ? &*chain.models : nullptr);
+      }
+      const jobs::ChainSource& s = args->source;
+      if (!(s.models + s.detector + s.secondary + s.classifier + s.aligner).empty())
+        usage_error(
+            "--inputs replays a run: --models, --detector, --secondary, --classifier "
+            "and --aligner do not apply");
+      args->require();
+      return jobs::retune_thresholds(config, *replay, args->data, args->out, args->overwrite);
+    };
+    const jobs::ThresholdTuning t = choose();
     std::cout << jobs::format_tuning(t) << "thresholds: "
               << (std::filesystem::path(args->out) / jobs::kThresholdsFile).string() << "\n";
     if (!args->json.empty()) write_json_atomic(args->json, to_json(t));
@@ -270,7 +288,8 @@ void add_eval_retrack(CLI::App& eval) {
   cmd->add_flag("--overwrite", args->overwrite, "replace the outputs of an earlier run in --out");
   cmd->add_option("--thresholds", args->thresholds,
                   "a thresholds.json of `airtrack eval thresholds` (its SC-off and SC-on score "
-                  "thresholds replace metrics.score_threshold and sc_on_score_threshold)");
+                  "thresholds, per size band or not, replace metrics.score_threshold, "
+                  "metrics.size_thresholds and sc_on_*)");
   cmd->add_option("--json", args->json, "also write the metrics as JSON to this file");
   on_run(*cmd, [args]() {
     jobs::TrackConfig config = args->config.load<jobs::TrackConfig>();

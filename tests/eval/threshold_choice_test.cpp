@@ -2,6 +2,7 @@
 // F1 fallback, max_f1, and undefined ratios.
 #include "eval/threshold_choice.hpp"
 
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -31,7 +32,7 @@ std::vector<ThresholdPoint> sweep() {
 }
 
 TEST(ThresholdChoice, CandidatesAreTheMultiplesOfTheStepFromTheDecodeThresholdUp) {
-  ThresholdRule rule;  // step 0.025 up to 0.95
+  ThresholdRule rule;                                      // step 0.025 up to 0.95
   EXPECT_EQ(candidate_thresholds(rule, 0.3).size(), 27u);  // 0.300, 0.325, ..., 0.950
   EXPECT_NEAR(candidate_thresholds(rule, 0.3)[1], 0.325, 1e-12);
   rule.step = 0.05;
@@ -91,6 +92,70 @@ TEST(ThresholdChoice, TheTableMarksTheChosenRow) {
   const std::string table = format_sweep(choose_threshold(sweep(), ThresholdRule{}));
   EXPECT_NE(table.find("*    0.50   0.960   0.400"), std::string::npos) << table;
   EXPECT_NE(table.find("     0.30   0.800   0.500"), std::string::npos) << table;
+}
+
+/// Two populated size bands and an empty one, over candidates 0.3, 0.4, 0.5 and 100 truths.
+/// Band 0 (< 32 px, noise dots) TP / FP: 0.3 50 / 50, 0.4 45 / 10, 0.5 40 / 1; band 1 (32-64):
+/// 20 / 0, 18 / 0, 10 / 0; band 2 (>= 64): nothing. A threshold of 2 drops its band.
+ThresholdPoint banded_point(const std::vector<double>& t) {
+  auto at = [](double threshold, std::array<std::int64_t, 3> counts) {
+    return threshold > 1 ? 0 : counts[std::size_t(std::lround((threshold - 0.3) * 10))];
+  };
+  TrackMetrics m;
+  m.true_positives = at(t[0], {50, 45, 40}) + at(t[1], {20, 18, 10});
+  m.false_positives = at(t[0], {50, 10, 1});
+  m.truth = 100;
+  const auto kept = m.true_positives + m.false_positives;
+  m.precision = kept ? double(m.true_positives) / double(kept) : kNaN;
+  m.recall = double(m.true_positives) / 100;
+  return threshold_point(m);
+}
+
+TEST(ThresholdChoice, EachSizeBandTakesTheRuleOnItsOwnDetections) {
+  ThresholdRule rule;  // min_precision 0.95
+  rule.size_edges_px = {32, 64};
+  const std::vector<double> candidates = {0.3, 0.4, 0.5};
+  // One threshold: 0.3 P 70 / 120, 0.4 63 / 73 = 0.863, 0.5 50 / 51 = 0.980: 0.5, R 0.50.
+  std::vector<ThresholdPoint> one;
+  for (double t : candidates) {
+    ThresholdPoint p = banded_point({t, t, t});
+    p.threshold = t;
+    one.push_back(p);
+  }
+  ThresholdChoice c = choose_threshold(one, rule);
+  EXPECT_DOUBLE_EQ(c.threshold, 0.5);
+  choose_band_thresholds(c, candidates, rule, banded_point);
+  ASSERT_EQ(c.bands.size(), 3u);
+  // Band 0 alone: P 0.5, 0.818, 0.976: 0.5. Band 1 alone: P 1 throughout, R highest at 0.3.
+  // Band 2: no detection, no precision: the rule is not met and it takes the one threshold.
+  EXPECT_DOUBLE_EQ(c.bands[0].threshold, 0.5);
+  EXPECT_EQ(c.bands[0].sweep[1].true_positives, 45);
+  EXPECT_EQ(c.bands[0].sweep[1].false_positives, 10);
+  EXPECT_DOUBLE_EQ(c.bands[0].sweep[2].threshold, 0.5);
+  EXPECT_DOUBLE_EQ(c.bands[1].threshold, 0.3);
+  EXPECT_TRUE(c.bands[1].rule_met);
+  EXPECT_FALSE(c.bands[2].rule_met);
+  EXPECT_EQ(c.size_thresholds, (std::vector<double>{0.5, 0.3, 0.5}));
+  // The chain at those: TP 40 + 20, FP 1: P 60 / 61, R 0.60 against the one threshold's 0.50.
+  EXPECT_EQ(c.banded.true_positives, 60);
+  EXPECT_EQ(c.banded.false_positives, 1);
+  EXPECT_NEAR(c.banded.recall, 0.6, 1e-12);
+  const Json j = to_json(c);
+  EXPECT_EQ(j["size_thresholds"], Json({0.5, 0.3, 0.5}));
+  EXPECT_EQ(j["size_edges_px"], Json({32, 64}));
+  EXPECT_EQ(j["bands"].size(), 3u);
+  EXPECT_EQ(j["banded"]["true_positives"], 60);
+  const std::string table = format_sweep(c);
+  EXPECT_NE(table.find("by size: 0.5 < 32 px, 0.3 32-64 px, 0.5 >= 64 px"), std::string::npos)
+      << table;
+  EXPECT_NE(table.find("band 2: rule not met"), std::string::npos) << table;
+  EXPECT_NE(table.find("  by size   0.984   0.600"), std::string::npos) << table;
+
+  // Without edges nothing is added.
+  ThresholdChoice plain = choose_threshold(one, ThresholdRule{});
+  choose_band_thresholds(plain, candidates, ThresholdRule{}, banded_point);
+  EXPECT_TRUE(plain.bands.empty());
+  EXPECT_FALSE(to_json(plain).contains("bands"));
 }
 
 }  // namespace

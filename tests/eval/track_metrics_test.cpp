@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <functional>
+#include <tuple>
 
 #include <gtest/gtest.h>
 
@@ -431,6 +432,65 @@ TEST(TrackMetrics, EmptyIsAllNullAndMisalignedInputIsAnError) {
   EXPECT_TRUE(j["are_deg_s"].is_null());
   EXPECT_EQ(j["are_truth"], "");
   EXPECT_TRUE(j["by_range"][0]["p_track"].is_null());
+}
+
+/// Size bands: each detection is kept at the threshold of its box's longer side's band.
+TEST(TrackMetrics, SizeThresholdsKeepEachBandAtItsOwnScore) {
+  TrackMetricsParams p;
+  p.score_threshold = 0.9;  // replaced band by band
+  p.size_edges_px = {16, 32};
+  p.size_thresholds = {0.6, 0.45, 0.3};
+  Box box{0, 0, 10, 10};
+  EXPECT_EQ(p.threshold_for(box), 0.6);  // side 10 < 16
+  box.h = 16;
+  EXPECT_EQ(p.threshold_for(box), 0.45);  // 16 <= side < 32: an edge opens its band
+  box.w = 40;
+  EXPECT_EQ(p.threshold_for(box), 0.3);  // side 40 >= 32
+  EXPECT_EQ(describe_thresholds(p), "0.6 < 16 px, 0.45 16-32 px, 0.3 >= 32 px");
+  TrackMetricsParams one;
+  one.score_threshold = 0.55;
+  EXPECT_EQ(one.threshold_for(box), 0.55);
+  EXPECT_EQ(describe_thresholds(one), "0.55");
+
+  // Frame 0: a 10 x 10 false positive at 0.5 (band 0: dropped) and a 40 x 40 aircraft found at
+  // 0.35 (band 2: kept). Frame 1: a 10 x 10 aircraft at 0.5 (band 0: dropped, a miss) and a
+  // 20 x 20 false positive at 0.5 (band 1: kept). TP 1, FP 1 of truth 2.
+  data::Flight f = flight("f", {0, 1});
+  f.frames[0].objects = {object("Airplane1", 100, 100)};
+  f.frames[0].objects[0].box = {100, 100, 40, 40};
+  f.frames[1].objects = {object("Airplane1", 100, 100)};
+  Detection big = det(100, 100, 1, 0.35f), mid = det(400, 400, 2, 0.5f);
+  big.box.w = big.box.h = 40;
+  mid.box.w = mid.box.h = 20;
+  const PerFrame dets = {{det(300, 300, 3, 0.5f), big}, {det(100, 100, 1, 0.5f), mid}};
+  TrackMetricsCounter c(p);
+  c.add_flight(f, dets);
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.true_positives, 1);
+  EXPECT_EQ(m.false_positives, 1);
+  EXPECT_EQ(m.truth, 2);
+  const Json j = to_json(m);
+  EXPECT_EQ(j["size_thresholds"], Json({0.6, 0.45, 0.3}));
+  EXPECT_EQ(j["size_edges_px"], Json({16, 32}));
+  EXPECT_FALSE(to_json(TrackMetricsCounter({}).metrics()).contains("size_thresholds"));
+
+  // One threshold per band, and edges that ascend: else a config error naming the field.
+  for (const auto& [edges, thresholds, field] :
+       std::vector<std::tuple<std::vector<double>, std::vector<double>, std::string>>{
+           {{16, 32}, {0.5, 0.4}, "metrics.size_thresholds"},
+           {{32, 16}, {0.5, 0.4, 0.3}, "metrics.size_edges_px"},
+           {{0}, {0.5, 0.4}, "metrics.size_edges_px"}}) {
+    TrackMetricsParams bad;
+    bad.size_edges_px = edges;
+    bad.size_thresholds = thresholds;
+    try {
+      TrackMetricsCounter{bad};
+      FAIL() << field;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::kConfig);
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  }
 }
 
 TEST(TrackMetrics, PTrackAndRangeErrorByRange) {

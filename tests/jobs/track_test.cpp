@@ -376,6 +376,67 @@ TEST_F(TrackJob, TunedThresholdsAreTheRuleOnTheRescoredResultsAndApplyToEval) {
   }
 }
 
+TEST_F(TrackJob, SizeBandThresholdsAreChosenAppliedAndScoredAsChosen) {
+  jobs::TrackConfig c = config();
+  c.thresholds.rule = "max_f1";
+  c.thresholds.step = 0.25;
+  c.thresholds.max_threshold = 0.75;
+  c.thresholds.size_edges_px = {16};
+  const fs::path out = root_ / "tune_bands";
+  const jobs::ThresholdTuning t = jobs::tune_thresholds(c, inputs(), out);
+  ASSERT_EQ(t.sc_off.bands.size(), 2u);
+  ASSERT_EQ(t.sc_off.size_thresholds.size(), 2u);
+  EXPECT_EQ(t.sc_off.bands[0].sweep.size(), 4u);
+  // Each band's sweep point is the written results scored with only that band kept.
+  for (std::size_t b = 0; b < 2; ++b)
+    for (const eval::ThresholdPoint& p : t.sc_off.bands[b].sweep) {
+      eval::TrackMetricsParams params = c.metrics;
+      params.size_edges_px = {16};
+      params.size_thresholds = {2, 2};
+      params.size_thresholds[b] = p.threshold;
+      const eval::TrackMetrics m =
+          jobs::score_results(out / "results_sc_off.json", root_ / "data", params);
+      EXPECT_EQ(p.true_positives, m.true_positives);
+      EXPECT_EQ(p.false_positives, m.false_positives);
+    }
+  EXPECT_EQ(read(out / "thresholds.json")["sc_off"]["size_edges_px"], Json({16}));
+
+  // Replayed from the run's tracker inputs (`eval thresholds --inputs`): the same choice, and
+  // the folder holds the inputs as a thresholds run does.
+  const fs::path again = root_ / "retune_bands";
+  const jobs::ThresholdTuning re =
+      jobs::retune_thresholds(c, out / "tracker_inputs.json", root_ / "data", again);
+  EXPECT_EQ(eval::to_json(re.sc_off), eval::to_json(t.sc_off));
+  EXPECT_EQ(re.run.frames, t.run.frames);
+  EXPECT_EQ(read_file(again / "tracker_inputs.json"), read_file(out / "tracker_inputs.json"));
+  EXPECT_EQ(read(again / "thresholds.json")["inputs"], (out / "tracker_inputs.json").string());
+
+  // Applied, the chain scores each band at its threshold and finds what the choice said.
+  jobs::TrackConfig applied = config();
+  jobs::apply_thresholds(out / "thresholds.json", applied);
+  EXPECT_EQ(applied.metrics.size_edges_px, (std::vector<double>{16}));
+  EXPECT_EQ(applied.metrics.size_thresholds, t.sc_off.size_thresholds);
+  EXPECT_TRUE(applied.sc_on_size_thresholds.empty());  // no classifier: no SC-on column
+  const jobs::TrackRun r = jobs::track(applied, inputs(), root_ / "applied_bands");
+  EXPECT_EQ(r.sc_off.true_positives, t.sc_off.banded.true_positives);
+  EXPECT_EQ(r.sc_off.false_positives, t.sc_off.banded.false_positives);
+  EXPECT_EQ(r.sc_off.size_thresholds, t.sc_off.size_thresholds);
+
+  // A band list that does not fit its edges: an input error naming the file and the column.
+  const fs::path bad = root_ / "bad_bands.json";
+  write_file_atomic(bad, R"({"sc_off": {"threshold": 0.5, "size_edges_px": [16, 8],
+                              "size_thresholds": [0.5, 0.4, 0.3]}, "sc_on": null})");
+  try {
+    jobs::apply_thresholds(bad, applied);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+    EXPECT_NE(std::string(e.what()).find(bad.string() + ": sc_off: "), std::string::npos)
+        << e.what();
+    EXPECT_NE(std::string(e.what()).find("size_edges_px"), std::string::npos) << e.what();
+  }
+}
+
 TEST_F(TrackJob, EvalWritesTheReportPlotsAndAnnotatedFrames) {
   jobs::TrackConfig c = config();
   c.annotate.every = 2;  // frames 0 and 2 of each 4-frame flight

@@ -12,8 +12,10 @@
 #     real photographs of the Debian package lomiri-wallpapers-16.04 (scripts/fetch-photos).
 # Thresholds come from data no test set shares: the chain's score thresholds (SC off, SC on) are
 # chosen by `airtrack eval thresholds` on the val set (configs/generate/val.json: 16 flights x 100
-# frames like the test sets', its own seed, never trained on; VAL=split: the detector run's val
-# flights of the training set instead), by the track preset's rule (the highest recall at val
+# frames like the test sets', its own seed, never trained on; VAL_FLIGHTS=N flights instead,
+# VAL_PHOTOS="PKG[:FOLDER] ..." with VAL_PHOTO_FRACTION of them on those packages' images;
+# VAL=split: the detector run's val flights of the training set instead), by the track preset's
+# rule (the highest recall at val
 # precision >= 0.95, else the highest F1); the classifier's is its run's operating point on its
 # own val flights. The tracker's association and its intruder state (Kalman filter) are then
 # tuned on the same val flights by replaying the
@@ -177,8 +179,30 @@ if [ "${VAL:-set}" = split ]; then
   val_data="$data" val_split=val
 else
   val_data="$work/val" val_split=all
+  # VAL_FLIGHTS: the val set's flights (val.json's 16). VAL_PHOTOS="PKG[:FOLDER] ...": a
+  # VAL_PHOTO_FRACTION share (default 0.25) of them drawn into those packages' images, so the
+  # thresholds see real skies too; never a TRAIN_PHOTOS package, never lomiri-wallpapers*.
+  val_flags=()
+  if [ -n "${VAL_FLIGHTS:-}" ]; then val_flags+=(--set flights="$VAL_FLIGHTS"); fi
+  if [ -n "${VAL_PHOTOS:-}" ]; then
+    for source in $VAL_PHOTOS; do
+      package=${source%%:*}
+      folder=()
+      if [ "$source" != "$package" ]; then folder=("${source#*:}"); fi
+      case " $train_photos " in
+        *" $package "* | *" $package:"*)
+          echo "VAL_PHOTOS: $package is also in TRAIN_PHOTOS; pick another" >&2; exit 2 ;;
+      esac
+      case $package in
+        lomiri-wallpapers*) echo "VAL_PHOTOS: $package makes test_photos; pick another" >&2; exit 2 ;;
+      esac
+      scripts/fetch-photos "$package" "$work/val_photos/$package" "${folder[@]}"
+    done
+    val_flags+=(--set background.photos="$work/val_photos"
+      --set background.photo_fraction="${VAL_PHOTO_FRACTION:-0.25}")
+  fi
   stage val_data "$val_data/ImageSets/groundtruth.json" \
-    $bin generate --config configs/generate/val.json --out "$val_data"
+    $bin generate --config configs/generate/val.json --out "$val_data" "${val_flags[@]}"
 fi
 # The score thresholds, chosen on the val flights (never a test set).
 thresholds="$work/thresholds/thresholds.json"
@@ -233,13 +257,14 @@ for d in "$work"/eval_test*/; do
 done
 /usr/bin/python3 - "$work" "$times" "$detector" "$classifier" "${SECONDARY:-0}" "$chain_align" \
   "${QUALITY_NOTE:-}" "$report" "$data" "$train_photos" "${DETECT_STEPS:-}" "${RETRAIN_STEPS:-650}" \
-  "${MINE_ROUNDS:-3}" "${VAL:-set}" <<'PY'
+  "${MINE_ROUNDS:-3}" "${VAL:-set}" "${VAL_PHOTOS:-}" <<'PY'
 import glob, json, os, sys
 (work, times, detector, classifier, secondary, chain_align, note, report_name, data, photos,
- detect_steps, retrain_steps, mine_rounds, val_mode) = sys.argv[1:]
+ detect_steps, retrain_steps, mine_rounds, val_mode, val_photos) = sys.argv[1:]
 val_text = ("the training set's val flights" if val_mode == "split" else
             "the val set (configs/generate/val.json: the test sets' kind of 100-frame flights, "
-            "its own seed, never trained on)")
+            "its own seed, never trained on"
+            + (f"; a share drawn into the images of {val_photos}" if val_photos else "") + ")")
 if not detect_steps:
     detect_steps = json.load(open("configs/detect/default.json"))["trainer"]["steps"]
 sidecars = [json.load(open(f)) for f in glob.glob(f"{data}/Sidecar/*.json")]

@@ -52,9 +52,16 @@ ThresholdChoice choose_threshold(std::vector<ThresholdPoint> sweep, const Thresh
   ThresholdChoice c;
   int chosen = -1;
   if (rule.rule == "min_precision") {
+    auto precise = [&](const ThresholdPoint& p) {
+      if (!(p.precision >= rule.min_precision)) return false;
+      if (rule.each_background)
+        for (const auto& [kind, precision] : p.background_precision)
+          if (std::isfinite(precision) && precision < rule.min_precision) return false;
+      return true;
+    };
     for (std::size_t i = 0; i < sweep.size(); ++i) {
       const ThresholdPoint& p = sweep[i];
-      if (!(p.precision >= rule.min_precision) || !std::isfinite(p.recall)) continue;
+      if (!precise(p) || !std::isfinite(p.recall)) continue;
       if (chosen < 0 || p.recall > sweep[std::size_t(chosen)].recall) chosen = int(i);
     }
     c.rule_met = chosen >= 0;
@@ -96,16 +103,23 @@ void choose_band_thresholds(ThresholdChoice& one, const std::vector<double>& can
 namespace {
 
 Json point_json(const ThresholdPoint& p) {
-  return {{"threshold", p.threshold},
-          {"true_positives", p.true_positives},
-          {"false_positives", p.false_positives},
-          {"truth", p.truth},
-          {"precision", number_or_null(p.precision)},
-          {"recall", number_or_null(p.recall)},
-          {"fppi", number_or_null(p.fppi)},
-          {"f1", number_or_null(p.f1)},
-          {"precision_ci", to_json(p.precision_ci)},
-          {"recall_ci", to_json(p.recall_ci)}};
+  Json j = {{"threshold", p.threshold},
+            {"true_positives", p.true_positives},
+            {"false_positives", p.false_positives},
+            {"truth", p.truth},
+            {"precision", number_or_null(p.precision)},
+            {"recall", number_or_null(p.recall)},
+            {"fppi", number_or_null(p.fppi)},
+            {"f1", number_or_null(p.f1)},
+            {"precision_ci", to_json(p.precision_ci)},
+            {"recall_ci", to_json(p.recall_ci)}};
+  if (!p.background_precision.empty()) {
+    Json by = Json::object();
+    for (const auto& [kind, precision] : p.background_precision)
+      by[kind] = number_or_null(precision);
+    j["background_precision"] = std::move(by);
+  }
+  return j;
 }
 
 }  // namespace
@@ -134,14 +148,27 @@ std::string format_sweep(const ThresholdChoice& c) {
       std::snprintf(b, sizeof b, "%8s", "-");
     return std::string(b);
   };
-  std::string out = "threshold       P       R    FPPI      F1      TP      FP\n";
-  for (const ThresholdPoint& p : c.sweep) {
-    char row[96];
-    std::snprintf(row, sizeof row, "%c %7.2f", p.threshold == c.threshold ? '*' : ' ', p.threshold);
+  // With each_background, one more column per kind of sky: that kind's precision.
+  std::string out = "threshold       P       R    FPPI      F1      TP      FP";
+  if (!c.sweep.empty())
+    for (const auto& [kind, precision] : c.sweep.front().background_precision) {
+      char head[32];
+      std::snprintf(head, sizeof head, " %12s", ("P " + kind.substr(0, 10)).c_str());
+      out += head;
+    }
+  out += "\n";
+  auto line = [&](const char* label, const ThresholdPoint& p) {
     char counts[48];
-    std::snprintf(counts, sizeof counts, "%8lld%8lld\n", (long long)p.true_positives,
+    std::snprintf(counts, sizeof counts, "%8lld%8lld", (long long)p.true_positives,
                   (long long)p.false_positives);
-    out += row + cell(p.precision) + cell(p.recall) + cell(p.fppi) + cell(p.f1) + counts;
+    out += label + cell(p.precision) + cell(p.recall) + cell(p.fppi) + cell(p.f1) + counts;
+    for (const auto& [kind, precision] : p.background_precision) out += "     " + cell(precision);
+    out += "\n";
+  };
+  for (const ThresholdPoint& p : c.sweep) {
+    char row[32];
+    std::snprintf(row, sizeof row, "%c %7.2f", p.threshold == c.threshold ? '*' : ' ', p.threshold);
+    line(row, p);
   }
   if (c.bands.empty()) return out;
   TrackMetricsParams bands;
@@ -151,13 +178,7 @@ std::string format_sweep(const ThresholdChoice& c) {
   for (std::size_t b = 0; b < c.bands.size(); ++b)
     if (!c.bands[b].rule_met)
       out += "  band " + std::to_string(b) + ": rule not met, takes the one threshold\n";
-  const ThresholdPoint& p = c.banded;
-  char row[96];
-  std::snprintf(row, sizeof row, "%-9s", "  by size");
-  char counts[48];
-  std::snprintf(counts, sizeof counts, "%8lld%8lld\n", (long long)p.true_positives,
-                (long long)p.false_positives);
-  out += row + cell(p.precision) + cell(p.recall) + cell(p.fppi) + cell(p.f1) + counts;
+  line("  by size", c.banded);
   return out;
 }
 

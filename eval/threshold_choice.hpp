@@ -10,7 +10,11 @@
 //   least min_precision (ties: the lowest threshold); when none reaches it, the highest F1
 //   instead, and the choice says the rule was not met.
 // - "max_f1": the candidate with the highest F1 = 2PR / (P + R) (ties: the lowest threshold).
-// A candidate with no detection has no precision and never meets min_precision.
+// A candidate with no detection has no precision and never meets min_precision. With
+// each_background, min_precision must also hold on the flights of each kind of sky (the
+// sidecar's `background` up to its ':': procedural, photo) on its own, where that kind has
+// detections: over a mixture, procedural flights' true positives would otherwise outweigh the
+// photographs' false positives.
 //
 // Size bands (rule.size_edges_px, TrackMetricsParams' bands on a box's longer side): after the
 // one-threshold sweep, each band gets a sweep of its own, scoring the chain with only that
@@ -27,6 +31,7 @@
 #include <cstdint>
 #include <functional>
 #include <limits>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -47,6 +52,8 @@ struct ThresholdRule {
   /// px, strictly ascending: choose one threshold per size band (see the file comment) as well
   /// as the one for every size; empty: the one threshold alone.
   std::vector<double> size_edges_px;
+  /// min_precision on each kind of sky's flights as well as over all (see the file comment).
+  bool each_background = false;
 
   template <class V>
   void fields(V& v) {
@@ -55,6 +62,7 @@ struct ThresholdRule {
     v("step", step, config::in_range(0.001, 1.0));
     v("max_threshold", max_threshold, config::in_range(0.0, 1.0));
     v("size_edges_px", size_edges_px, config::in_range(1e-9, 1e6));
+    v("each_background", each_background);
   }
 };
 
@@ -67,6 +75,8 @@ struct ThresholdPoint {
   double fppi = std::numeric_limits<double>::quiet_NaN();
   double f1 = std::numeric_limits<double>::quiet_NaN();  ///< NaN when P or R is
   Interval precision_ci, recall_ci;
+  /// With each_background: the precision on each kind of sky's flights (NaN: no detection).
+  std::map<std::string, double> background_precision;
 };
 
 /// The point of TrackMetrics computed at `m.score_threshold`.

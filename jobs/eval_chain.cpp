@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <map>
 #include <optional>
+#include <set>
 #include <string>
 #include <utility>
 
@@ -83,13 +84,36 @@ LoadedResults load_results(const std::filesystem::path& results_json,
   return loaded;
 }
 
-eval::TrackMetrics score(const LoadedResults& loaded, const eval::TrackMetricsParams& params) {
+/// A flight's kind of sky: its sidecar's background up to ':' ("procedural", "photo"), or
+/// "procedural" without a sidecar.
+std::string background_kind(const std::optional<data::FlightTruth>& truth) {
+  return truth ? truth->background.substr(0, truth->background.find(':')) : "procedural";
+}
+
+/// The metrics of the flights of one kind of sky, or of all ("" ).
+eval::TrackMetrics score(const LoadedResults& loaded, const eval::TrackMetricsParams& params,
+                         const std::string& kind = "") {
   eval::TrackMetricsCounter counter(params);
   for (const auto& [f, frames] : loaded.per_flight) {
     const std::optional<data::FlightTruth>& truth = loaded.truth.at(f);
+    if (!kind.empty() && background_kind(truth) != kind) continue;
     counter.add_flight(loaded.dataset.flights[std::size_t(f)], frames, truth ? &*truth : nullptr);
   }
   return counter.metrics();
+}
+
+/// The sweep point at `params`; with rule.each_background, also each kind of sky's precision.
+eval::ThresholdPoint score_point(const LoadedResults& loaded,
+                                 const eval::TrackMetricsParams& params,
+                                 const eval::ThresholdRule& rule) {
+  eval::ThresholdPoint p = eval::threshold_point(score(loaded, params));
+  if (rule.each_background) {
+    std::set<std::string> kinds;
+    for (const auto& [f, truth] : loaded.truth) kinds.insert(background_kind(truth));
+    for (const std::string& kind : kinds)
+      p.background_precision[kind] = score(loaded, params, kind).precision;
+  }
+  return p;
 }
 
 /// The rule applied to the results file at every candidate threshold from `lowest` up.
@@ -104,14 +128,14 @@ eval::ThresholdChoice sweep_results(const std::filesystem::path& results_json,
     eval::TrackMetricsParams p = params;
     p.score_threshold = t;
     p.size_thresholds.clear();
-    sweep.push_back(eval::threshold_point(score(loaded, p)));
+    sweep.push_back(score_point(loaded, p, rule));
   }
   eval::ThresholdChoice choice = eval::choose_threshold(std::move(sweep), rule);
   eval::choose_band_thresholds(choice, candidates, rule, [&](const std::vector<double>& t) {
     eval::TrackMetricsParams p = params;
     p.size_edges_px = rule.size_edges_px;
     p.size_thresholds = t;
-    return eval::threshold_point(score(loaded, p));
+    return score_point(loaded, p, rule);
   });
   return choice;
 }

@@ -94,6 +94,31 @@ TEST(ThresholdChoice, TheTableMarksTheChosenRow) {
   EXPECT_NE(table.find("     0.30   0.800   0.500"), std::string::npos) << table;
 }
 
+/// Overall P meets 0.95 from 0.3 up, the photo flights' own only from 0.5; at 0.6 the photo
+/// flights have no detection (NaN), which does not count against a candidate.
+TEST(ThresholdChoice, EachBackgroundHoldsThePrecisionOnEveryKindOfSky) {
+  std::vector<ThresholdPoint> s = {point(0.3, 0.96, 0.6), point(0.4, 0.97, 0.5),
+                                   point(0.5, 0.98, 0.4), point(0.6, 0.99, 0.3)};
+  const double photo[] = {0.80, 0.94, 0.96, kNaN};
+  for (std::size_t i = 0; i < s.size(); ++i)
+    s[i].background_precision = {{"photo", photo[i]}, {"procedural", 0.99}};
+  ThresholdRule rule;  // min_precision 0.95
+  EXPECT_DOUBLE_EQ(choose_threshold(s, rule).threshold, 0.3);
+  rule.each_background = true;
+  const ThresholdChoice c = choose_threshold(s, rule);
+  EXPECT_TRUE(c.rule_met);
+  EXPECT_DOUBLE_EQ(c.threshold, 0.5);
+  s.erase(s.begin() + 2);  // without 0.5: 0.6, whose photo flights have no detection
+  EXPECT_DOUBLE_EQ(choose_threshold(s, rule).threshold, 0.6);
+  const Json j = to_json(c);
+  EXPECT_EQ(j["sweep"][0]["background_precision"]["photo"], 0.80);
+  EXPECT_TRUE(j["sweep"][3]["background_precision"]["photo"].is_null());
+  const std::string table = format_sweep(c);
+  EXPECT_NE(table.find("FP      P photo P procedural"), std::string::npos) << table;
+  EXPECT_NE(table.find("*    0.50   0.980   0.400"), std::string::npos) << table;
+  EXPECT_NE(table.find("        0.960        0.990\n"), std::string::npos) << table;
+}
+
 /// Two populated size bands and an empty one, over candidates 0.3, 0.4, 0.5 and 100 truths.
 /// Band 0 (< 32 px, noise dots) TP / FP: 0.3 50 / 50, 0.4 45 / 10, 0.5 40 / 1; band 1 (32-64):
 /// 20 / 0, 18 / 0, 10 / 0; band 2 (>= 64): nothing. A threshold of 2 drops its band.

@@ -382,9 +382,16 @@ TEST_F(TrackJob, SizeBandThresholdsAreChosenAppliedAndScoredAsChosen) {
   c.thresholds.step = 0.25;
   c.thresholds.max_threshold = 0.75;
   c.thresholds.size_edges_px = {16};
+  c.thresholds.each_background = true;
   const fs::path out = root_ / "tune_bands";
   const jobs::ThresholdTuning t = jobs::tune_thresholds(c, inputs(), out);
   ASSERT_EQ(t.sc_off.bands.size(), 2u);
+  // The fixture's flights are all procedural skies: that kind's precision is the whole one.
+  for (const eval::ThresholdPoint& p : t.sc_off.sweep) {
+    ASSERT_EQ(p.background_precision.size(), 1u);
+    const double kind = p.background_precision.at("procedural");
+    EXPECT_TRUE(kind == p.precision || (std::isnan(kind) && std::isnan(p.precision)));
+  }
   ASSERT_EQ(t.sc_off.size_thresholds.size(), 2u);
   EXPECT_EQ(t.sc_off.bands[0].sweep.size(), 4u);
   // Each band's sweep point is the written results scored with only that band kept.

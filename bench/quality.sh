@@ -91,18 +91,31 @@ classifier=${CLASSIFIER:-$work/classify/checkpoints/best.pt}
 # rest as in default.json (whose flights keep their seeds). Never lomiri-wallpapers*
 # (test_photos) and never the two packages reserved for the independent check
 # (scripts/fetch-photos refuses those).
-train_photos=${TRAIN_PHOTOS:-}
-data_flags=()
-if [ -n "$train_photos" ]; then
-  for source in $train_photos; do
+# fetch_photos VAR DEST SOURCES...: each PACKAGE[:FOLDER] of SOURCES into DEST/PACKAGE; exits 2
+# naming VAR for lomiri-wallpapers* (test_photos) or a package of $not_photos (another set's).
+fetch_photos() {
+  local var=$1 dest=$2 source package folder
+  shift 2
+  for source in "$@"; do
     package=${source%%:*}
     folder=()
     if [ "$source" != "$package" ]; then folder=("${source#*:}"); fi
     case $package in
-      lomiri-wallpapers*) echo "TRAIN_PHOTOS: $package makes test_photos; pick another" >&2; exit 2 ;;
+      lomiri-wallpapers*) echo "$var: $package makes test_photos; pick another" >&2; exit 2 ;;
     esac
-    scripts/fetch-photos "$package" "$work/train_photos/$package" "${folder[@]}"
+    case " $not_photos " in
+      *" $package "* | *" $package:"*)
+        echo "$var: $package is in TRAIN_PHOTOS too; pick another" >&2; exit 2 ;;
+    esac
+    scripts/fetch-photos "$package" "$dest/$package" "${folder[@]}"
   done
+}
+train_photos=${TRAIN_PHOTOS:-}
+not_photos=""
+data_flags=()
+if [ -n "$train_photos" ]; then
+  # shellcheck disable=SC2086  # a list of words
+  fetch_photos TRAIN_PHOTOS "$work/train_photos" $train_photos
   data_flags=(--set background.photos="$work/train_photos"
     --set background.photo_fraction="${PHOTO_FRACTION:-0.3}")
 fi
@@ -185,19 +198,9 @@ else
   val_flags=()
   if [ -n "${VAL_FLIGHTS:-}" ]; then val_flags+=(--set flights="$VAL_FLIGHTS"); fi
   if [ -n "${VAL_PHOTOS:-}" ]; then
-    for source in $VAL_PHOTOS; do
-      package=${source%%:*}
-      folder=()
-      if [ "$source" != "$package" ]; then folder=("${source#*:}"); fi
-      case " $train_photos " in
-        *" $package "* | *" $package:"*)
-          echo "VAL_PHOTOS: $package is also in TRAIN_PHOTOS; pick another" >&2; exit 2 ;;
-      esac
-      case $package in
-        lomiri-wallpapers*) echo "VAL_PHOTOS: $package makes test_photos; pick another" >&2; exit 2 ;;
-      esac
-      scripts/fetch-photos "$package" "$work/val_photos/$package" "${folder[@]}"
-    done
+    not_photos=$train_photos
+    # shellcheck disable=SC2086  # a list of words
+    fetch_photos VAL_PHOTOS "$work/val_photos" $VAL_PHOTOS
     val_flags+=(--set background.photos="$work/val_photos"
       --set background.photo_fraction="${VAL_PHOTO_FRACTION:-0.25}")
   fi

@@ -61,6 +61,9 @@ void validate(const CropParams& p) {
   if (std::abs(sum - 1) > 1e-6)
     config_error("crops.random + crops.hard_negative + crops.positive: expected a sum of 1, got " +
                  number(sum));
+  if (!(p.positive_size_power >= 0 && p.positive_size_power <= 8))
+    config_error("crops.positive_size_power: expected a value in [0, 8], got " +
+                 number(p.positive_size_power));
   if (!(p.jitter >= 0 && p.jitter <= 0.5))
     config_error("crops.jitter: expected a value in [0, 0.5], got " + number(p.jitter));
   if (!(p.scale_min > 0 && p.scale_min <= p.scale_max))
@@ -117,6 +120,14 @@ double draw_scale(const CropParams& params, CropKind kind, std::mt19937_64& rng)
   if (u(rng) >= params.scale_probability) return 1;
   const double lo = std::log(params.scale_min), hi = std::log(params.scale_max);
   return std::exp(lo + (hi - lo) * u(rng));
+}
+
+std::size_t pick_weighted(const std::vector<double>& cumulative, std::mt19937_64& rng) {
+  CV_Assert(!cumulative.empty() && cumulative.back() > 0);
+  const double u = std::uniform_real_distribution<double>(0, cumulative.back())(rng);
+  const auto it = std::upper_bound(cumulative.begin(), cumulative.end(), u);
+  // u < total, so `it` is in range but for rounding at the very top: the last item then.
+  return std::min(std::size_t(it - cumulative.begin()), cumulative.size() - 1);
 }
 
 cv::Size CropWindow::scaled(cv::Size frame) const {

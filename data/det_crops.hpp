@@ -37,6 +37,11 @@ struct CropParams {
   /// the random and hard-negative crops keep the background, glare and buildings at the frame's
   /// scale, where the chain meets them).
   std::string scale_crops = "all";
+  /// Which aircraft a positive crop is cut around: each with probability proportional to
+  /// (its box's longer side, px)^positive_size_power. 0: uniform over the aircraft, so the few
+  /// large, near ones (a synthetic or AOT set holds a few % over 64 px) get a few % of the
+  /// positive crops; 0.5 doubles their share and halves that of the aircraft under 16 px.
+  double positive_size_power = 0;
 
   template <class V>
   void fields(V& v) {
@@ -50,12 +55,13 @@ struct CropParams {
     v("scale_min", scale_min, config::in_range(0.05, 20.0));
     v("scale_max", scale_max, config::in_range(0.05, 20.0));
     v("scale_crops", scale_crops, config::one_of({"all", "positive"}));
+    v("positive_size_power", positive_size_power, config::in_range(0.0, 8.0));
   }
 };
 
 /// A config error naming `crops.<field>` for a share outside [0, 1], shares whose sum differs
-/// from 1 by more than 1e-6, a jitter outside [0, 0.5], a non-positive size or scale_min above
-/// scale_max.
+/// from 1 by more than 1e-6, a jitter outside [0, 0.5], a positive_size_power outside [0, 8], a
+/// non-positive size or scale_min above scale_max.
 void validate(const CropParams& params);
 
 /// The kinds of the crops of one batch, in the fixed order random, hard negatives, positives.
@@ -88,6 +94,11 @@ cv::Mat extract_crop(const cv::Mat& image, cv::Rect rect);
 /// (probability 0 or both bounds 1) or do not scale this kind (scale_crops), so such a config's
 /// batches are those of a config without the fields.
 double draw_scale(const CropParams& params, CropKind kind, std::mt19937_64& rng);
+
+/// An index drawn with probability weight_i / total from `cumulative`, the running sums of
+/// non-negative weights (non-decreasing, the last > 0): one uniform draw u in [0, total) and
+/// the first index whose running sum exceeds u, so an item of weight 0 is never drawn.
+std::size_t pick_weighted(const std::vector<double>& cumulative, std::mt19937_64& rng);
 
 /// Where a training crop comes from: `rect` in the pixels of the frame resized by `scale`, so
 /// that a frame point p (continuous pixel coordinates) lands at scale * p - rect.tl() in the

@@ -1,7 +1,12 @@
 #include "train/detect_source.hpp"
 
+#include <algorithm>
+#include <cmath>
+
 #include <torch/torch.h>
 #include <opencv2/imgproc.hpp>
+
+#include <spdlog/spdlog.h>
 
 #include "models/input.hpp"
 #include "train/loader.hpp"
@@ -75,6 +80,27 @@ DetSource::DetSource(const data::Dataset& dataset, const recipe::DetectConfig& c
     for (std::size_t o = 0; o < objects.size(); ++o)
       if (objects[o].box.area() > 0) positives_.push_back({int(p), int(o)});
   }
+  if (config.crops.positive_size_power > 0 && !positives_.empty()) {
+    // The share of the picks that each size band gets, logged beside the uniform one.
+    constexpr double kEdges[] = {16, 32, 64, 128};
+    double weighted[5] = {}, uniform[5] = {}, total = 0;
+    for (const auto& [p, o] : positives_) {
+      const Box& b = object_box(p, o);
+      const double side = std::max({b.w, b.h, 1.0});
+      const double w = std::pow(side, config.crops.positive_size_power);
+      const auto band = std::upper_bound(std::begin(kEdges), std::end(kEdges), side) - kEdges;
+      weighted[band] += w, uniform[band] += 1;
+      positive_cumulative_.push_back(total += w);
+    }
+    std::string shares;
+    for (int b = 0; b < 5; ++b)
+      shares += fmt::format("{}{:.1f} % ({:.1f})", b ? " / " : "", 100 * weighted[b] / total,
+                            100 * uniform[b] / double(positives_.size()));
+    spdlog::info(
+        "positive crops pick their aircraft by size^{} (crops.positive_size_power): share of the "
+        "picks under 16 / 16-32 / 32-64 / 64-128 / from 128 px: {} (uniform in brackets)",
+        config.crops.positive_size_power, shares);
+  }
   for (std::size_t f = 0; f < dataset.flights.size(); ++f)
     flight_index_[dataset.flights[f].id] = int(f);
 }
@@ -89,7 +115,7 @@ DetBatch DetSource::batch(std::int64_t step, const std::vector<data::MinedDetect
     const double scale = data::draw_scale(config_.crops, kinds[std::size_t(i)], rng);
     const CropPlan plan = this->plan(kinds[std::size_t(i)], bank, scale, rng);
     if (i >= shard.begin && i < shard.end)
-      samples.push_back(sample(plan.pair, plan.window, plan.kind));
+      samples.push_back(sample(plan.pair, plan.window, plan.kind, plan.object));
   }
   return collate(samples);
 }
@@ -97,7 +123,7 @@ DetBatch DetSource::batch(std::int64_t step, const std::vector<data::MinedDetect
 DetSample DetSource::draw(data::CropKind kind, const std::vector<data::MinedDetection>& bank,
                           std::mt19937_64& rng) {
   const CropPlan p = plan(kind, bank, 1, rng);
-  return sample(p.pair, p.window, p.kind);
+  return sample(p.pair, p.window, p.kind, p.object);
 }
 
 DetSource::CropPlan DetSource::plan(data::CropKind kind,
@@ -115,10 +141,11 @@ DetSource::CropPlan DetSource::plan(data::CropKind kind,
     return w;
   };
   if (kind == CropKind::kPositive && !positives_.empty()) {
-    const auto [p, o] = positives_[pick(positives_.size())];
-    const data::FramePair& fp = pairs()[std::size_t(p)];
-    const Box& box = frame(fp.flight, fp.cur).objects[std::size_t(o)].box;
-    return {p, around({box.cx(), box.cy()}, fp.flight), kind};
+    const auto [p, o] =
+        positives_[positive_cumulative_.empty() ? pick(positives_.size())
+                                                : data::pick_weighted(positive_cumulative_, rng)];
+    const Box& box = object_box(p, o);
+    return {p, around({box.cx(), box.cy()}, pairs()[std::size_t(p)].flight), kind, o};
   }
   if (kind == CropKind::kHardNegative && !bank.empty()) {
     const data::MinedDetection& e = bank[pick(bank.size())];
@@ -133,7 +160,7 @@ DetSource::CropPlan DetSource::plan(data::CropKind kind,
   return {p, w, CropKind::kRandom};
 }
 
-DetSample DetSource::sample(int p, data::CropWindow window, data::CropKind kind) {
+DetSample DetSource::sample(int p, data::CropWindow window, data::CropKind kind, int object) {
   std::pair<cv::Mat, cv::Mat> images = pairs_.images(p);
   // A pair with a frame the reader skipped (reader.missing_images "skip"): a random crop of
   // another pair, picked from the pair index alone, so a batch stays a pure function of
@@ -147,6 +174,7 @@ DetSample DetSource::sample(int p, data::CropWindow window, data::CropKind kind)
                                 window.rect.size(), rng),
               1};
     kind = CropKind::kRandom;
+    object = -1;
     images = pairs_.images(p);
   }
   const data::FramePair& fp = pairs()[std::size_t(p)];
@@ -163,8 +191,10 @@ DetSample DetSource::sample(int p, data::CropWindow window, data::CropKind kind)
   std::vector<data::TargetObject> objects;
   const data::Frame& cf = frame(fp.flight, fp.cur);
   const data::Frame& pf = frame(fp.flight, fp.prev);
-  for (const data::Object& o : cf.objects) {
+  for (std::size_t k = 0; k < cf.objects.size(); ++k) {
+    const data::Object& o = cf.objects[k];
     if (!(o.box.area() > 0)) continue;
+    if (int(k) == object) s.info.target = int(s.info.truth.size());
     data::TargetObject t;
     t.box = window.to_crop(o.box);
     // The range the object's apparent size implies: zoomed in by 2, it looks half as far.

@@ -34,7 +34,8 @@ struct CropInfo {
   /// may extend past the resized frame (zero padding).
   data::CropWindow window;
   data::CropKind kind = data::CropKind::kRandom;
-  std::vector<Box> truth;                        ///< objects of frame t, crop pixels
+  std::vector<Box> truth;  ///< objects of frame t, crop pixels
+  int target = -1;  ///< a positive crop: the index in `truth` of the aircraft it was cut around
   cv::Matx33d prev_to_cur = cv::Matx33d::eye();  ///< the alignment the crop was cut with
 };
 
@@ -93,16 +94,23 @@ class DetSource {
     int pair = 0;
     data::CropWindow window;
     data::CropKind kind = data::CropKind::kRandom;
+    int object = -1;  ///< a positive crop's aircraft, an index into frame t's objects
   };
+  const Box& object_box(int pair, int object) const {
+    const data::FramePair& fp = pairs()[std::size_t(pair)];
+    return frame(fp.flight, fp.cur).objects[std::size_t(object)].box;
+  }
   /// A crop of the frame resized by `scale`.
   CropPlan plan(data::CropKind kind, const std::vector<data::MinedDetection>& bank, double scale,
                 std::mt19937_64& rng);
   /// The crop `window` of pair `p`: I_t, I_{t-1} warped by the alignment, targets, truth.
-  DetSample sample(int p, data::CropWindow window, data::CropKind kind);
+  DetSample sample(int p, data::CropWindow window, data::CropKind kind, int object);
 
   const recipe::DetectConfig& config_;
   pipeline::AlignedPairs pairs_;
   std::vector<std::pair<int, int>> positives_;  ///< (pair, object)
+  /// Running sums of the positives' weights (crops.positive_size_power); empty: uniform.
+  std::vector<double> positive_cumulative_;
   std::map<std::string, int> flight_index_;
 };
 

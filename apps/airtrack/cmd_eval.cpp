@@ -224,6 +224,8 @@ void add_eval_thresholds(CLI::App& eval) {
         usage_error(
             "--inputs replays a run: --models, --detector, --secondary, --classifier "
             "and --aligner do not apply");
+      if (!args->flight.empty() || args->split != "val")
+        usage_error("--inputs replays a run on its own flights: --split and --flight do not apply");
       args->require();
       return jobs::retune_thresholds(config, *replay, args->data, args->out, args->overwrite);
     };

@@ -70,7 +70,10 @@ TEST_F(Cli, UsageErrorsExitTwoWithOneLine) {
        {"--threads nope generate", "frobnicate", "--device tpu config show generate",
         "--device cuda:x config show generate", "eval --data /tmp/d",
         "eval --data /tmp/d --out /tmp/o", "track --models /tmp/r --detector d --data x --out o",
-        "eval --split test --data /tmp/d --out /tmp/o --detector d"}) {
+        "eval --split test --data /tmp/d --out /tmp/o --detector d",
+        "eval thresholds --inputs /tmp/i.json --data /tmp/d --out /tmp/o --detector d",
+        "eval thresholds --inputs /tmp/i.json --data /tmp/d --out /tmp/o --split train",
+        "eval thresholds --inputs /tmp/i.json --data /tmp/d --out /tmp/o --flight f"}) {
     const Result r = run(args);
     EXPECT_EQ(r.code, 2) << args;
     EXPECT_EQ(lines(r.err), 1) << args << ": " << r.err;
@@ -221,7 +224,8 @@ TEST_F(Cli, AFrameThatFailsToDecodeMidRunStopsTheRunOrIsSkippedAndCounted) {
   ASSERT_EQ(victims.size(), 2u);
   for (const fs::path& v : victims) {
     std::string bytes = read_file(v);
-    for (std::size_t i = bytes.size() / 2; i < bytes.size() / 2 + 16; ++i) bytes[i] = char(~bytes[i]);
+    for (std::size_t i = bytes.size() / 2; i < bytes.size() / 2 + 16; ++i)
+      bytes[i] = char(~bytes[i]);
     std::ofstream(v, std::ios::binary) << bytes;
   }
   ASSERT_EQ(run("data check " + data.string()).code, 1);  // the full decode finds them
@@ -256,9 +260,9 @@ TEST_F(Cli, AFrameThatFailsToDecodeMidRunStopsTheRunOrIsSkippedAndCounted) {
 
   // eval reads every frame once with the detector run's reader: both skipped, no detections there.
   const fs::path ev = dir_ / "ev";
-  const Result e = run("eval --detector " + (out / "checkpoints" / "best.pt").string() +
-                       " --data " + data.string() + " --split all --set alignment=lk --out " +
-                       ev.string());
+  const Result e =
+      run("eval --detector " + (out / "checkpoints" / "best.pt").string() + " --data " +
+          data.string() + " --split all --set alignment=lk --out " + ev.string());
   ASSERT_EQ(e.code, 0) << e.err;
   EXPECT_EQ(Json::parse(read_file(ev / "metrics.json"))["skipped_frames"], 2);
   EXPECT_NE(e.out.find("2 unreadable frame(s) skipped"), std::string::npos) << e.out;

@@ -65,6 +65,28 @@ TEST(CropParams, ValidateNamesTheField) {
   p = {};
   p.scale_min = 2, p.scale_max = 1.5;
   EXPECT_NE(config_message(p).find("crops.scale_min"), std::string::npos);
+  p = {};
+  p.positive_size_power = -0.5;
+  EXPECT_EQ(config_message(p), "crops.positive_size_power: expected a value in [0, 8], got -0.5");
+}
+
+TEST(PickWeighted, EachItemByItsWeightAndAZeroWeightNever) {
+  // Weights 1, 0, 3, 4 (sums 1, 1, 4, 8): shares 1/8, 0, 3/8, 1/2.
+  const std::vector<double> cumulative = {1, 1, 4, 8};
+  std::mt19937_64 rng(7);
+  int counts[4] = {};
+  constexpr int kDraws = 80000;
+  for (int i = 0; i < kDraws; ++i) ++counts[pick_weighted(cumulative, rng)];
+  EXPECT_EQ(counts[1], 0);
+  // Binomial standard deviations at 80000 draws: 94, 137, 141; 5 of them allowed.
+  EXPECT_NEAR(counts[0], 10000, 470);
+  EXPECT_NEAR(counts[2], 30000, 685);
+  EXPECT_NEAR(counts[3], 40000, 705);
+  // One item takes every draw; a fixed seed gives a fixed sequence.
+  EXPECT_EQ(pick_weighted({2.5}, rng), 0u);
+  std::mt19937_64 a(3), b(3);
+  for (int i = 0; i < 20; ++i)
+    EXPECT_EQ(pick_weighted(cumulative, a), pick_weighted(cumulative, b));
 }
 
 TEST(DrawScale, OffDrawsNothingOnLogUniformWithItsProbability) {

@@ -2,7 +2,11 @@
 // bank, validation metrics, an exact resume and the detector reloaded from its checkpoint.
 #include "train/detect_job.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <fstream>
+#include <map>
+#include <tuple>
 
 #include <unistd.h>
 
@@ -70,9 +74,8 @@ class DetectJob : public ::testing::Test {
 
   /// The fixture's train split as the trainer's DetSource sees it, with its aligner.
   struct TrainSource {
-    explicit TrainSource(const recipe::DetectConfig& c)
-        : train(data::select_split(data::read_aot(root_ / "data", c.reader), "train", c.split(),
-                                   "data")),
+    explicit TrainSource(const recipe::DetectConfig& c, const fs::path& root = root_ / "data")
+        : train(data::select_split(data::read_aot(root, c.reader), "train", c.split(), "data")),
           aligner(pipeline::make_aligner(c.alignment, c10::Device(c10::kCPU))),
           source(train, c, aligner.get()) {}
     data::Dataset train;
@@ -320,6 +323,69 @@ TEST_F(DetectJob, PositiveOnlyScalingZoomsThePositiveCropsAlone) {
     EXPECT_EQ(crop.window.scale, positive ? 2.0 : 1.0);
   }
   EXPECT_EQ(positives, c.batch_size / 2);
+}
+
+TEST_F(DetectJob, PositiveCropsPickTheirAircraftBySizeToThePower) {
+  // crops.positive_size_power p: a positive crop is cut around aircraft i with probability
+  // side_i^p / sum (side: the box's longer side, px). Each aircraft of the train split (frame,
+  // index among the frame's boxes) is counted over 512 positive crops, at p 0 and 8.
+  recipe::DetectConfig c = tiny();
+  c.batch_size = 64;
+  c.crops.random = 0, c.crops.hard_negative = 0, c.crops.positive = 1;
+  // Four aircraft a flight from 80 m to 2.5 km: a few px to tens of px.
+  data::synth::GenerateConfig g = testing::tiny_flights();
+  g.intruders.min_per_flight = 4, g.intruders.max_per_flight = 4;
+  g.intruders.min_range_m = 80, g.intruders.max_range_m = 2500;
+  g.intruders.drone_weight = 0;
+  const fs::path root = root_ / "sizes";
+  data::synth::generate_dataset(g, root, false);
+  using Key = std::tuple<int, int, int>;  // flight, frame, index among its boxes
+  auto shares = [&](double power, std::map<Key, double>& expected) {
+    c.crops.positive_size_power = power;
+    TrainSource train(c, root);
+    DetSource& source = train.source;
+    double total = 0;
+    for (const data::FramePair& fp : source.pairs()) {
+      int k = 0;
+      for (const data::Object& o : source.frame(fp.flight, fp.cur).objects)
+        if (o.box.area() > 0) {
+          const double w = std::pow(std::max({o.box.w, o.box.h, 1.0}), power);
+          expected[{fp.flight, fp.cur, k++}] = w;
+          total += w;
+        }
+    }
+    for (auto& [key, w] : expected) w /= total;
+    std::map<Key, double> observed;
+    int n = 0;
+    for (std::int64_t step = 0; step < 8; ++step)
+      for (const CropInfo& crop : source.batch(step, {}, Shard{0, c.batch_size}).crops) {
+        EXPECT_EQ(crop.kind, data::CropKind::kPositive);
+        EXPECT_TRUE(crop.target >= 0 && std::size_t(crop.target) < crop.truth.size());
+        observed[{crop.flight, crop.frame, crop.target}] += 1;
+        ++n;
+      }
+    for (auto& [key, count] : observed) count /= n;
+    return observed;
+  };
+  std::map<Key, double> uniform, weighted;
+  const std::map<Key, double> uniform_seen = shares(0, uniform);
+  const std::map<Key, double> weighted_seen = shares(8, weighted);
+  ASSERT_GE(uniform.size(), 4u);
+  double largest_change = 0;
+  for (const auto& [key, p] : uniform) {
+    // Every pick is one of the positives, at its share within 4 binomial deviations.
+    for (const auto& [expected, seen] :
+         {std::pair{&uniform, &uniform_seen}, std::pair{&weighted, &weighted_seen}}) {
+      const double q = expected->at(key), f = seen->count(key) ? seen->at(key) : 0.0;
+      EXPECT_NEAR(f, q, 4 * std::sqrt(q * (1 - q) / 512) + 1e-9)
+          << "flight " << std::get<0>(key) << " frame " << std::get<1>(key);
+    }
+    largest_change = std::max(largest_change, std::abs(weighted.at(key) - p));
+  }
+  EXPECT_LE(uniform_seen.size(), uniform.size());
+  EXPECT_LE(weighted_seen.size(), weighted.size());
+  // The set's aircraft differ in size: size^8 moves a share of over 0.2.
+  EXPECT_GT(largest_change, 0.2);
 }
 
 TEST_F(DetectJob, ATrainingLogsTheShareOfTimeSpentWaitingForData) {

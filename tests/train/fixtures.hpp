@@ -29,8 +29,8 @@ inline std::vector<Json> read_lines(const std::filesystem::path& file, const std
   return out;
 }
 
-/// 2 flights x 4 frames of 256x192, two intruders each (generator seed 11), into `dir`.
-inline void generate_tiny_flights(const std::filesystem::path& dir) {
+/// 2 flights x 4 frames of 256x192, two intruders each (generator seed 11).
+inline data::synth::GenerateConfig tiny_flights() {
   data::synth::GenerateConfig g;
   g.seed = 11;
   g.flights = 2;
@@ -38,7 +38,12 @@ inline void generate_tiny_flights(const std::filesystem::path& dir) {
   g.camera.width = 256, g.camera.height = 192;
   g.intruders.min_per_flight = 2, g.intruders.max_per_flight = 2;
   g.output.threads = 1;
-  data::synth::generate_dataset(g, dir, false);
+  return g;
+}
+
+/// tiny_flights() into `dir`.
+inline void generate_tiny_flights(const std::filesystem::path& dir) {
+  data::synth::generate_dataset(tiny_flights(), dir, false);
 }
 
 /// A tiny detector trained for two steps into `out`: its outputs are arbitrary but

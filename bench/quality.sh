@@ -210,7 +210,8 @@ fi
 # The score thresholds, chosen on the val flights (never a test set).
 thresholds="$work/thresholds/thresholds.json"
 stage thresholds "$thresholds" \
-  $bin eval thresholds --detector "$detector" "${align_flags[@]}" --classifier "$classifier" \
+  $bin eval thresholds --config configs/track/default.json --detector "$detector" \
+  "${align_flags[@]}" --classifier "$classifier" \
   --data "$val_data" --split "$val_split" --out "$work/thresholds" --overwrite
 # The tracker and intruder-state settings, tuned on the same val flights by replay.
 track_config=configs/track/default.json

@@ -1,5 +1,6 @@
 #include "eval/detection_metrics.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -19,37 +20,63 @@ std::string fixed4_or_dash(double v) {
   return b;
 }
 
+/// The bins' count of `edges`, checked: none or at least two strictly ascending.
+std::size_t bins_of(const std::vector<double>& e, const char* name) {
+  bool ascending = e.size() != 1;
+  for (std::size_t i = 1; i < e.size(); ++i) ascending = ascending && e[i] > e[i - 1];
+  if (!ascending)
+    config_error(std::string(name) + ": expected no edges or at least two strictly ascending " +
+                 "ones, got " + Json(e).dump());
+  return e.empty() ? 0 : e.size() - 1;
+}
+
+/// The bin [e[i], e[i+1]) holding v; -1 for none (or a NaN v).
+int bin_of(const std::vector<double>& e, double v) {
+  for (std::size_t i = 0; i + 1 < e.size(); ++i)
+    if (v >= e[i] && v < e[i + 1]) return int(i);
+  return -1;
+}
+
+std::vector<RangeBin> recall_bins(const std::vector<double>& e,
+                                  const std::vector<std::int64_t>& truth,
+                                  const std::vector<std::int64_t>& matched) {
+  std::vector<RangeBin> out;
+  for (std::size_t i = 0; i < truth.size(); ++i)
+    out.push_back({e[i], e[i + 1], truth[i], matched[i], ratio(matched[i], truth[i])});
+  return out;
+}
+
+Json bins_json(const std::vector<RangeBin>& bins) {
+  Json out = Json::array();
+  for (const auto& b : bins)
+    out.push_back({{"lo", b.lo},
+                   {"hi", b.hi},
+                   {"truth", b.truth},
+                   {"matched", b.matched},
+                   {"recall", number_or_null(b.recall)}});
+  return out;
+}
+
 }  // namespace
 
 DetectionCounter::DetectionCounter(DetectionMetricsParams params) : params_(std::move(params)) {
   validate(params_.match);
-  const auto& e = params_.range_bins_m;
-  bool ascending = e.size() != 1;
-  for (std::size_t i = 1; i < e.size(); ++i) ascending = ascending && e[i] > e[i - 1];
-  if (!ascending)
-    config_error("range_bins_m: expected no edges or at least two strictly ascending ones, got " +
-                 Json(e).dump());
-  truth_by_bin_.assign(e.empty() ? 0 : e.size() - 1, 0);
-}
-
-int DetectionCounter::range_bin(const data::Object& object) const {
-  if (!object.has_range()) return -1;
-  const auto& e = params_.range_bins_m;
-  for (std::size_t i = 0; i + 1 < e.size(); ++i)
-    if (object.range_m >= e[i] && object.range_m < e[i + 1]) return int(i);
-  return -1;
+  truth_by_bin_.assign(bins_of(params_.range_bins_m, "range_bins_m"), 0);
+  truth_by_size_.assign(bins_of(params_.size_bins_px, "size_bins_px"), 0);
 }
 
 void DetectionCounter::add_frame(const std::vector<Detection>& detections,
                                  const std::vector<data::Object>& truth) {
   ++frames_;
   std::vector<Box> boxes;
-  std::vector<int> bins;
+  std::vector<int> bins, sizes;
   for (const auto& o : truth) {
     if (!(o.box.area() > 0)) continue;
     boxes.push_back(o.box);
-    bins.push_back(range_bin(o));
+    bins.push_back(o.has_range() ? bin_of(params_.range_bins_m, o.range_m) : -1);
     if (bins.back() >= 0) ++truth_by_bin_[bins.back()];
+    sizes.push_back(bin_of(params_.size_bins_px, std::max(o.box.w, o.box.h)));
+    if (sizes.back() >= 0) ++truth_by_size_[sizes.back()];
   }
   truth_ += std::int64_t(boxes.size());
 
@@ -59,7 +86,8 @@ void DetectionCounter::add_frame(const std::vector<Detection>& detections,
   const FrameMatch m = match_frame(kept, boxes, params_.match);
   for (std::size_t i = 0; i < kept.size(); ++i) {
     const int gt = m.detection_gt[i];
-    counted_.push_back({kept[i].score, m.detection[i], gt >= 0 ? bins[gt] : -1});
+    counted_.push_back(
+        {kept[i].score, m.detection[i], gt >= 0 ? bins[gt] : -1, gt >= 0 ? sizes[gt] : -1});
   }
 }
 
@@ -74,13 +102,15 @@ DetectionMetrics DetectionCounter::metrics(double score_threshold) const {
   m.score_threshold = score_threshold;
   m.frames = frames_;
   m.truth = truth_;
-  std::vector<std::int64_t> matched_by_bin(truth_by_bin_.size(), 0);
+  std::vector<std::int64_t> matched_by_bin(truth_by_bin_.size(), 0),
+      matched_by_size(truth_by_size_.size(), 0);
   for (const auto& c : counted_) {
     if (double(c.score) < score_threshold) continue;
     ++m.detections;
     if (c.status == MatchStatus::kTruePositive) {
       ++m.true_positives;
       if (c.bin >= 0) ++matched_by_bin[c.bin];
+      if (c.size_bin >= 0) ++matched_by_size[c.size_bin];
     } else if (c.status == MatchStatus::kFalsePositive) {
       ++m.false_positives;
     }
@@ -89,10 +119,8 @@ DetectionMetrics DetectionCounter::metrics(double score_threshold) const {
   m.precision = ratio(m.true_positives, m.true_positives + m.false_positives);
   m.recall = ratio(m.matched_truth, m.truth);
   m.fppi = ratio(m.false_positives, m.frames);
-  const auto& e = params_.range_bins_m;
-  for (std::size_t i = 0; i < truth_by_bin_.size(); ++i)
-    m.recall_by_range.push_back({e[i], e[i + 1], truth_by_bin_[i], matched_by_bin[i],
-                                 ratio(matched_by_bin[i], truth_by_bin_[i])});
+  m.recall_by_range = recall_bins(params_.range_bins_m, truth_by_bin_, matched_by_bin);
+  m.recall_by_size = recall_bins(params_.size_bins_px, truth_by_size_, matched_by_size);
   return m;
 }
 
@@ -108,14 +136,8 @@ Json to_json(const DetectionMetrics& m) {
   j["precision"] = number_or_null(m.precision);
   j["recall"] = number_or_null(m.recall);
   j["fppi"] = number_or_null(m.fppi);
-  Json bins = Json::array();
-  for (const auto& b : m.recall_by_range)
-    bins.push_back({{"lo", b.lo},
-                    {"hi", b.hi},
-                    {"truth", b.truth},
-                    {"matched", b.matched},
-                    {"recall", number_or_null(b.recall)}});
-  j["recall_by_range"] = std::move(bins);
+  j["recall_by_range"] = bins_json(m.recall_by_range);
+  j["recall_by_size"] = bins_json(m.recall_by_size);
   return j;
 }
 
@@ -136,16 +158,21 @@ std::string format_metrics(const DetectionMetrics& m) {
   line("recall", m.recall,
        std::to_string(m.matched_truth) + " of " + std::to_string(m.truth) + " objects");
   line("FPPI", m.fppi, std::to_string(m.false_positives) + " FP / " + std::to_string(m.frames));
-  if (m.recall_by_range.empty()) return out;
-  std::snprintf(b, sizeof b, "  %-20s %8s %8s %8s\n", "range m", "objects", "matched", "recall");
-  out += b;
-  for (const auto& r : m.recall_by_range) {
-    char range[48];
-    std::snprintf(range, sizeof range, "[%g, %g)", r.lo, r.hi);
-    std::snprintf(b, sizeof b, "  %-20s %8lld %8lld %8s\n", range, static_cast<long long>(r.truth),
-                  static_cast<long long>(r.matched), fixed4_or_dash(r.recall).c_str());
+  auto table = [&](const char* title, const std::vector<RangeBin>& bins) {
+    if (bins.empty()) return;
+    std::snprintf(b, sizeof b, "  %-20s %8s %8s %8s\n", title, "objects", "matched", "recall");
     out += b;
-  }
+    for (const auto& r : bins) {
+      char range[48];
+      std::snprintf(range, sizeof range, "[%g, %g)", r.lo, r.hi);
+      std::snprintf(b, sizeof b, "  %-20s %8lld %8lld %8s\n", range,
+                    static_cast<long long>(r.truth), static_cast<long long>(r.matched),
+                    fixed4_or_dash(r.recall).c_str());
+      out += b;
+    }
+  };
+  table("range m", m.recall_by_range);
+  table("size px", m.recall_by_size);
   return out;
 }
 

@@ -29,16 +29,20 @@ struct DetectionMetricsParams {
   /// Edges of the range bins [edges[i], edges[i+1]) in metres, ascending; objects without a
   /// range or outside every bin count only in the overall recall. Empty: no bins.
   std::vector<double> range_bins_m = {0, 300, 600, 1000, 2000, 1e9};
+  /// Edges of the size bins in px, on the object box's longer side, the same way (COCO's
+  /// small / medium / large, at the scale of aircraft a few px wide). Empty: no bins.
+  std::vector<double> size_bins_px = {0, 16, 32, 64, 128, 1e9};
 
   template <class V>
   void fields(V& v) {
     v("match", match);
     v("score_threshold", score_threshold, config::in_range(0.0, 1.0));
     v("range_bins_m", range_bins_m, config::at_least(0.0));
+    v("size_bins_px", size_bins_px, config::at_least(0.0));
   }
 };
 
-/// Recall of the objects whose range is in [lo, hi) metres.
+/// Recall of the objects whose range (metres) or size (px) is in [lo, hi).
 struct RangeBin {
   double lo = 0, hi = 0;
   std::int64_t truth = 0, matched = 0;
@@ -57,6 +61,7 @@ struct DetectionMetrics {
   double recall = std::numeric_limits<double>::quiet_NaN();
   double fppi = std::numeric_limits<double>::quiet_NaN();
   std::vector<RangeBin> recall_by_range;  ///< one per bin of range_bins_m
+  std::vector<RangeBin> recall_by_size;   ///< one per bin of size_bins_px
 };
 
 /// Accumulates frames and reports metrics at the configured threshold or any higher one. It
@@ -65,8 +70,8 @@ struct DetectionMetrics {
 /// use one counter per thread.
 class DetectionCounter {
  public:
-  /// A config error for fp_iou > match_iou or range_bins_m not strictly ascending (or of one
-  /// edge).
+  /// A config error for fp_iou > match_iou or range_bins_m / size_bins_px not strictly
+  /// ascending (or of one edge).
   explicit DetectionCounter(DetectionMetricsParams params);
 
   /// One frame: `detections` (box: x_left, y_top, w, h, frame pixels) against the frame's
@@ -86,20 +91,19 @@ class DetectionCounter {
   struct Counted {
     float score;
     MatchStatus status;
-    int bin;  ///< range bin of the matched object, -1 when none or unmatched
+    int bin;       ///< range bin of the matched object, -1 when none or unmatched
+    int size_bin;  ///< its size bin, likewise
   };
-
-  int range_bin(const data::Object& object) const;
 
   DetectionMetricsParams params_;
   std::int64_t frames_ = 0, truth_ = 0;
-  std::vector<std::int64_t> truth_by_bin_;
+  std::vector<std::int64_t> truth_by_bin_, truth_by_size_;
   std::vector<Counted> counted_;
 };
 
 /// Keys score_threshold, frames, truth, detections, true_positives, false_positives,
-/// matched_truth, precision, recall, fppi, recall_by_range (`[{lo, hi, truth, matched,
-/// recall}]`); an undefined ratio is null, never NaN.
+/// matched_truth, precision, recall, fppi, recall_by_range and recall_by_size (each `[{lo, hi,
+/// truth, matched, recall}]`); an undefined ratio is null, never NaN.
 Json to_json(const DetectionMetrics& m);
 
 /// A small aligned text table of the same numbers, undefined ratios shown as "-".

@@ -97,9 +97,10 @@ DetSource::DetSource(const data::Dataset& dataset, const recipe::DetectConfig& c
       shares += fmt::format("{}{:.1f} % ({:.1f})", b ? " / " : "", 100 * weighted[b] / total,
                             100 * uniform[b] / double(positives_.size()));
     spdlog::info(
-        "positive crops pick their aircraft by size^{} (crops.positive_size_power): share of the "
-        "picks under 16 / 16-32 / 32-64 / 64-128 / from 128 px: {} (uniform in brackets)",
-        config.crops.positive_size_power, shares);
+        "positive crops pick among {} aircraft boxes by size^{} (crops.positive_size_power): "
+        "share of the picks under 16 / 16-32 / 32-64 / 64-128 / from 128 px: {} (uniform in "
+        "brackets)",
+        positives_.size(), config.crops.positive_size_power, shares);
   }
   for (std::size_t f = 0; f < dataset.flights.size(); ++f)
     flight_index_[dataset.flights[f].id] = int(f);

@@ -133,6 +133,40 @@ TEST(DetectionCounter, TextTable) {
   EXPECT_NE(t.find("[300, 600)                  0        0        -"), std::string::npos) << t;
 }
 
+TEST(DetectionCounter, RecallBySizeBinsTheLongerSideRangeOrNot) {
+  // Bins [0, 12), [12, 40), [40, inf) px. A 10 x 10 object (250 m) and a 50 x 8 one (no range)
+  // found by boxes equal to theirs; a 20 x 30 one (600 m) missed.
+  DetectionMetricsParams p;
+  p.size_bins_px = {0, 12, 40, 1e9};
+  DetectionCounter c(p);
+  data::Object wide = object(400, 400), tall = object(200, 200, 600);
+  wide.box.w = 50, wide.box.h = 8;
+  tall.box.w = 20, tall.box.h = 30;
+  Detection on_wide = det(400, 400, 0.9f);
+  on_wide.box = wide.box;
+  c.add_frame({det(100, 100, 0.9f), on_wide}, {object(100, 100, 250), wide, tall});
+  const DetectionMetrics m = c.metrics();
+  ASSERT_EQ(m.recall_by_size.size(), 3u);
+  EXPECT_EQ(m.recall_by_size[0].lo, 0);
+  EXPECT_EQ(m.recall_by_size[0].hi, 12);
+  EXPECT_EQ(m.recall_by_size[0].truth, 1);
+  EXPECT_EQ(m.recall_by_size[0].recall, 1.0);
+  EXPECT_EQ(m.recall_by_size[1].truth, 1);  // 30 px: its longer side
+  EXPECT_EQ(m.recall_by_size[1].recall, 0.0);
+  EXPECT_EQ(m.recall_by_size[2].truth, 1);  // 50 px, no range: binned by size all the same
+  EXPECT_EQ(m.recall_by_size[2].matched, 1);
+  const Json j = to_json(m);
+  EXPECT_EQ(j["recall_by_size"][1]["hi"], 40);
+  EXPECT_EQ(j["recall_by_size"][2]["recall"], 1.0);
+  EXPECT_NE(format_metrics(m).find("[12, 40)                    1        0   0.0000"),
+            std::string::npos)
+      << format_metrics(m);
+  // The default bins: 16, 32, 64, 128 px.
+  EXPECT_EQ(DetectionCounter({}).metrics().recall_by_size.size(), 5u);
+  p.size_bins_px = {5};
+  EXPECT_THROW(DetectionCounter{p}, Error);
+}
+
 TEST(DetectionMetricsParams, InvalidConfigsAreConfigErrors) {
   DetectionMetricsParams p;
   p.range_bins_m = {0};

@@ -301,7 +301,9 @@ lines = [
     "",
     "Intervals are 95 % Wilson intervals over frames (P over detections, R and P(track) over "
     "object frames, EDR over observable encounters); the frames of one object are not independent, so read "
-    "each beside the number of objects and encounters behind it.",
+    "each beside the number of objects and encounters behind it. The rows \"95 % over flights\" "
+    "are flight bootstrap intervals (2000 draws of as many test flights with replacement): false "
+    "positives and misses come in runs within a flight, so compare models by those.",
     "",
 ]
 if note:

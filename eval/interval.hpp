@@ -9,9 +9,16 @@
 // (a model that misses an aircraft at 900 m misses it in all its frames), so the reports give the
 // number of encounters behind each figure beside it: read an interval over 3,000 frames of 5
 // encounters as the interval of 5, not of 3,000.
+//
+// The flight bootstrap (Efron & Tibshirani 1993, the cluster or block bootstrap) takes that
+// dependence in: a ratio sum(num) / sum(den) over clusters (flights) is recomputed on
+// `resamples` draws of as many clusters with replacement, and the interval is the draws'
+// 2.5th and 97.5th percentiles. False positives come in runs (one building tracked for 95
+// frames of one flight), so P and FPPI over flights can be far wider than over detections.
 
 #include <cstdint>
 #include <limits>
+#include <vector>
 
 #include "core/config.hpp"
 
@@ -26,6 +33,19 @@ struct Interval {
 /// The Wilson score interval of k successes in n trials at `z` standard deviations (1.96: 95 %).
 /// A usage error for k < 0, n < 0 or k > n.
 Interval wilson_interval(std::int64_t k, std::int64_t n, double z = 1.959963984540054);
+
+/// One cluster's share of a ratio: num / den over every cluster together.
+struct RatioPart {
+  double num = 0, den = 0;
+};
+
+/// The percentile bootstrap interval (`level`, 0.95: the 2.5th and 97.5th percentiles) of
+/// sum(num) / sum(den) over `parts` resampled with replacement `resamples` times; draws whose
+/// den sums to 0 are left out. Seeded (splitmix64 from `seed`), so a rerun gives the same
+/// interval. Both NaN for no parts, no resamples or no draw with den > 0. A usage error for a
+/// negative num or den or a level outside (0, 1).
+Interval bootstrap_ratio_interval(const std::vector<RatioPart>& parts, int resamples,
+                                  std::uint64_t seed = 0, double level = 0.95);
 
 /// [lo, hi], or null when undefined.
 Json to_json(const Interval& i);

@@ -105,6 +105,7 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
                 " frames but " + std::to_string(per_frame.size()) + " detection lists");
   const std::int64_t flight_no = flights_++;
   frames_ += std::int64_t(n);
+  const FlightCounts before{tp_, fp_, truth_, frames_ - std::int64_t(n)};
   const auto& mp = params_.match;
 
   // Per object id: the track matching it (one-to-one) in each frame, or kNoTrack; the frames
@@ -237,6 +238,9 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
     }
   }
 
+  per_flight_.push_back(
+      {tp_ - before.tp, fp_ - before.fp, truth_ - before.truth, frames_ - before.frames});
+
   // Paper EDR (strict rule, header comment): the run that ends at the frame before the first
   // close one, of frames where the object is present (observable) and matched by one track;
   // -1 when there is no such run.
@@ -337,6 +341,16 @@ TrackMetrics TrackMetricsCounter::metrics() const {
   m.precision_ci = wilson_interval(tp_, tp_ + fp_);
   m.recall_ci = wilson_interval(tp_, truth_);
   m.edr_ci = wilson_interval(tracked_encounters_, observable_encounters_);
+  std::vector<RatioPart> p, r, f;
+  for (const FlightCounts& c : per_flight_) {
+    p.push_back({double(c.tp), double(c.tp + c.fp)});
+    r.push_back({double(c.tp), double(c.truth)});
+    f.push_back({double(c.fp), double(c.frames)});
+  }
+  const int draws = params_.bootstrap_resamples;
+  m.precision_ci_flights = bootstrap_ratio_interval(p, draws);
+  m.recall_ci_flights = bootstrap_ratio_interval(r, draws);
+  m.fppi_ci_flights = bootstrap_ratio_interval(f, draws);
   // A side without objects (e.g. a set whose horizon is unclear throughout) has no precision:
   // 0 / (0 + FP) would read as a detector that is wrong there.
   const auto split = [this](std::int64_t truth, std::int64_t tp) {
@@ -429,6 +443,9 @@ Json to_json(const TrackMetrics& m) {
   j["precision_ci"] = to_json(m.precision_ci);
   j["recall_ci"] = to_json(m.recall_ci);
   j["edr_ci"] = to_json(m.edr_ci);
+  j["precision_ci_flights"] = to_json(m.precision_ci_flights);
+  j["recall_ci_flights"] = to_json(m.recall_ci_flights);
+  j["fppi_ci_flights"] = to_json(m.fppi_ci_flights);
   j["horizon"] = {{"above", split(m.above)}, {"below", split(m.below)}};
   j["are_deg_s"] = number_or_null(m.are_deg_s);
   j["are_samples"] = m.are_samples;

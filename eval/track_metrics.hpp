@@ -128,6 +128,8 @@ struct TrackMetricsParams {
   /// deg/px of the ARE's fallback truth (box motion) for flights without a sidecar; the AOT
   /// camera's at the image centre (pipeline::IntruderStateParams::deg_per_px).
   double deg_per_px = 0.0156625;
+  /// Draws of the flight bootstrap intervals of P, R and FPPI (eval/interval.hpp); 0: none.
+  int bootstrap_resamples = 2000;
   AotEncounterParams aot;
 
   template <class V>
@@ -140,6 +142,7 @@ struct TrackMetricsParams {
     v("edr_range_m", edr_range_m, config::at_least(0.0));
     v("range_bins_m", range_bins_m, config::at_least(0.0));
     v("deg_per_px", deg_per_px, config::in_range(1e-9, 180.0));
+    v("bootstrap_resamples", bootstrap_resamples, config::in_range(0, 1000000));
     v("aot", aot);
   }
 };
@@ -210,6 +213,10 @@ struct TrackMetrics {
   /// over observable encounters. Frames of one object are not independent: read them with
   /// `objects`.
   Interval precision_ci, recall_ci, edr_ci;
+  /// 95 % flight bootstrap intervals (eval/interval.hpp; bootstrap_resamples draws of the
+  /// flights): what another set of as many flights of the same kind might give. False positives
+  /// and misses come in runs within a flight, so these are the ones to compare models by.
+  Interval precision_ci_flights, recall_ci_flights, fppi_ci_flights;
   HorizonSplit above, below;
   /// deg/s: mean angular rate error (see the file comment), over are_samples true positives.
   double are_deg_s = std::numeric_limits<double>::quiet_NaN();
@@ -257,6 +264,11 @@ class TrackMetricsCounter {
 
   TrackMetricsParams params_;
   std::int64_t flights_ = 0, frames_ = 0, truth_ = 0, tp_ = 0, fp_ = 0, id_switches_ = 0;
+  /// Per flight: its (TP, FP, truth, frames), for the flight bootstrap.
+  struct FlightCounts {
+    std::int64_t tp = 0, fp = 0, truth = 0, frames = 0;
+  };
+  std::vector<FlightCounts> per_flight_;
   std::int64_t encounters_ = 0, observable_encounters_ = 0, tracked_encounters_ = 0;
   std::int64_t truth_above_ = 0, tp_above_ = 0, truth_below_ = 0, tp_below_ = 0;
   bool any_track_id_ = false;    ///< some kept detection has track_id >= 0
@@ -274,7 +286,8 @@ class TrackMetricsCounter {
   bool are_sidecar_ = false, are_boxes_ = false;
 };
 
-/// Keys precision, recall, edr, fppi, idspi, precision_ci, recall_ci, edr_ci ([lo, hi] or null),
+/// Keys precision, recall, edr, fppi, idspi, precision_ci, recall_ci, edr_ci,
+/// precision_ci_flights, recall_ci_flights, fppi_ci_flights ([lo, hi] or null),
 /// frames, flights, truth, objects, true_positives, false_positives,
 /// id_switches, encounters, observable_encounters, tracked_encounters, score_threshold (and,
 /// with size bands, size_edges_px and size_thresholds), horizon:

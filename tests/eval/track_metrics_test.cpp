@@ -146,6 +146,36 @@ TEST(TrackMetrics, PrecisionRecallFppiByHand) {
   EXPECT_TRUE(j["edr_ci"].is_null());
 }
 
+/// Flight a: Airplane1 hit in its 3 frames (TP 3). Flight b: hit in frame 0, an FP in frame 1
+/// (TP 1, FP 1, 2 frames). A draw of two flights is aa, ab or bb with chances 1/4, 1/2, 1/4: P
+/// 6/6, 4/5, 2/4 and FPPI 0/6, 1/5, 2/4, so the flight intervals are [0.5, 1] and [0, 0.5];
+/// R is 1 in every draw.
+TEST(TrackMetrics, FlightBootstrapIntervalsByHand) {
+  data::Flight a = flight("a", {0, 1, 2}), b = flight("b", {0, 1});
+  for (auto& fr : a.frames) fr.objects = {object("Airplane1", 100, 100)};
+  b.frames[0].objects = {object("Airplane1", 100, 100)};
+  TrackMetricsCounter c({});
+  c.add_flight(a, {{det(100, 100, 1)}, {det(100, 100, 1)}, {det(100, 100, 1)}});
+  c.add_flight(b, {{det(100, 100, 1)}, {det(500, 500, 2)}});
+  const TrackMetrics m = c.metrics();
+  EXPECT_EQ(m.precision, 0.8);
+  EXPECT_EQ(m.precision_ci_flights.lo, 0.5);
+  EXPECT_EQ(m.precision_ci_flights.hi, 1.0);
+  EXPECT_EQ(m.recall_ci_flights.lo, 1.0);
+  EXPECT_EQ(m.recall_ci_flights.hi, 1.0);
+  EXPECT_EQ(m.fppi_ci_flights.lo, 0.0);
+  EXPECT_EQ(m.fppi_ci_flights.hi, 0.5);
+  const Json j = to_json(m);
+  EXPECT_EQ(j["precision_ci_flights"], Json::array({0.5, 1.0}));
+  EXPECT_EQ(j["fppi_ci_flights"], Json::array({0.0, 0.5}));
+  // bootstrap_resamples 0: no flight intervals.
+  TrackMetricsParams none;
+  none.bootstrap_resamples = 0;
+  TrackMetricsCounter d(none);
+  d.add_flight(a, {{det(100, 100, 1)}, {det(100, 100, 1)}, {det(100, 100, 1)}});
+  EXPECT_TRUE(to_json(d.metrics())["precision_ci_flights"].is_null());
+}
+
 /// Objects whose horizon is unclear (photographs without one) count in P and R but in neither
 /// side of Table III; a side without objects has no precision, not 0 / (0 + FP).
 TEST(TrackMetrics, HorizonSideWithoutObjectsHasNoPrecision) {

@@ -66,8 +66,21 @@ DetectionCounter::DetectionCounter(DetectionMetricsParams params) : params_(std:
 }
 
 void DetectionCounter::add_frame(const std::vector<Detection>& detections,
-                                 const std::vector<data::Object>& truth) {
+                                 const std::vector<data::Object>& truth, int flight) {
   ++frames_;
+  int group = -1;
+  if (flight >= 0) {
+    // Frames of a flight usually come together: the last group first, then a search.
+    if (!groups_.empty() && groups_.back().flight == flight) {
+      group = int(groups_.size()) - 1;
+    } else {
+      const auto it = std::find_if(groups_.begin(), groups_.end(),
+                                   [&](const Group& g) { return g.flight == flight; });
+      group = int(it - groups_.begin());
+      if (it == groups_.end()) groups_.push_back({flight});
+    }
+    ++groups_[std::size_t(group)].frames;
+  }
   std::vector<Box> boxes;
   std::vector<int> bins, sizes;
   for (const auto& o : truth) {
@@ -79,6 +92,7 @@ void DetectionCounter::add_frame(const std::vector<Detection>& detections,
     if (sizes.back() >= 0) ++truth_by_size_[sizes.back()];
   }
   truth_ += std::int64_t(boxes.size());
+  if (group >= 0) groups_[std::size_t(group)].truth += std::int64_t(boxes.size());
 
   std::vector<Detection> kept;
   for (const auto& d : detections)
@@ -87,7 +101,7 @@ void DetectionCounter::add_frame(const std::vector<Detection>& detections,
   for (std::size_t i = 0; i < kept.size(); ++i) {
     const int gt = m.detection_gt[i];
     counted_.push_back(
-        {kept[i].score, m.detection[i], gt >= 0 ? bins[gt] : -1, gt >= 0 ? sizes[gt] : -1});
+        {kept[i].score, m.detection[i], gt >= 0 ? bins[gt] : -1, gt >= 0 ? sizes[gt] : -1, group});
   }
 }
 
@@ -104,6 +118,7 @@ DetectionMetrics DetectionCounter::metrics(double score_threshold) const {
   m.truth = truth_;
   std::vector<std::int64_t> matched_by_bin(truth_by_bin_.size(), 0),
       matched_by_size(truth_by_size_.size(), 0);
+  std::vector<std::int64_t> tp_by_group(groups_.size(), 0), fp_by_group(groups_.size(), 0);
   for (const auto& c : counted_) {
     if (double(c.score) < score_threshold) continue;
     ++m.detections;
@@ -111,10 +126,23 @@ DetectionMetrics DetectionCounter::metrics(double score_threshold) const {
       ++m.true_positives;
       if (c.bin >= 0) ++matched_by_bin[c.bin];
       if (c.size_bin >= 0) ++matched_by_size[c.size_bin];
+      if (c.group >= 0) ++tp_by_group[std::size_t(c.group)];
     } else if (c.status == MatchStatus::kFalsePositive) {
       ++m.false_positives;
+      if (c.group >= 0) ++fp_by_group[std::size_t(c.group)];
     }
   }
+  m.flights = std::int64_t(groups_.size());
+  std::vector<RatioPart> p, r, f;
+  for (std::size_t g = 0; g < groups_.size(); ++g) {
+    const double tp = double(tp_by_group[g]), fp = double(fp_by_group[g]);
+    p.push_back({tp, tp + fp});
+    r.push_back({tp, double(groups_[g].truth)});
+    f.push_back({fp, double(groups_[g].frames)});
+  }
+  m.precision_ci_flights = bootstrap_ratio_interval(p, params_.bootstrap_resamples);
+  m.recall_ci_flights = bootstrap_ratio_interval(r, params_.bootstrap_resamples);
+  m.fppi_ci_flights = bootstrap_ratio_interval(f, params_.bootstrap_resamples);
   m.matched_truth = m.true_positives;
   m.precision = ratio(m.true_positives, m.true_positives + m.false_positives);
   m.recall = ratio(m.matched_truth, m.truth);
@@ -138,6 +166,10 @@ Json to_json(const DetectionMetrics& m) {
   j["fppi"] = number_or_null(m.fppi);
   j["recall_by_range"] = bins_json(m.recall_by_range);
   j["recall_by_size"] = bins_json(m.recall_by_size);
+  j["flights"] = m.flights;
+  j["precision_ci_flights"] = to_json(m.precision_ci_flights);
+  j["recall_ci_flights"] = to_json(m.recall_ci_flights);
+  j["fppi_ci_flights"] = to_json(m.fppi_ci_flights);
   return j;
 }
 
@@ -158,6 +190,16 @@ std::string format_metrics(const DetectionMetrics& m) {
   line("recall", m.recall,
        std::to_string(m.matched_truth) + " of " + std::to_string(m.truth) + " objects");
   line("FPPI", m.fppi, std::to_string(m.false_positives) + " FP / " + std::to_string(m.frames));
+  if (std::isfinite(m.precision_ci_flights.lo) || std::isfinite(m.recall_ci_flights.lo)) {
+    auto ci = [](const Interval& i) {
+      return std::isfinite(i.lo) ? fixed4_or_dash(i.lo) + "-" + fixed4_or_dash(i.hi)
+                                 : std::string("-");
+    };
+    std::snprintf(b, sizeof b, "  95 %% over %lld flights: P %s, R %s, FPPI %s\n",
+                  static_cast<long long>(m.flights), ci(m.precision_ci_flights).c_str(),
+                  ci(m.recall_ci_flights).c_str(), ci(m.fppi_ci_flights).c_str());
+    out += b;
+  }
   auto table = [&](const char* title, const std::vector<RangeBin>& bins) {
     if (bins.empty()) return;
     std::snprintf(b, sizeof b, "  %-20s %8s %8s %8s\n", title, "objects", "matched", "recall");

@@ -9,6 +9,9 @@
 //
 // Detections that are neither (eIoU in [fp_iou, match_iou), or duplicates of a matched object)
 // count in neither TP nor FP, as in the AOT evaluator.
+//
+// Frames added with their flight also give P, R and FPPI a flight bootstrap interval
+// (eval/interval.hpp): false positives and misses come in runs within a flight.
 
 #include <cstdint>
 #include <limits>
@@ -18,6 +21,7 @@
 #include "core/config.hpp"
 #include "core/types.hpp"
 #include "data/dataset.hpp"
+#include "eval/interval.hpp"
 #include "eval/match.hpp"
 
 namespace airtrack::eval {
@@ -32,6 +36,8 @@ struct DetectionMetricsParams {
   /// Edges of the size bins in px, on the object box's longer side, the same way (COCO's
   /// small / medium / large, at the scale of aircraft a few px wide). Empty: no bins.
   std::vector<double> size_bins_px = {0, 16, 32, 64, 128, 1e9};
+  /// Draws of the flight bootstrap intervals; 0: none.
+  int bootstrap_resamples = 2000;
 
   template <class V>
   void fields(V& v) {
@@ -39,6 +45,7 @@ struct DetectionMetricsParams {
     v("score_threshold", score_threshold, config::in_range(0.0, 1.0));
     v("range_bins_m", range_bins_m, config::at_least(0.0));
     v("size_bins_px", size_bins_px, config::at_least(0.0));
+    v("bootstrap_resamples", bootstrap_resamples, config::in_range(0, 1000000));
   }
 };
 
@@ -62,6 +69,10 @@ struct DetectionMetrics {
   double fppi = std::numeric_limits<double>::quiet_NaN();
   std::vector<RangeBin> recall_by_range;  ///< one per bin of range_bins_m
   std::vector<RangeBin> recall_by_size;   ///< one per bin of size_bins_px
+  /// Flights behind the frames (0 when frames came without one) and the 95 % flight bootstrap
+  /// intervals of P, R and FPPI over them (undefined without flights).
+  std::int64_t flights = 0;
+  Interval precision_ci_flights, recall_ci_flights, fppi_ci_flights;
 };
 
 /// Accumulates frames and reports metrics at the configured threshold or any higher one. It
@@ -76,8 +87,10 @@ class DetectionCounter {
 
   /// One frame: `detections` (box: x_left, y_top, w, h, frame pixels) against the frame's
   /// objects. Detections below score_threshold are ignored; objects with a zero-area box are
-  /// not objects (the evaluator's `_remove_invalid_groundtruth` drops them).
-  void add_frame(const std::vector<Detection>& detections, const std::vector<data::Object>& truth);
+  /// not objects (the evaluator's `_remove_invalid_groundtruth` drops them). `flight` (>= 0,
+  /// e.g. the dataset's flight index) groups frames for the flight intervals; -1: none.
+  void add_frame(const std::vector<Detection>& detections, const std::vector<data::Object>& truth,
+                 int flight = -1);
 
   /// Metrics at params().score_threshold.
   DetectionMetrics metrics() const;
@@ -93,17 +106,24 @@ class DetectionCounter {
     MatchStatus status;
     int bin;       ///< range bin of the matched object, -1 when none or unmatched
     int size_bin;  ///< its size bin, likewise
+    int group;     ///< index into groups_ of its frame's flight, -1 without one
+  };
+  struct Group {
+    int flight;
+    std::int64_t frames = 0, truth = 0;
   };
 
   DetectionMetricsParams params_;
   std::int64_t frames_ = 0, truth_ = 0;
   std::vector<std::int64_t> truth_by_bin_, truth_by_size_;
   std::vector<Counted> counted_;
+  std::vector<Group> groups_;  ///< one per flight given to add_frame, in order of first sight
 };
 
 /// Keys score_threshold, frames, truth, detections, true_positives, false_positives,
 /// matched_truth, precision, recall, fppi, recall_by_range and recall_by_size (each `[{lo, hi,
-/// truth, matched, recall}]`); an undefined ratio is null, never NaN.
+/// truth, matched, recall}]`), flights, precision_ci_flights, recall_ci_flights and
+/// fppi_ci_flights ([lo, hi] or null); an undefined ratio is null, never NaN.
 Json to_json(const DetectionMetrics& m);
 
 /// A small aligned text table of the same numbers, undefined ratios shown as "-".

@@ -63,13 +63,13 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
       },
       [&](const pipeline::AlignedFrame& f, const std::vector<Detection>& dets,
           const std::vector<data::Object>& objects) {
-        counter.add_frame(dets, objects);
+        counter.add_frame(dets, objects, f.flight);
         if (classifier) {
           const auto t0 = std::chrono::steady_clock::now();
           const std::vector<Detection> kept = classifier->filter(f.cur, f.warped, dets);
           sc_seconds +=
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-          sc_counter.add_frame(kept, objects);
+          sc_counter.add_frame(kept, objects, f.flight);
         }
         progress.advance();
       });

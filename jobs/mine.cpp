@@ -139,7 +139,7 @@ MineSummary mine(const MineConfig& config, const MineInputs& inputs, c10::Device
         objects.push_back(&o);
       }
     const eval::FrameMatch match = eval::match_frame(dets, truth, config.match);
-    counter.add_frame(dets, frame.objects);
+    counter.add_frame(dets, frame.objects, fp.flight);
     std::vector<data::MinedDetection> entries;
     for (std::size_t k = 0; k < dets.size(); ++k) {
       if (match.detection[k] == eval::MatchStatus::kNeither) {

@@ -57,6 +57,7 @@ AlignedFrame AlignedPairs::full(int p) {
   AlignedFrame f;
   if (cur.empty()) return f;
   f.cur = cur;
+  f.flight = pairs_[std::size_t(p)].flight;
   f.prev_to_cur = homography(p, prev, cur);
   cv::warpPerspective(prev, f.warped, f.prev_to_cur, cur.size(), cv::INTER_LINEAR,
                       cv::BORDER_CONSTANT, 0);

@@ -32,6 +32,7 @@ namespace airtrack::pipeline {
 struct AlignedFrame {
   cv::Mat cur, warped;  ///< CV_8UC1 I_t and I_{t-1} warped onto I_t (zeros outside)
   cv::Matx33d prev_to_cur = cv::Matx33d::eye();  ///< the warp, frame px of t-1 -> t
+  int flight = -1;                               ///< the dataset's flight index
 };
 
 class AlignedPairs {

@@ -133,6 +133,41 @@ TEST(DetectionCounter, TextTable) {
   EXPECT_NE(t.find("[300, 600)                  0        0        -"), std::string::npos) << t;
 }
 
+/// Flight 7: a hit in each of its two frames (TP 2 of 2); flight 3, added between them: one
+/// frame with a hit on A, a miss of B and an FP (TP 1 of 2, FP 1). A draw of two flights is 77,
+/// 73 or 33 with chances 1/4, 1/2, 1/4: P 4/4, 3/4, 2/4, R the same, FPPI 0/4, 1/3, 2/2, so
+/// the 95 % flight intervals are [0.5, 1], [0.5, 1] and [0, 1].
+TEST(DetectionCounter, FlightBootstrapIntervalsByHand) {
+  DetectionCounter c({});
+  c.add_frame({det(100, 100, 0.9f)}, {object(100, 100)}, 7);
+  c.add_frame({det(100, 100, 0.9f), det(600, 600, 0.8f)}, {object(100, 100), object(300, 300)}, 3);
+  c.add_frame({det(100, 100, 0.9f)}, {object(100, 100)}, 7);
+  const DetectionMetrics m = c.metrics();
+  EXPECT_EQ(m.flights, 2);
+  EXPECT_EQ(m.precision, 0.75);
+  EXPECT_EQ(m.precision_ci_flights.lo, 0.5);
+  EXPECT_EQ(m.precision_ci_flights.hi, 1.0);
+  EXPECT_EQ(m.recall_ci_flights.lo, 0.5);
+  EXPECT_EQ(m.recall_ci_flights.hi, 1.0);
+  EXPECT_EQ(m.fppi_ci_flights.lo, 0.0);
+  EXPECT_EQ(m.fppi_ci_flights.hi, 1.0);
+  EXPECT_EQ(to_json(m)["precision_ci_flights"], Json::array({0.5, 1.0}));
+  const std::string t = format_metrics(m);
+  EXPECT_NE(t.find("95 % over 2 flights: P 0.5000-1.0000, R 0.5000-1.0000, FPPI 0.0000-1.0000"),
+            std::string::npos)
+      << t;
+  // At 0.85 the FP is gone: P 1 in every draw.
+  const DetectionMetrics high = c.metrics(0.85);
+  EXPECT_EQ(high.precision_ci_flights.lo, 1.0);
+  EXPECT_EQ(high.fppi_ci_flights.hi, 0.0);
+  // Frames without a flight: no flight interval, no line.
+  DetectionCounter none({});
+  add_three_frames(none);
+  EXPECT_EQ(none.metrics().flights, 0);
+  EXPECT_TRUE(to_json(none.metrics())["precision_ci_flights"].is_null());
+  EXPECT_EQ(format_metrics(none.metrics()).find("flights"), std::string::npos);
+}
+
 TEST(DetectionCounter, RecallBySizeBinsTheLongerSideRangeOrNot) {
   // Bins [0, 12), [12, 40), [40, inf) px. A 10 x 10 object (250 m) and a 50 x 8 one (no range)
   // found by boxes equal to theirs; a 20 x 30 one (600 m) missed.

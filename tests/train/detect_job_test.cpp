@@ -133,6 +133,7 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
       jobs::evaluate_detector(models::last_checkpoint(root_ / "straight"), root_ / "data", eo);
   EXPECT_EQ(e.flights, 1);
   EXPECT_EQ(e.metrics.frames, 5);
+  EXPECT_EQ(e.metrics.flights, 1);  // its frames grouped by flight for the flight intervals
   EXPECT_EQ(e.metrics.score_threshold, 0.3);  // the config's validation threshold
   ASSERT_EQ(e.sweep.size(), 9u);              // 0.1 .. 0.9 (decode threshold 0.1)
   for (std::size_t i = 1; i < e.sweep.size(); ++i) {

@@ -133,16 +133,13 @@ DetectionMetrics DetectionCounter::metrics(double score_threshold) const {
     }
   }
   m.flights = std::int64_t(groups_.size());
-  std::vector<RatioPart> p, r, f;
-  for (std::size_t g = 0; g < groups_.size(); ++g) {
-    const double tp = double(tp_by_group[g]), fp = double(fp_by_group[g]);
-    p.push_back({tp, tp + fp});
-    r.push_back({tp, double(groups_[g].truth)});
-    f.push_back({fp, double(groups_[g].frames)});
-  }
-  m.precision_ci_flights = bootstrap_ratio_interval(p, params_.bootstrap_resamples);
-  m.recall_ci_flights = bootstrap_ratio_interval(r, params_.bootstrap_resamples);
-  m.fppi_ci_flights = bootstrap_ratio_interval(f, params_.bootstrap_resamples);
+  std::vector<FlightCounts> counts;
+  for (std::size_t g = 0; g < groups_.size(); ++g)
+    counts.push_back({tp_by_group[g], fp_by_group[g], groups_[g].truth, groups_[g].frames});
+  const FlightIntervals fi = flight_intervals(counts, params_.bootstrap_resamples);
+  m.precision_ci_flights = fi.precision;
+  m.recall_ci_flights = fi.recall;
+  m.fppi_ci_flights = fi.fppi;
   m.matched_truth = m.true_positives;
   m.precision = ratio(m.true_positives, m.true_positives + m.false_positives);
   m.recall = ratio(m.matched_truth, m.truth);

@@ -58,6 +58,17 @@ Interval bootstrap_ratio_interval(const std::vector<RatioPart>& parts, int resam
   return {at(tail), at(1 - tail)};
 }
 
+FlightIntervals flight_intervals(const std::vector<FlightCounts>& flights, int resamples) {
+  std::vector<RatioPart> p, r, f;
+  for (const FlightCounts& c : flights) {
+    p.push_back({double(c.tp), double(c.tp + c.fp)});
+    r.push_back({double(c.tp), double(c.truth)});
+    f.push_back({double(c.fp), double(c.frames)});
+  }
+  return {bootstrap_ratio_interval(p, resamples), bootstrap_ratio_interval(r, resamples),
+          bootstrap_ratio_interval(f, resamples)};
+}
+
 Json to_json(const Interval& i) {
   if (std::isnan(i.lo)) return nullptr;
   return Json::array({i.lo, i.hi});

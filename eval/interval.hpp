@@ -47,6 +47,16 @@ struct RatioPart {
 Interval bootstrap_ratio_interval(const std::vector<RatioPart>& parts, int resamples,
                                   std::uint64_t seed = 0, double level = 0.95);
 
+/// One flight's counts behind P = TP / (TP + FP), R = TP / truth and FPPI = FP / frames.
+struct FlightCounts {
+  std::int64_t tp = 0, fp = 0, truth = 0, frames = 0;
+};
+struct FlightIntervals {
+  Interval precision, recall, fppi;
+};
+/// The flight bootstrap intervals (bootstrap_ratio_interval, `resamples` draws) of P, R and FPPI.
+FlightIntervals flight_intervals(const std::vector<FlightCounts>& flights, int resamples);
+
 /// [lo, hi], or null when undefined.
 Json to_json(const Interval& i);
 

@@ -341,16 +341,10 @@ TrackMetrics TrackMetricsCounter::metrics() const {
   m.precision_ci = wilson_interval(tp_, tp_ + fp_);
   m.recall_ci = wilson_interval(tp_, truth_);
   m.edr_ci = wilson_interval(tracked_encounters_, observable_encounters_);
-  std::vector<RatioPart> p, r, f;
-  for (const FlightCounts& c : per_flight_) {
-    p.push_back({double(c.tp), double(c.tp + c.fp)});
-    r.push_back({double(c.tp), double(c.truth)});
-    f.push_back({double(c.fp), double(c.frames)});
-  }
-  const int draws = params_.bootstrap_resamples;
-  m.precision_ci_flights = bootstrap_ratio_interval(p, draws);
-  m.recall_ci_flights = bootstrap_ratio_interval(r, draws);
-  m.fppi_ci_flights = bootstrap_ratio_interval(f, draws);
+  const FlightIntervals fi = flight_intervals(per_flight_, params_.bootstrap_resamples);
+  m.precision_ci_flights = fi.precision;
+  m.recall_ci_flights = fi.recall;
+  m.fppi_ci_flights = fi.fppi;
   // A side without objects (e.g. a set whose horizon is unclear throughout) has no precision:
   // 0 / (0 + FP) would read as a detector that is wrong there.
   const auto split = [this](std::int64_t truth, std::int64_t tp) {

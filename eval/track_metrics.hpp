@@ -264,11 +264,7 @@ class TrackMetricsCounter {
 
   TrackMetricsParams params_;
   std::int64_t flights_ = 0, frames_ = 0, truth_ = 0, tp_ = 0, fp_ = 0, id_switches_ = 0;
-  /// Per flight: its (TP, FP, truth, frames), for the flight bootstrap.
-  struct FlightCounts {
-    std::int64_t tp = 0, fp = 0, truth = 0, frames = 0;
-  };
-  std::vector<FlightCounts> per_flight_;
+  std::vector<FlightCounts> per_flight_;  ///< per flight, for the flight bootstrap
   std::int64_t encounters_ = 0, observable_encounters_ = 0, tracked_encounters_ = 0;
   std::int64_t truth_above_ = 0, tp_above_ = 0, truth_below_ = 0, tp_below_ = 0;
   bool any_track_id_ = false;    ///< some kept detection has track_id >= 0

@@ -25,6 +25,8 @@
 # objects and encounters behind it. Writes docs/bench/$QUALITY_REPORT.md and plots under
 # docs/bench/$QUALITY_REPORT/ (default QUALITY_REPORT=quality; name another for an experiment, so
 # that the default recipe's report stays).
+# The report opens with the targets of issue 21 beside the run's figures (bench/quality_targets.json:
+# each target and what was tried for it, the next lever; keep it current).
 #   bench/quality.sh                 everything (hours on 2 cores: the two test sets hold 8,000
 #                                    full frames)
 # Every stage that finished (its line in $QUALITY_DIR/times.tsv; default QUALITY_DIR
@@ -308,6 +310,85 @@ lines = [
 ]
 if note:
     lines += [note, ""]
+
+# The targets of issue 21 (bench/quality_targets.json) beside this run's figures, SC on.
+evals = {name: json.load(open(f"{work}/eval_{name}.json")) for name in ("test", "test_photos")
+         if os.path.exists(f"{work}/eval_{name}.json")}
+def ratio(m, key):
+    """'0.988 [0.980-0.994]': the flight bootstrap interval where the eval has one, else Wilson."""
+    ci = m.get(f"{key}_ci_flights") or m.get(f"{key}_ci")
+    return f"{m[key]:.3f}" + (f" [{ci[0]:.3f}-{ci[1]:.3f}]" if ci else "")
+def bins(m, lo, hi):
+    return [b for b in m["by_range"] if b["lo"] >= lo and b["hi"] <= hi and b["truth"]]
+def figure(metric, run):
+    """(text, value or list of values judged against the target) of one metric of one eval."""
+    m = run["sc_on"] or run["sc_off"]
+    if metric in ("precision", "recall"):
+        return ratio(m, metric), m[metric]
+    if metric == "fppi":
+        ci = m.get("fppi_ci_flights")
+        return f"{m['fppi']:.4f}" + (f" [{ci[0]:.4f}-{ci[1]:.4f}]" if ci else ""), m["fppi"]
+    if metric == "idspi":
+        n = m["id_switches"]
+        return f"{m['idspi']:.4f} ({n} ID switch{'' if n == 1 else 'es'})", m["idspi"]
+    if metric == "are_deg_s":
+        return ("-", None) if m["are_deg_s"] is None else (f"{m['are_deg_s']:.3f}", m["are_deg_s"])
+    if metric == "edr":
+        ci = m["edr_ci"]
+        return (f"{m['edr']:.3f} ({m['tracked_encounters']} / {m['observable_encounters']}; "
+                f"{ci[0]:.2f}-{ci[1]:.2f})"), m["edr"]
+    if metric == "p_track_200_700":
+        b = bins(m, 200, 700)
+        return " / ".join(f"{x['p_track']:.2f}" for x in b) + " (200-400 / 400-700 m)", [
+            x["p_track"] for x in b]
+    if metric == "range_error_below_1km":
+        b = [x for x in bins(m, 0, 1000) if x.get("median_range_error") is not None]
+        return " / ".join(f"{x['median_range_error'] * 100:.0f} %" for x in b) + " (" + " / ".join(
+            f"{x['lo']:g}-{x['hi']:g}" for x in b) + " m)", [x["median_range_error"] for x in b]
+    if metric == "classifier":
+        off, on = run["sc_off"], run["sc_on"]
+        if on is None:
+            return "- (SC off only)", None
+        cut = off["fppi"] / on["fppi"] if on["fppi"] > 0 else float("inf")
+        cost = off["recall"] - on["recall"]
+        return (f"FPPI {off['fppi']:.3f} -> {on['fppi']:.3f} ({cut:.1f}x), R {off['recall']:.3f} "
+                f"-> {on['recall']:.3f}"), (cut, cost)
+    if metric == "photos":
+        return f"P {m['precision']:.3f}, R {m['recall']:.3f}", [m["precision"], m["recall"]]
+    raise SystemExit(f"bench/quality_targets.json: unknown metric '{metric}'")
+def met(t, value):
+    if value is None:
+        return "-"
+    if t["metric"] == "classifier":
+        return "yes" if value[0] >= t["at_least"] and value[1] <= t["max_recall_cost"] else "no"
+    if t["metric"] == "photos":
+        return "yes" if all(v >= a for v, a in zip(value, t["at_least"])) else "no"
+    values = value if isinstance(value, list) else [value]
+    ok = all(v >= t["at_least"] for v in values) if "at_least" in t else all(
+        v <= t["at_most"] for v in values)
+    return "yes" if ok and values else "no"
+if evals:
+    targets = json.load(open("bench/quality_targets.json"))["targets"]
+    names = [n for n in ("test", "test_photos") if n in evals]
+    lines += [
+        "## Targets (issue 21; SC on, the chain as configured)",
+        "",
+        "Each figure on each test set, its interval in brackets (over flights where the eval has "
+        "them, else Wilson over frames), and whether it meets the target; the real-background row "
+        "is judged on `test_photos`, every other row on `test`. The last column (from "
+        "bench/quality_targets.json) says what was tried and what the next lever is.",
+        "",
+        "| figure | target | " + " | ".join(f"`{n}`" for n in names) + " | met | tried, next lever |",
+        "|---|---|" + "---|" * len(names) + "---|---|",
+    ]
+    for t in targets:
+        cells = {n: figure(t["metric"], evals[n]) for n in names}
+        judged = "test_photos" if t["metric"] == "photos" else "test"
+        verdict = met(t, cells[judged][1]) if judged in cells else "-"
+        lines.append(f"| {t['figure']} | {t['target']} | "
+                     + " | ".join(cells[n][0] for n in names)
+                     + f" | {verdict} | {t['lever']} |")
+    lines.append("")
 th = json.load(open(f"{work}/thresholds/thresholds.json"))
 rule = th["rule"]
 rule_text = (f"the highest recall at precision >= {rule['min_precision']}, else the highest F1"

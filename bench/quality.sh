@@ -155,14 +155,7 @@ if [ -n "${DETECT_STEPS:-}" ]; then detect_steps=(--set trainer.steps="$DETECT_S
 stage detect "$detector" \
   $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect" \
   "${detect_steps[@]}"
-cascade=()
-if [ "${SECONDARY:-0}" = 1 ]; then
-  stage secondary "$work/secondary/checkpoints/best.pt" \
-    $bin train detect --config configs/detect/paper_secondary.json --data "$data" \
-    --out "$work/secondary" --set alignment.mode=truth \
-    --set trainer.steps="${SECONDARY_STEPS:-650}" --set trainer.steps_per_epoch=100
-  cascade=(--secondary "$work/secondary/checkpoints/best.pt")
-fi
+bank=${BANK:-}
 if [ -z "${CLASSIFIER:-}" ]; then
   stage mine "$work/train.bank" \
     $bin mine --detector "$detector" "${align_flags[@]}" --data "$data" --out "$work/train.bank" \
@@ -186,6 +179,26 @@ if [ -z "${CLASSIFIER:-}" ]; then
   stage classify "$classifier" \
     $bin train classify --config configs/classify/default.json --bank "$bank" \
     --out "$work/classify"
+fi
+# SECONDARY=1: the cascade (paper III-B). Its secondary detector starts from the last primary and
+# trains on what the cascade feeds it: crops around true aircraft and around the primary's mined
+# false positives (the last bank; BANK=path with a given CLASSIFIER), no random crops
+# (configs/detect/secondary.json; SECONDARY_STEPS overrides its steps). The chain cuts
+# CASCADE_CROP px crops (default 256: the paper's H / 5 at this set's 1024 rows) around the
+# primary's CASCADE_TOP_K peaks (default 8: the test flights hold up to 4 aircraft and their
+# distractors).
+cascade=()
+if [ "${SECONDARY:-0}" = 1 ]; then
+  secondary_flags=()
+  if [ -n "$bank" ]; then secondary_flags+=(--bank "$bank"); fi
+  if [ -n "${SECONDARY_STEPS:-}" ]; then
+    secondary_flags+=(--set trainer.steps="$SECONDARY_STEPS")
+  fi
+  stage secondary "$work/secondary/checkpoints/best.pt" \
+    $bin train detect --config configs/detect/secondary.json --data "$data" \
+    --out "$work/secondary" --init "$detector" "${secondary_flags[@]}"
+  cascade=(--secondary "$work/secondary/checkpoints/best.pt"
+    --set cascade.crop_size="${CASCADE_CROP:-256}" --set cascade.top_k="${CASCADE_TOP_K:-8}")
 fi
 # The val set: configs/generate/val.json, the test sets' kind of flights (100 frames, so whole
 # encounters, ID switches and EDR) from its own seed; no model trains on it. VAL=split picks the
@@ -215,6 +228,16 @@ stage thresholds "$thresholds" \
   $bin eval thresholds --config configs/track/default.json --detector "$detector" \
   "${align_flags[@]}" --classifier "$classifier" \
   --data "$val_data" --split "$val_split" --out "$work/thresholds" --overwrite
+# The cascade's own thresholds: its scores are the secondary's. The primary's (above) score the
+# primary alone beside it, and the tracker is tuned on the primary's run for both.
+chain_thresholds=$thresholds
+if [ "${SECONDARY:-0}" = 1 ]; then
+  chain_thresholds="$work/thresholds_cascade/thresholds.json"
+  stage thresholds_cascade "$chain_thresholds" \
+    $bin eval thresholds --config configs/track/default.json --detector "$detector" \
+    "${cascade[@]}" "${align_flags[@]}" --classifier "$classifier" \
+    --data "$val_data" --split "$val_split" --out "$work/thresholds_cascade" --overwrite
+fi
 # The tracker and intruder-state settings, tuned on the same val flights by replay.
 track_config=configs/track/default.json
 if [ "${TUNE_TRACKER:-1}" = 1 ]; then
@@ -233,14 +256,14 @@ stage test_photos_data "$work/test_photos/ImageSets/groundtruth.json" \
 for set in ${QUALITY_SETS:-test test_photos}; do
   stage "eval_$set" "$work/eval_$set/report.md" \
     $bin eval --config "$track_config" --detector "$detector" "${cascade[@]}" "${align_flags[@]}" \
-    --classifier "$classifier" --thresholds "$thresholds" --data "$work/$set" --split all \
+    --classifier "$classifier" --thresholds "$chain_thresholds" --data "$work/$set" --split all \
     --out "$work/eval_$set" --overwrite --set annotate.every="${EVAL_FRAMES_EVERY:-200}" \
     --json "$work/eval_$set.json"
   # The same chain with the default tracker settings, replayed from its tracker inputs.
   if [ "$track_config" != configs/track/default.json ]; then
     stage "retrack_${set}_default" "$work/retrack_${set}_default/metrics.json" \
       $bin eval retrack --inputs "$work/eval_$set/tracker_inputs.json" --data "$work/$set" \
-      --thresholds "$thresholds" --out "$work/retrack_${set}_default" --overwrite \
+      --thresholds "$chain_thresholds" --out "$work/retrack_${set}_default" --overwrite \
       --json "$work/retrack_${set}_default.json"
   fi
   # With the cascade, the primary alone as well: what the secondary adds (or costs).
@@ -256,6 +279,9 @@ done
 report=${QUALITY_REPORT:-quality}
 mkdir -p "docs/bench/$report"
 cp "$work/thresholds/threshold_sweep.png" "docs/bench/$report/threshold_sweep.png"
+if [ -e "$work/thresholds_cascade/threshold_sweep.png" ]; then
+  cp "$work/thresholds_cascade/threshold_sweep.png" "docs/bench/$report/threshold_sweep_cascade.png"
+fi
 for d in "$work"/eval_test*/; do
   name=$(basename "$d")
   cp "$d/p_track_vs_range.png" "docs/bench/$report/p_track_vs_range_${name#eval_}.png"
@@ -286,8 +312,9 @@ lines = [
        f"package(s) {', '.join('`' + p + '`' for p in photos.split())}" if photos else "")
     + "). Models: their "
     "default presets (`configs/{align,detect,classify}/default.json`"
-    + (", secondary `paper_secondary` sized down" if secondary == "1" else "; no secondary: the "
-       "primary detector alone")
+    + ("; the cascade's secondary (configs/detect/secondary.json) is the last primary trained on "
+       "crops around aircraft and its mined false positives" if secondary == "1"
+       else "; no secondary: the primary detector alone")
     + "), the classifier trained on the detector's mined train flights. Test sets, never trained "
     "or tuned on: `test` (configs/generate/test.json, procedural skies, its own seed) and "
     "`test_photos` (configs/generate/test_photos.json: the same kind of encounters in the real "
@@ -312,7 +339,8 @@ if note:
     lines += [note, ""]
 
 # The targets of issue 21 (bench/quality_targets.json) beside this run's figures, SC on.
-evals = {name: json.load(open(f"{work}/eval_{name}.json")) for name in ("test", "test_photos")
+evals = {name: json.load(open(f"{work}/eval_{name}.json"))
+         for name in ("test", "test_primary", "test_photos", "test_photos_primary")
          if os.path.exists(f"{work}/eval_{name}.json")}
 def ratio(m, key):
     """'0.988 [0.980-0.994]': the flight bootstrap interval where the eval has one, else Wilson."""
@@ -369,16 +397,20 @@ def met(t, value):
     return "yes" if ok and values else "no"
 if evals:
     targets = json.load(open("bench/quality_targets.json"))["targets"]
-    names = [n for n in ("test", "test_photos") if n in evals]
+    names = [n for n in ("test", "test_primary", "test_photos", "test_photos_primary")
+             if n in evals]
+    heads = {"test": "`test`", "test_primary": "`test`, primary alone",
+             "test_photos": "`test_photos`", "test_photos_primary": "`test_photos`, primary alone"}
     lines += [
         "## Targets (issue 21; SC on, the chain as configured)",
         "",
         "Each figure on each test set, its interval in brackets (over flights where the eval has "
         "them, else Wilson over frames), and whether it meets the target; the real-background row "
-        "is judged on `test_photos`, every other row on `test`. The last column (from "
+        "is judged on `test_photos`, every other row on `test` (with the cascade: the cascade's; "
+        "the primary alone beside it). The last column (from "
         "bench/quality_targets.json) says what was tried and what the next lever is.",
         "",
-        "| figure | target | " + " | ".join(f"`{n}`" for n in names) + " | met | tried, next lever |",
+        "| figure | target | " + " | ".join(heads[n] for n in names) + " | met | tried, next lever |",
         "|---|---|" + "---|" * len(names) + "---|---|",
     ]
     for t in targets:
@@ -415,23 +447,30 @@ def threshold_text(m):
     if m.get("size_thresholds"):
         return size_text(m["size_edges_px"], m["size_thresholds"])
     return f"{m['score_threshold']:.3f}"
-for col in ("sc_off", "sc_on"):
-    c = th[col]
+# With the cascade its own thresholds, chosen the same way (its scores are the secondary's).
+runs = [("", th)]
+if os.path.exists(f"{work}/thresholds_cascade/thresholds.json"):
+    runs = [("primary ", th),
+            ("cascade ", json.load(open(f"{work}/thresholds_cascade/thresholds.json")))]
+for (chain, run_th), col in ((r, col) for r in runs for col in ("sc_off", "sc_on")):
+    c = run_th[col]
     if c is None:
         continue
     p = next(q for q in c["sweep"] if abs(q["threshold"] - c["threshold"]) < 1e-9)
-    lines.append(f"| {col.replace('_', ' ').upper()} | {c['threshold']:.3f} | "
+    lines.append(f"| {chain}{col.replace('_', ' ').upper()} | {c['threshold']:.3f} | "
                  f"{'yes' if c['rule_met'] else 'no (highest F1)'} | {cell(p['precision'])} | "
                  f"{cell(p['recall'])} | {cell(p['fppi'])} | {p['true_positives']} | "
                  f"{p['false_positives']} |")
     if c.get("bands"):  # thresholds.size_edges_px: one threshold per size band, chosen too
         b = c["banded"]
         met = ", ".join("yes" if x["rule_met"] else "no" for x in c["bands"])
-        lines.append(f"| {col.replace('_', ' ').upper()} by size | "
+        lines.append(f"| {chain}{col.replace('_', ' ').upper()} by size | "
                      f"{size_text(c['size_edges_px'], c['size_thresholds'])} | {met} | "
                      f"{cell(b['precision'])} | {cell(b['recall'])} | {cell(b['fppi'])} | "
                      f"{b['true_positives']} | {b['false_positives']} |")
 lines += ["", f"![threshold sweep](bench/{report_name}/threshold_sweep.png)", ""]
+if len(runs) > 1:
+    lines += [f"![threshold sweep, cascade](bench/{report_name}/threshold_sweep_cascade.png)", ""]
 tune_file = f"{work}/tune_tracker/tuning.json"
 def track_row(name, m):
     m = m["sc_on"] or m["sc_off"]

@@ -436,5 +436,23 @@ TEST_F(DetectJob, ValidateRejectsInconsistentConfigs) {
   EXPECT_THROW(validate(c), Error);
 }
 
+TEST(DetectPresets, TheSecondaryIsThePrimaryOnWhatTheCascadeFeedsIt) {
+  // bench/quality.sh trains the cascade's secondary from the last primary (--init) on crops around
+  // aircraft and the primary's mined false positives: the same network, the same held-out
+  // flights (the bank holds the primary's train flights only) and no random crops.
+  const auto primary = config::load<recipe::DetectConfig>(fs::path("configs/detect/default.json"));
+  const auto secondary =
+      config::load<recipe::DetectConfig>(fs::path("configs/detect/secondary.json"));
+  EXPECT_EQ(config::to_json(secondary.model), config::to_json(primary.model));
+  EXPECT_EQ(secondary.split().seed, primary.split().seed);
+  EXPECT_EQ(secondary.split().val_fraction, primary.split().val_fraction);
+  EXPECT_EQ(secondary.crops.random, 0.0);
+  EXPECT_EQ(secondary.crops.hard_negative, 0.5);
+  EXPECT_EQ(secondary.crops.positive, 0.5);
+  EXPECT_EQ(secondary.crops.width, primary.crops.width);
+  EXPECT_NO_THROW(data::validate(secondary.crops));
+  EXPECT_NO_THROW(validate(secondary));
+}
+
 }  // namespace
 }  // namespace airtrack::train

@@ -122,7 +122,7 @@ if [ -n "$train_photos" ]; then
     --set background.photo_fraction="${PHOTO_FRACTION:-0.3}")
 fi
 # TRAIN_FLIGHTS, TRAIN_FRAMES: the training set's flights and frames per flight (default.json's
-# 120 x 25: more, shorter flights give more skies and intruders for the same frames).
+# 240 x 25: more, shorter flights give more skies and intruders for the same frames).
 if [ -n "${TRAIN_FLIGHTS:-}" ]; then data_flags+=(--set flights="$TRAIN_FLIGHTS"); fi
 if [ -n "${TRAIN_FRAMES:-}" ]; then data_flags+=(--set frames_per_flight="$TRAIN_FRAMES"); fi
 stage generate "$data/ImageSets/groundtruth.json" \

@@ -14,6 +14,7 @@
 #include "models/checkpoint.hpp"
 #include "models/decode.hpp"
 #include "pipeline/aligned_pairs.hpp"
+#include "pipeline/frame_detector.hpp"
 #include "pipeline/secondary_filter.hpp"
 #include "recipe/detect.hpp"
 
@@ -25,7 +26,7 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   if (options.split != "val" && options.split != "all")
     usage_error("--split: expected val or all, got " + options.split);
   models::CheckpointInfo info;
-  models::Detector net = models::load_detector(checkpoint, device, &info);
+  const models::Detector net = models::load_detector(checkpoint, device, &info);
   const auto config = recipe::config_of<recipe::DetectConfig>(info, checkpoint.string());
   DetectorData run_data(config, data_root, options.split, {}, options.alignment,
                         options.aligner.empty()
@@ -43,6 +44,12 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   decode.threshold = std::min({decode.threshold, threshold, 0.1});
   params.score_threshold = decode.threshold;  // count low scores too, for the sweep
   eval::DetectionCounter counter(params), sc_counter(params);
+  // The chain's detector stage: the primary alone or the cascade, fp32 with batch norm folded.
+  const models::Detector secondary = options.secondary.empty()
+                                         ? models::Detector{nullptr}
+                                         : models::load_detector(options.secondary, device);
+  pipeline::FrameDetector detector(net, secondary, decode, options.cascade,
+                                   models::Inference(device));
   std::unique_ptr<pipeline::SecondaryFilter> classifier;
   if (!options.classifier.empty())
     classifier = std::make_unique<pipeline::SecondaryFilter>(load_secondary_filter(
@@ -57,9 +64,9 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
       pairs, pipeline::evenly_spaced(pairs.size(), n),
       [&](const torch::Tensor& x) {
         const auto t0 = std::chrono::steady_clock::now();
-        const auto dets = models::decode(net->forward(x.to(device)), decode);
+        std::vector<Detection> dets = detector.detect(x);
         seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        return dets[0];
+        return dets;
       },
       [&](const pipeline::AlignedFrame& f, const std::vector<Detection>& dets,
           const std::vector<data::Object>& objects) {
@@ -81,6 +88,8 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
   r.flights = int(run_data.dataset().flights.size());
   r.alignment = run_data.alignment().mode;
   r.ms_per_frame = n ? 1000 * seconds / double(n) : 0;
+  r.secondary = options.secondary;
+  r.cascade = options.cascade;
   if (classifier) {
     r.has_sc = true;
     r.sc_on = sc_counter.metrics(threshold);
@@ -97,6 +106,12 @@ Json to_json(const DetectEvalResult& r) {
   j["flights"] = r.flights;
   j["alignment"] = r.alignment;
   j["ms_per_frame"] = r.ms_per_frame;
+  if (!r.secondary.empty()) {
+    j["secondary"] = r.secondary;
+    j["cascade"] = {{"crop_size", r.cascade.crop_size},
+                    {"top_k", r.cascade.top_k},
+                    {"primary_threshold", r.cascade.primary_threshold}};
+  }
   j["sweep"] = Json::array();
   for (const eval::DetectionMetrics& m : r.sweep) j["sweep"].push_back(eval::to_json(m));
   if (r.has_sc) {

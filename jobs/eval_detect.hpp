@@ -1,6 +1,7 @@
 #pragma once
-// `airtrack eval detect`: one detector (its `train detect` checkpoint) on full frames, matched
-// with the AOT extended IoU, with and without the secondary classifier.
+// `airtrack eval detect`: one detector (its `train detect` checkpoint) on full frames, or the
+// cascade of it and a secondary detector, matched with the AOT extended IoU, with and without
+// the secondary classifier.
 
 #include <filesystem>
 #include <string>
@@ -10,6 +11,7 @@
 
 #include "core/config.hpp"
 #include "eval/detection_metrics.hpp"
+#include "pipeline/cascade.hpp"
 
 namespace airtrack::jobs {
 
@@ -24,6 +26,11 @@ struct DetectEvalOptions {
   /// As TrackConfig::alignment: "onboard" (default), "detector", "truth", "lk", "flownet".
   std::string alignment = "onboard";
   std::string aligner;  ///< a `train align` checkpoint: FlowNet
+  /// A `train detect` checkpoint: the detections are the cascade's (paper III-B,
+  /// pipeline/cascade.hpp: `cascade.top_k` crops of `cascade.crop_size` px around the primary's
+  /// peaks, scored by this secondary), as the chain runs it with `--secondary`.
+  std::string secondary;
+  pipeline::CascadeOptions cascade;  ///< its secondary_decode is the eval's decode
 };
 
 struct DetectEvalResult {
@@ -33,7 +40,9 @@ struct DetectEvalResult {
   std::vector<eval::DetectionMetrics> sweep;
   int flights = 0;
   std::string alignment;    ///< the mode the frames were aligned with (resolved)
-  double ms_per_frame = 0;  ///< detector forward + decode on the full frame
+  double ms_per_frame = 0;  ///< detector forward + decode on the full frame (with the cascade)
+  std::string secondary;    ///< the secondary checkpoint, empty without the cascade
+  pipeline::CascadeOptions cascade;
   /// With a classifier: the same at the same detector thresholds, the rejected detections
   /// dropped ("SC: on"); the above is "SC: off".
   bool has_sc = false;
@@ -53,7 +62,8 @@ DetectEvalResult evaluate_detector(const std::filesystem::path& checkpoint,
                                    c10::Device device = c10::Device(c10::kCPU));
 
 /// The metrics at the threshold plus `flights`, `ms_per_frame` and `sweep` (a list of the same
-/// objects at each swept threshold); with a classifier, `sc_on` holds the SC-on metrics with
+/// objects at each swept threshold); with the cascade, `secondary` and `cascade` (crop_size,
+/// top_k, primary_threshold); with a classifier, `sc_on` holds the SC-on metrics with
 /// their `sweep`, `classifier_threshold` and `classifier_ms_per_frame`.
 Json to_json(const DetectEvalResult& r);
 /// The sweep as a small text table: threshold, P, R, FPPI; with `sc_on` (the same

@@ -76,11 +76,13 @@ struct EvalDetectArgs {
   jobs::DetectEvalOptions options;
 };
 
-/// `airtrack eval detect`: P, R, FPPI and recall by range of one detector on full frames.
+/// `airtrack eval detect`: P, R, FPPI and recall by range of one detector (or the cascade) on
+/// full frames.
 void add_eval_detect(CLI::App& eval) {
   auto args = std::make_shared<EvalDetectArgs>();
   CLI::App* cmd = eval.add_subcommand(
-      "detect", "detector benchmark: P, R, FPPI and recall by range on held-out full frames");
+      "detect",
+      "detector (or cascade) benchmark: P, R, FPPI and recall by range on held-out full frames");
   cmd->add_option("--checkpoint", args->checkpoint, "a `train detect` checkpoint")->required();
   cmd->add_option("--data", args->data, "AOT-layout dataset root")->required();
   cmd->add_option("--json", args->json, "also write the metrics as JSON to this file");
@@ -104,6 +106,20 @@ void add_eval_detect(CLI::App& eval) {
       ->check(CLI::IsMember({"onboard", "detector", "truth", "lk", "flownet", "none"}))
       ->capture_default_str();
   cmd->add_option("--aligner", args->options.aligner, "`train align` checkpoint: FlowNet");
+  CLI::Option* secondary =
+      cmd->add_option("--secondary", args->options.secondary,
+                      "`train detect` checkpoint: score the cascade (crops around the primary's "
+                      "peaks, scored by this secondary detector) instead of the primary alone");
+  cmd->add_option("--cascade-crop", args->options.cascade.crop_size,
+                  "with --secondary: the crops' side, px")
+      ->needs(secondary)
+      ->check(CLI::Range(8, 16384))
+      ->capture_default_str();
+  cmd->add_option("--cascade-top-k", args->options.cascade.top_k,
+                  "with --secondary: the primary peaks that get a crop")
+      ->needs(secondary)
+      ->check(CLI::Range(1, 1024))
+      ->capture_default_str();
   on_run(*cmd, [args]() {
     const jobs::DetectEvalResult r = jobs::evaluate_detector(
         args->checkpoint, args->data, args->options, parse_device(runtime_options().device));
@@ -112,6 +128,9 @@ void add_eval_detect(CLI::App& eval) {
       std::cout << "SC on (classifier threshold " << r.classifier_threshold << ", "
                 << r.classifier_ms_per_frame << " ms per frame):\n"
                 << eval::format_metrics(r.sc_on);
+    if (!r.secondary.empty())
+      std::cout << "cascade: " << r.cascade.top_k << " crops of " << r.cascade.crop_size
+                << " px scored by " << r.secondary << "\n";
     std::cout << r.flights << " flights, alignment " << r.alignment << ", " << r.ms_per_frame
               << " ms per frame (forward + decode)\n"
               << jobs::format_sweep(r.sweep, r.sc_on_sweep);

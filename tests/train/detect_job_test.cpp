@@ -172,6 +172,29 @@ TEST_F(DetectJob, TrainsWritesRunFolderAndResumesExactly) {
   EXPECT_EQ(reject.sc_on.truth, reject.metrics.truth);
   EXPECT_NE(jobs::format_sweep(reject.sweep, reject.sc_on_sweep).find("SC on"), std::string::npos);
   eo.classifier.clear();
+
+  // The cascade (--secondary), the primary as its own secondary on 2 crops of 64 px around its
+  // top peaks: the same objects, detections only from those crops (each decoded to at most the
+  // config's top_k); with primary_threshold 1 no peak gets a crop, so nothing is found.
+  const fs::path straight = models::last_checkpoint(root_ / "straight");
+  eo.secondary = straight.string();
+  eo.cascade.crop_size = 64;
+  eo.cascade.top_k = 2;
+  const jobs::DetectEvalResult cascade = jobs::evaluate_detector(straight, root_ / "data", eo);
+  EXPECT_EQ(cascade.metrics.truth, e.metrics.truth);
+  EXPECT_EQ(cascade.metrics.frames, 5);
+  ASSERT_EQ(cascade.sweep.size(), 9u);
+  EXPECT_GT(cascade.sweep.front().detections, 0);
+  EXPECT_LE(cascade.sweep.front().detections, 5 * 2 * tiny().validation.decode.top_k);
+  EXPECT_EQ(to_json(cascade)["secondary"], straight.string());
+  EXPECT_EQ(to_json(cascade)["cascade"]["crop_size"], 64);
+  EXPECT_EQ(to_json(cascade)["cascade"]["top_k"], 2);
+  EXPECT_FALSE(to_json(e).contains("cascade"));
+  eo.cascade.primary_threshold = 1.0;
+  const jobs::DetectEvalResult none = jobs::evaluate_detector(straight, root_ / "data", eo);
+  EXPECT_EQ(none.metrics.truth, e.metrics.truth);
+  for (const eval::DetectionMetrics& m : none.sweep) EXPECT_EQ(m.detections, 0);
+  eo.secondary.clear();
   eo.split = "all";
   EXPECT_EQ(jobs::evaluate_detector(models::last_checkpoint(root_ / "straight"), root_ / "data", eo)
                 .flights,

@@ -414,7 +414,10 @@ if evals:
         "|---|---|" + "---|" * len(names) + "---|---|",
     ]
     for t in targets:
-        cells = {n: figure(t["metric"], evals[n]) for n in names}
+        # The real-background row on the photo sets only.
+        cells = {n: figure(t["metric"], evals[n])
+                 if t["metric"] != "photos" or n.startswith("test_photos") else ("-", None)
+                 for n in names}
         judged = "test_photos" if t["metric"] == "photos" else "test"
         verdict = met(t, cells[judged][1]) if judged in cells else "-"
         lines.append(f"| {t['figure']} | {t['target']} | "

@@ -21,7 +21,7 @@ ninja -C "$build" inference_bench detector_bench >/dev/null
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 load_before="$(cut -d' ' -f1-3 /proc/loadavg)"
-modes=eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,frozen,frozen_bf16_cl
+modes=eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,chain_aten,chain,frozen,frozen_bf16_cl
 for net in primary classifier; do
   "$build/bench/inference_bench" --net "$net" --threads "$threads" --reps "$reps" --warmup 1 \
     --modes "$modes" >"$tmp/cpp_$net.json"
@@ -44,7 +44,8 @@ bf16_flag="$(grep -o -m1 -w 'avx512_bf16\|amx_bf16' /proc/cpuinfo | sort -u | tr
 ratio() { "$py" -c 'import json,sys; c=json.load(open(sys.argv[1])); print("%.2f" % (c[sys.argv[2]]["seconds"] / c[sys.argv[3]]["seconds"]))' "$tmp/cpp_primary.json" "$1" "$2"; }
 fold_fp32="$(ratio eager eager_fold)"
 fold_bf16="$(ratio autocast_cl autocast_cl_fold)"
-frozen_vs_fold="$(ratio autocast_cl_fold frozen_bf16_cl)"
+frozen_vs_fold="$(ratio chain frozen_bf16_cl)"
+packed="$(ratio chain_aten chain)"
 table="$("$py" - "$tmp" <<'PY'
 import json, sys
 d = sys.argv[1]
@@ -54,8 +55,10 @@ cpp_rows = [("eager", "LibTorch eager, fp32 NCHW"),
             ("eager_cl", "LibTorch eager, fp32 channels-last"),
             ("autocast", "LibTorch eager, bf16 autocast NCHW"),
             ("autocast_cl", "LibTorch eager, bf16 autocast + channels-last"),
-            ("autocast_cl_fold",
-             "**LibTorch eager, bf16 autocast + channels-last, BN folded** (`airtrack track`)"),
+            ("autocast_cl_fold", "LibTorch eager, bf16 autocast + channels-last, BN folded"),
+            ("chain_aten", "LibTorch eager, bf16 weights + channels-last, BN folded"),
+            ("chain", "**LibTorch eager, bf16 weights + channels-last, BN folded, convs prepacked "
+             "with the ReLU fused** (`airtrack track`)"),
             ("frozen", "frozen TorchScript (BN folded), fp32"),
             ("frozen_bf16_cl", "frozen TorchScript (BN folded), bf16 weights + channels-last")]
 def by_allocator(d, net):  # "bf16_cl: tcmalloc 1.325 s, jemalloc 1.417 s; cl: ..."
@@ -78,7 +81,8 @@ for net in ("primary", "classifier"):
     best, base = py["bf16_cl"]["seconds"], cpp["eager"]["seconds"]
 
     def rate(m, s):  # achieved GFLOP/s and its share of the matching conv peak
-        p = peak["conv_peak_gflops_bf16_cl"] if "bf16" in m or "autocast" in m else (
+        p = peak["conv_peak_gflops_bf16_cl"] if ("bf16" in m or "autocast" in m or
+                                                  m.startswith("chain")) else (
             peak["conv_peak_gflops_fp32_cl"] if m.endswith("cl") else peak["conv_peak_gflops"])
         return "%.0f (%.0f %%)" % (gflop / s, 100 * gflop / s / p)
 
@@ -124,8 +128,11 @@ mkdir -p "$root/docs/bench"
   echo "Batch norm folded into the convolutions (models/batchnorm.hpp, what \`airtrack track\`,"
   echo "\`eval\` and \`mine\` do when they load a network) runs the full-frame primary"
   echo "${fold_bf16}x as fast as without folding in bf16 + channels-last, ${fold_fp32}x in fp32 NCHW"
-  echo "(this run). The frozen TorchScript graph (traced, torch::jit::optimize_for_inference: folds"
-  echo "batch norm too, bf16 weights) runs it ${frozen_vs_fold}x as fast as the folded eager"
-  echo "modules; \`airtrack track\` keeps the eager modules (any input size, the cascade's two"
+  echo "(this run). With batch norm folded, each conv + ReLU as one prepacked oneDNN primitive"
+  echo "(models/packed_conv.hpp: LibTorch's mkldnn_prepacked operators, the ReLU a post-op; a residual"
+  echo "block's add + ReLU one pass after it) runs it ${packed}x as fast as the same bf16 modules through"
+  echo "ATen's conv2d and ReLU. The frozen TorchScript graph (traced, torch::jit::optimize_for_inference:"
+  echo "folds batch norm too, bf16 weights) runs it ${frozen_vs_fold}x as fast as \`airtrack track\`'s"
+  echo "eager modules; \`airtrack track\` keeps the eager modules (any input size, the cascade's two"
   echo "networks, no tracing at load); the exported bundle's ONNX files fold batch norm (export/)."
 } > "$root/docs/bench/inference.md"

@@ -5,7 +5,8 @@
 //
 //   inference_bench [--net primary|secondary|classifier|flownet] [--shape N,C,H,W] [--threads 2]
 //                   [--reps 2] [--warmup 1] [--modes eager,eager_cl,autocast_cl,...]
-//                   [--batch-norm fused|aten]
+//                   [--batch-norm fused|aten] [--profile PATH]
+// --profile writes one more run of each mode as a Chrome trace (PATH.<mode>.json).
 // Prints one JSON object: {mode: {seconds, max_rel_diff_vs_fp32}}.
 #include <chrono>
 #include <iostream>
@@ -13,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include <torch/csrc/autograd/profiler_legacy.h>
 #include <torch/script.h>
 #include <torch/torch.h>
 
@@ -27,6 +29,7 @@
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
 #include "models/inference.hpp"
+#include "models/packed_conv.hpp"
 
 namespace {
 
@@ -60,7 +63,7 @@ int main(int argc, char** argv) {
                   "eager,eager_fold,eager_cl,autocast,autocast_cl,autocast_cl_fold,bf16_cl,frozen,"
                   "frozen_cl,frozen_bf16_cl",
               shape_text;
-  std::string batch_norm = "fused";
+  std::string batch_norm = "fused", profile;
   int threads = 2, reps = 2, warmup = 1;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string a = argv[i], v = argv[i + 1];
@@ -76,6 +79,8 @@ int main(int argc, char** argv) {
       warmup = std::stoi(v);
     else if (a == "--modes")
       modes = v;
+    else if (a == "--profile")
+      profile = v;
     else if (a == "--batch-norm")  // fused (default) or aten: models/batchnorm_cpu.hpp
       batch_norm = v;
     else {
@@ -149,7 +154,21 @@ int main(int argc, char** argv) {
     if (mode.find("_fold") != std::string::npos) models::fold_batchnorm(*m);
     torch::Tensor xi = x.contiguous(fmt);
     std::function<std::vector<torch::Tensor>()> run;
-    if (mode.rfind("eager", 0) == 0) {
+    if (mode == "chain" || mode == "chain_aten") {
+      // What `airtrack track` runs (models::prepare, then infer_raw: bf16 weights, channels-last,
+      // BN folded, the convs prepacked with their ReLU fused); chain_aten the same through
+      // ATen's conv2d and ReLU (models/packed_conv.hpp off).
+      const models::Inference inf(torch::kCPU, Precision::kBf16, /*channels_last=*/true);
+      models::prepare(*m, inf);
+      const bool packed = mode == "chain";
+      run = [&n, inf, &x, packed] {
+        models::set_packed_conv_cpu_enabled(packed);
+        auto out = models::infer_raw(
+            inf, [&](const torch::Tensor& t) { return n.forward(t); }, x);
+        models::set_packed_conv_cpu_enabled(true);
+        return out;
+      };
+    } else if (mode.rfind("eager", 0) == 0) {
       run = [&] { return n.forward(xi); };
     } else if (mode.rfind("autocast", 0) == 0) {
       run = [&] {
@@ -179,6 +198,10 @@ int main(int argc, char** argv) {
     }
     std::vector<torch::Tensor> out;
     const double s = mean_seconds([&] { out = run(); }, warmup, reps);
+    if (!profile.empty()) {
+      torch::autograd::profiler::RecordProfile record(profile + "." + mode + ".json");
+      run();
+    }
     std::cout << (first ? "" : ",") << "\n \"" << mode << "\": {\"seconds\": " << s
               << ", \"max_rel_diff_vs_fp32\": " << max_rel_diff(ref, out) << "}" << std::flush;
     first = false;

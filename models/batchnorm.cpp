@@ -9,6 +9,7 @@
 
 #include "core/error.hpp"
 #include "models/batchnorm_cpu.hpp"
+#include "models/packed_conv.hpp"
 
 namespace airtrack::models {
 
@@ -43,6 +44,7 @@ FoldableBatchNorm2dImpl::FoldableBatchNorm2dImpl(const torch::nn::BatchNormOptio
 
 void FoldableBatchNorm2dImpl::reset() {
   const std::int64_t c = options.num_features();
+  packed_.reset();  // a clone packs its own convs
   if (options.affine()) {
     weight = register_parameter("weight", torch::empty({c}));
     bias = register_parameter("bias", torch::empty({c}));
@@ -91,6 +93,21 @@ torch::Tensor FoldableBatchNorm2dImpl::forward(const torch::Tensor& x) {
 torch::Tensor FoldableBatchNorm2dImpl::forward_relu(const torch::Tensor& x,
                                                     const torch::Tensor& residual) {
   return normalise(x, residual, /*relu=*/true);
+}
+
+torch::Tensor FoldableBatchNorm2dImpl::forward_conv(torch::nn::Conv2dImpl& conv,
+                                                    const torch::Tensor& x,
+                                                    const torch::Tensor& residual, bool relu) {
+  if (!folded_ || !packed_ || !PackedConv::applies(conv, x))
+    return normalise(conv.forward(x), residual, relu);
+  if (!residual.defined()) return packed_->run(conv, x, relu);
+  const torch::Tensor y = packed_->run(conv, x, /*relu=*/false);
+  if (!affine_act_cpu_applies(y, residual)) {
+    const torch::Tensor sum = y + residual;
+    return relu ? torch::relu(sum) : sum;
+  }
+  const std::int64_t c = y.size(1);
+  return affine_act_cpu(y, torch::ones({c}), torch::zeros({c}), residual, relu);
 }
 
 torch::Tensor FoldableBatchNorm2dImpl::normalise(const torch::Tensor& x,
@@ -150,6 +167,18 @@ void FoldableBatchNorm2dImpl::fold_into(torch::nn::Conv2dImpl& conv) {
   // reads its `bias` member, which is all inference needs.
   conv.bias = shift.to(conv.weight.dtype());
   folded_ = true;
+  packed_ = std::make_shared<PackedConv>();
+}
+
+torch::Tensor forward_sequential(torch::nn::Sequential& seq, const torch::Tensor& x) {
+  const std::size_t n = seq->size();
+  if (n == 2 || n == 3) {
+    auto* conv = seq[0]->as<torch::nn::Conv2dImpl>();
+    auto* bn = seq[1]->as<FoldableBatchNorm2dImpl>();
+    const bool relu = n == 3 && seq[2]->as<torch::nn::ReLUImpl>() != nullptr;
+    if (conv && bn && (n == 2 || relu)) return bn->forward_conv(*conv, x, {}, relu);
+  }
+  return seq->forward(x);
 }
 
 int fold_batchnorm(torch::nn::Module& module) {

@@ -17,15 +17,19 @@
 // `i` of a Sequential after entry `i - 1`.
 
 #include <cstdint>
+#include <memory>
 #include <ostream>
 
 #include <torch/nn/cloneable.h>
 #include <torch/nn/module.h>
+#include <torch/nn/modules/container/sequential.h>
 #include <torch/nn/modules/conv.h>
 #include <torch/nn/options/batchnorm.h>
 #include <torch/nn/pimpl.h>
 
 namespace airtrack::models {
+
+class PackedConv;
 
 /// torch::nn::BatchNorm2d's parameters, buffers, options and forward (training and eval), plus
 /// folding. (A subclass of torch::nn::BatchNorm2dImpl does not link against LibTorch 1.13: its
@@ -49,6 +53,13 @@ class FoldableBatchNorm2dImpl : public torch::nn::Cloneable<FoldableBatchNorm2dI
   /// in eval mode without gradients (models/batchnorm_cpu.hpp); otherwise the ATen operators.
   torch::Tensor forward_relu(const torch::Tensor& x, const torch::Tensor& residual = {});
 
+  /// forward_relu(conv(x), residual) when `relu`, else forward(conv(x)) (+ residual): this layer
+  /// after the conv it normalises. Once folded, on the CPU at inference (PackedConv::applies), the
+  /// conv runs as one prepacked oneDNN primitive with the ReLU fused in (models/packed_conv.hpp),
+  /// the residual's add and ReLU in one pass after it.
+  torch::Tensor forward_conv(torch::nn::Conv2dImpl& conv, const torch::Tensor& x,
+                             const torch::Tensor& residual = {}, bool relu = true);
+
   /// Merges this layer's eval-mode transform into `conv` (whose output it normalises) and
   /// turns this layer into the identity. The conv's weight keeps its memory format; its bias
   /// becomes defined. A usage Error in training mode, when already folded, or when the channel
@@ -65,8 +76,13 @@ class FoldableBatchNorm2dImpl : public torch::nn::Cloneable<FoldableBatchNorm2dI
   torch::Tensor normalise(const torch::Tensor& x, const torch::Tensor& residual, bool relu);
 
   bool folded_ = false;
+  std::shared_ptr<PackedConv> packed_;  // forward_conv's primitives once folded (reset: none)
 };
 TORCH_MODULE(FoldableBatchNorm2d);
+
+/// seq->forward(x), where a Sequential(conv, FoldableBatchNorm2d[, ReLU]) runs as the batch
+/// norm's forward_conv (the networks' conv_bn steps and downsample branches).
+torch::Tensor forward_sequential(torch::nn::Sequential& seq, const torch::Tensor& x);
 
 /// Folds every FoldableBatchNorm2d of `module` (in eval mode) into its conv; returns how many.
 /// For an inference-only copy of a network: afterwards it can no longer be trained, and its

@@ -73,7 +73,7 @@ std::shared_ptr<nn::Module> registered_list(const Steps& steps) {
 }
 
 torch::Tensor run(Steps& steps, torch::Tensor x) {
-  for (auto& s : steps) x = s->forward(x);
+  for (auto& s : steps) x = forward_sequential(s, x);
   return x;
 }
 
@@ -165,9 +165,9 @@ BottleneckImpl::BottleneckImpl(const BottleneckOptions& o) : options(o) {
 }
 
 torch::Tensor BottleneckImpl::forward(const torch::Tensor& x) {
-  torch::Tensor y = bn1->forward_relu(conv1(x));
-  y = bn2->forward_relu(conv2(y));
-  return bn3->forward_relu(conv3(y), downsample ? downsample->forward(x) : x);
+  torch::Tensor y = bn1->forward_conv(*conv1, x);
+  y = bn2->forward_conv(*conv2, y);
+  return bn3->forward_conv(*conv3, y, downsample ? forward_sequential(downsample, x) : x);
 }
 
 HighResolutionModuleImpl::HighResolutionModuleImpl(const std::vector<std::int64_t>& in_channels,
@@ -270,8 +270,8 @@ HRNetImpl::HRNetImpl(const HRNetOptions& o) : options(o), stages(hrnet_stages(o)
 std::vector<torch::Tensor> HRNetImpl::forward(const torch::Tensor& x) {
   TORCH_CHECK(x.dim() == 4 && x.size(1) == options.in_channels, "HRNet: expected [N, ",
               options.in_channels, ", H, W], got ", x.sizes());
-  torch::Tensor y = bn1->forward_relu(conv1(x));
-  y = bn2->forward_relu(conv2(y));
+  torch::Tensor y = bn1->forward_conv(*conv1, x);
+  y = bn2->forward_conv(*conv2, y);
   std::vector<torch::Tensor> branches{layer1->forward(y)};
   for (std::size_t s = 0; s < hr_stages.size(); ++s) {
     std::vector<torch::Tensor> in;

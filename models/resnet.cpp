@@ -33,8 +33,8 @@ BasicBlockImpl::BasicBlockImpl(const BasicBlockOptions& o) : options(o) {
 }
 
 torch::Tensor BasicBlockImpl::forward(const torch::Tensor& x) {
-  torch::Tensor y = bn1->forward_relu(conv1(x));
-  return bn2->forward_relu(conv2(y), downsample ? downsample->forward(x) : x);
+  torch::Tensor y = bn1->forward_conv(*conv1, x);
+  return bn2->forward_conv(*conv2, y, downsample ? forward_sequential(downsample, x) : x);
 }
 
 nn::Sequential resnet_stage(std::int64_t in, std::int64_t out, std::int64_t blocks,
@@ -68,7 +68,7 @@ ResNetImpl::ResNetImpl(const ResNetOptions& o) : options(o) {
 }
 
 torch::Tensor ResNetImpl::forward(const torch::Tensor& x) {
-  torch::Tensor y = stem_max_pool(bn1->forward_relu(conv1(x)));
+  torch::Tensor y = stem_max_pool(bn1->forward_conv(*conv1, x));
   for (auto& stage : layers) y = stage->forward(y);
   return y;
 }

@@ -1,5 +1,7 @@
 // Batch norm folding (models/batchnorm.hpp): a hand-computed conv + BN, and each network of the
-// chain giving the same outputs folded and unfolded, with every batch norm folded.
+// chain giving the same outputs folded and unfolded, with every batch norm folded (folded and
+// channels-last, the convs run prepacked with their ReLU fused: models/packed_conv.hpp, whose
+// own tests are at the end).
 #include "models/batchnorm.hpp"
 
 #include <gtest/gtest.h>
@@ -10,6 +12,7 @@
 #include "models/detector.hpp"
 #include "models/flownet.hpp"
 #include "models/inference.hpp"
+#include "models/packed_conv.hpp"
 
 namespace airtrack::models {
 namespace {
@@ -133,6 +136,118 @@ TEST(BatchNormFold, FlowNetFoldedMatchesUnfolded) {
 TEST(BatchNormFold, ClassifierFoldedMatchesUnfolded) {
   torch::manual_seed(2);
   check_network(SecondaryClassifier(ClassifierOptions{}), torch::rand({3, 2, 64, 64}));
+}
+
+double rel_diff(const torch::Tensor& a, const torch::Tensor& b) {
+  const torch::Tensor x = a.to(torch::kFloat), y = b.to(torch::kFloat);
+  return ((x - y).norm() / y.norm().clamp_min(1e-12)).item<double>();
+}
+
+/// A 3x3 stride-2 conv, 8 -> 16 channels, with a bias: random weights of both signs, so that
+/// the ReLU zeroes about half of the outputs.
+torch::nn::Conv2d random_conv() {
+  torch::manual_seed(3);
+  torch::nn::Conv2d conv(torch::nn::Conv2dOptions(8, 16, 3).stride(2).padding(1));
+  conv->eval();
+  return conv;
+}
+
+TEST(PackedConv, EqualsTheConvAndReluInFp32AndBf16) {
+  torch::nn::Conv2d conv = random_conv();
+  torch::NoGradGuard no_grad;
+  const torch::Tensor x32 = torch::randn({2, 8, 20, 30}).contiguous(at::MemoryFormat::ChannelsLast);
+  for (const torch::Dtype dtype : {torch::kFloat, torch::kBFloat16}) {
+    conv->to(dtype);
+    const torch::Tensor x = x32.to(dtype);
+    ASSERT_TRUE(PackedConv::applies(*conv, x));
+    PackedConv packed;
+    for (const bool relu : {false, true}) {
+      const torch::Tensor want = relu ? torch::relu(conv->forward(x)) : conv->forward(x);
+      const torch::Tensor got = packed.run(*conv, x, relu);
+      EXPECT_EQ(got.sizes(), torch::IntArrayRef({2, 16, 10, 15}));
+      EXPECT_EQ(got.scalar_type(), dtype);
+      EXPECT_TRUE(got.is_contiguous(at::MemoryFormat::ChannelsLast));
+      // bf16: both round the same fp32 sums once; fp32: summation order only.
+      EXPECT_LT(rel_diff(got, want), dtype == torch::kFloat ? 1e-6 : 1e-2) << relu;
+      if (relu) {
+        EXPECT_EQ(got.min().item<double>(), 0.0);
+        const double zeros = (got == 0).to(torch::kFloat).mean().item<double>();
+        EXPECT_GT(zeros, 0.3);  // the ReLU did cut: about half the outputs
+        EXPECT_LT(zeros, 0.7);
+      } else {
+        EXPECT_LT(got.min().item<double>(), -0.1);  // no ReLU where none was asked for
+      }
+    }
+  }
+}
+
+TEST(PackedConv, TakesInferenceOnChannelsLastCpuTensorsOfTheWeightsDtypeOnly) {
+  torch::nn::Conv2d conv = random_conv();
+  const torch::Tensor x = torch::randn({1, 8, 12, 12}).contiguous(at::MemoryFormat::ChannelsLast);
+  EXPECT_FALSE(PackedConv::applies(*conv, x)) << "gradients recorded";
+  torch::NoGradGuard no_grad;
+  EXPECT_TRUE(PackedConv::applies(*conv, x));
+  EXPECT_FALSE(PackedConv::applies(*conv, x.contiguous())) << "NCHW";
+  EXPECT_FALSE(PackedConv::applies(*conv, x.to(torch::kBFloat16))) << "dtype differs";
+  EXPECT_FALSE(PackedConv::applies(*conv, x.to(torch::kDouble))) << "fp64";
+  set_packed_conv_cpu_enabled(false);
+  EXPECT_FALSE(PackedConv::applies(*conv, x)) << "turned off";
+  set_packed_conv_cpu_enabled(true);
+  torch::nn::Conv2d no_bias(torch::nn::Conv2dOptions(8, 16, 3).bias(false));
+  EXPECT_FALSE(PackedConv::applies(*no_bias, x)) << "no bias";
+  torch::nn::Conv2d same(torch::nn::Conv2dOptions(8, 16, 3).padding(torch::kSame));
+  EXPECT_FALSE(PackedConv::applies(*same, x)) << "padding \"same\"";
+}
+
+TEST(PackedConv, RepacksForANewWeightANewBiasAndAnotherInputSize) {
+  torch::nn::Conv2d conv = random_conv();
+  torch::NoGradGuard no_grad;
+  const torch::Tensor x = torch::randn({1, 8, 16, 16}).contiguous(at::MemoryFormat::ChannelsLast);
+  PackedConv packed;
+  const std::int64_t packs = packed_conv_cpu_packs();
+  const torch::Tensor first = packed.run(*conv, x, true);
+  EXPECT_LT(rel_diff(first, torch::relu(conv->forward(x))), 1e-6);
+  EXPECT_LT(rel_diff(packed.run(*conv, x, true), first), 1e-7);
+  EXPECT_EQ(packed_conv_cpu_packs(), packs + 1) << "the second run reuses the first's primitive";
+  conv->weight.mul_(-2);  // in place: the same storage, a new version
+  const torch::Tensor flipped = packed.run(*conv, x, true);
+  EXPECT_LT(rel_diff(flipped, torch::relu(conv->forward(x))), 1e-6);
+  EXPECT_GT(rel_diff(flipped, first), 0.5);
+  conv->weight.set_data(torch::randn_like(conv->weight));  // a new tensor (as prepare's casts)
+  EXPECT_LT(rel_diff(packed.run(*conv, x, true), torch::relu(conv->forward(x))), 1e-6);
+  conv->bias.add_(5);  // every output shifted up: no ReLU zero left
+  const torch::Tensor shifted = packed.run(*conv, x, true);
+  EXPECT_LT(rel_diff(shifted, torch::relu(conv->forward(x))), 1e-6);
+  EXPECT_EQ(packed_conv_cpu_packs(), packs + 4);
+  const torch::Tensor wide = torch::randn({3, 8, 9, 40}).contiguous(at::MemoryFormat::ChannelsLast);
+  EXPECT_LT(rel_diff(packed.run(*conv, wide, false), conv->forward(wide)), 1e-6);
+  EXPECT_LT(rel_diff(packed.run(*conv, x, true), shifted), 1e-7);  // the earlier size again
+  EXPECT_EQ(packed_conv_cpu_packs(), packs + 5) << "one primitive per input size, both kept";
+}
+
+TEST(PackedConv, FoldedBf16DetectorEqualsItsAtenPath) {
+  torch::manual_seed(4);
+  DetectorOptions o;
+  o.backbone.preset = "w18_small_v2";
+  o.head.head_channels = 16;
+  Detector net(o);
+  net->eval();
+  const Inference bf16(torch::kCPU, Precision::kBf16, /*channels_last=*/true);
+  prepare(*net, bf16);
+  const torch::Tensor x = torch::rand({1, 2, 64, 96});
+  auto forward = [&] {
+    return maps(infer(
+        bf16, [&](const torch::Tensor& t) { return net->forward(t); }, x));
+  };
+  set_packed_conv_cpu_enabled(false);
+  const std::int64_t packs = packed_conv_cpu_packs();
+  const auto aten = forward();
+  EXPECT_EQ(packed_conv_cpu_packs(), packs);
+  set_packed_conv_cpu_enabled(true);
+  const auto packed = forward();
+  // Every conv followed by a batch norm (all but the 5 heads' 10 and the first's input in fp32).
+  EXPECT_GT(packed_conv_cpu_packs() - packs, 100);
+  for (std::size_t i = 0; i < aten.size(); ++i) EXPECT_LT(rel_diff(packed[i], aten[i]), 1e-2) << i;
 }
 
 }  // namespace

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <string>
 
+#include <ATen/autocast_mode.h>
 #include <ATen/core/dispatch/Dispatcher.h>
 #include <ATen/core/stack.h>
 #include <torch/csrc/jit/frontend/tracer.h>
@@ -31,6 +32,10 @@ std::int64_t packed_conv_cpu_packs() { return packs; }
 bool PackedConv::applies(const torch::nn::Conv2dImpl& conv, const torch::Tensor& x) {
   const auto& o = conv.options;
   const torch::Tensor& w = conv.weight;
+  // The prepacked operators have no autocast rule: under autocast they would run in x's dtype
+  // what ATen's conv2d runs in the autocast dtype (fp32 weights and input: the whole network).
+  if (at::autocast::is_cpu_enabled() && x.scalar_type() != at::autocast::get_autocast_cpu_dtype())
+    return false;
   return enabled && !torch::GradMode::is_enabled() && !torch::jit::tracer::isTracing() &&
          x.defined() && x.device().is_cpu() && x.dim() == 4 && w.defined() && w.device().is_cpu() &&
          x.scalar_type() == w.scalar_type() &&

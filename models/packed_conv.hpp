@@ -40,8 +40,8 @@ std::int64_t packed_conv_cpu_packs();
 class PackedConv {
  public:
   /// Whether run takes `x` for `conv`: the path on, no gradients recorded, not tracing, a 4-D
-  /// channels-last CPU tensor of the weight's dtype (fp32 or bf16), zero padding given as
-  /// numbers, a defined bias.
+  /// channels-last CPU tensor of the weight's dtype (fp32 or bf16) and, under CPU autocast, of
+  /// its dtype, zero padding given as numbers, a defined bias.
   static bool applies(const torch::nn::Conv2dImpl& conv, const torch::Tensor& x);
 
   /// conv(x), then relu when `relu`; channels-last, x's dtype. `x` must pass applies.

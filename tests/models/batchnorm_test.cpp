@@ -190,6 +190,13 @@ TEST(PackedConv, TakesInferenceOnChannelsLastCpuTensorsOfTheWeightsDtypeOnly) {
   EXPECT_FALSE(PackedConv::applies(*conv, x.contiguous())) << "NCHW";
   EXPECT_FALSE(PackedConv::applies(*conv, x.to(torch::kBFloat16))) << "dtype differs";
   EXPECT_FALSE(PackedConv::applies(*conv, x.to(torch::kDouble))) << "fp64";
+  {
+    AutocastGuard autocast(torch::kCPU, Precision::kBf16);  // ATen's conv2d would run it in bf16
+    EXPECT_FALSE(PackedConv::applies(*conv, x)) << "fp32 under bf16 autocast";
+    conv->to(torch::kBFloat16);
+    EXPECT_TRUE(PackedConv::applies(*conv, x.to(torch::kBFloat16)));
+    conv->to(torch::kFloat);
+  }
   set_packed_conv_cpu_enabled(false);
   EXPECT_FALSE(PackedConv::applies(*conv, x)) << "turned off";
   set_packed_conv_cpu_enabled(true);

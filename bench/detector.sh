@@ -114,7 +114,7 @@ table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait"
   printf "with the DataLoader worker count that was fastest for bf16 + channels-last: %s.\n", sweep;
   printf "\nForward: %.1f GFLOP per batch of 8 512x512 crops (torch.profiler); training at %.2f crops/s\n", g, c;
   printf "achieves about %.0f GFLOP/s (3x forward): %.0f %% of this CPU'"'"'s measured bf16 3x3-conv forward peak\n", achieved, 100 * achieved / peakb;
-  printf "of %.0f GFLOP/s (channels-last; fp32 NCHW: %.0f GFLOP/s, 64->64 channels, 8x128x128, %d threads);\n", peakb, peak, t;
+  printf "of %.0f GFLOP/s (channels-last; fp32 NCHW: %.0f GFLOP/s, 64->64 channels, 8x128x128, the fastest of 8 forwards, %d threads);\n", peakb, peak, t;
   printf "airtrack fp32 at %.2f crops/s: %.0f GFLOP/s, %.0f %% of the fp32 peak.\n", c32, 3 * g / 8 * c32, 100 * 3 * g / 8 * c32 / peak;
   printf "\nHRNet-W18-small-v2 + five heads, 4.64 M parameters, batch 8, 512x512, SGD; %d threads;\n", t;
   printf "%d warm-up + %d timed steps each (network only: 1 + 2). The default run resolved %s\n", s, s, pr;

@@ -9,6 +9,7 @@
 // Prints one JSON line; --profile also writes the timed steps' operators (chrome://tracing);
 // --peak-only prints the conv peaks alone; --aten-batch-norm runs ATen's batch norm, ReLU and adds
 // instead of the fused CPU kernel (models/batchnorm_cpu.hpp).
+#include <algorithm>
 #include <chrono>
 #include <iostream>
 #include <sstream>
@@ -34,17 +35,20 @@ double seconds_since(Clock::time_point t) {
 
 /// The achieved GFLOP/s (2 per MAC) of a 3x3 conv forward, 64 -> 64 channels on 8x128x128, in
 /// the given dtype and memory format: the dense-convolution peak HRNet's layers are held against.
+/// The fastest of 8 forwards (a peak: one slow forward on a shared machine must not lower it).
 double conv_peak_gflops(torch::Dtype dtype, bool channels_last) {
   torch::NoGradGuard no_grad;
   const auto format = channels_last ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
   const torch::Tensor x = torch::randn({8, 64, 128, 128}).to(dtype).contiguous(format);
   const torch::Tensor w = torch::randn({64, 64, 3, 3}).to(dtype).contiguous(format);
   for (int i = 0; i < 2; ++i) torch::conv2d(x, w, {}, 1, 1);
-  const int reps = 5;
-  const auto t = Clock::now();
-  for (int i = 0; i < reps; ++i) torch::conv2d(x, w, {}, 1, 1);
-  const double flops = 2.0 * 8 * 64 * 64 * 9 * 128 * 128 * reps;
-  return flops / seconds_since(t) / 1e9;
+  double best = 1e30;
+  for (int i = 0; i < 8; ++i) {
+    const auto t = Clock::now();
+    torch::conv2d(x, w, {}, 1, 1);
+    best = std::min(best, seconds_since(t));
+  }
+  return 2.0 * 8 * 64 * 64 * 9 * 128 * 128 / best / 1e9;
 }
 
 /// The peaks as JSON fields: fp32 NCHW, fp32 channels-last, bf16 channels-last.

@@ -97,7 +97,7 @@ for net in ("primary", "classifier"):
 print()
 print("Forward FLOPs (torch.profiler, 2 per MAC): primary %.0f GFLOP per 2448x2048 pair, classifier "
       "%.1f GFLOP per 50 crops. Conv peaks measured in the same run (3x3, 64->64 channels, "
-      "8x128x128, bench/detector_bench --peak-only): bf16 channels-last %.0f GFLOP/s, fp32 "
+      "8x128x128, the fastest of 8 forwards, bench/detector_bench --peak-only): bf16 channels-last %.0f GFLOP/s, fp32 "
       "channels-last %.0f, fp32 NCHW %.0f; each row is held against the peak of its own precision "
       "and format (frozen bf16 rows against bf16). Python per allocator, primary: %s; classifier: %s." % (
           json.load(open("%s/flops_primary.json" % d))["forward_gflop"],

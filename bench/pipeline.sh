@@ -17,7 +17,7 @@
 # PIPE_MEM_HEIGHT) so that generating and running it fits in minutes.
 # Writes docs/bench/pipeline.md.
 #   bench/pipeline.sh [BUILD_DIR] [THREADS]
-#   env: PIPE_FRAMES (full-size frames, default 4), PIPE_MEM_FRAMES (1200),
+#   env: PIPE_FRAMES (full-size frames, default 6), PIPE_MEM_FRAMES (1200),
 #        PIPE_MEM_WIDTH / PIPE_MEM_HEIGHT (612 x 512), PIPE_KEEP=DIR (work folder, kept; models
 #        and datasets already there are reused), PIPE_BANK (bank for `train classify`),
 #        PIPE_MEM_PARALLEL=1 (the memory run beside the speed runs), PIPE_ALIGNER (a `train
@@ -26,7 +26,7 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$root/build}"
 threads="${2:-2}"
-frames="${PIPE_FRAMES:-4}"
+frames="${PIPE_FRAMES:-6}"
 mem_frames="${PIPE_MEM_FRAMES:-1200}"
 mem_w="${PIPE_MEM_WIDTH:-612}"
 mem_h="${PIPE_MEM_HEIGHT:-512}"

@@ -40,10 +40,17 @@ cpprun() {  # name, extra --set args
     --set data.val_crops=0 --set data.val_frames=0 "${@:2}" >/dev/null 2>"$tmp/log_$1.txt"
   "$py" -c 'import json,sys; l=[json.loads(x) for x in open(sys.argv[1])]; t=[x for x in l if x["split"]=="train"][-1]; print(t["samples_per_s"], t["data_wait_fraction"])' "$tmp/run_$1/metrics.jsonl"
 }
-read -r cpp cpp_wait <<<"$(cpprun auto)"
+# The default: the fastest of 3 runs (Python's best below is the fastest of its 6: 3 DataLoader
+# worker counts x 2 allocators; one run each side let one slow minute on a shared host decide).
+cpp=
+for r in 1 2 3; do
+  read -r c w <<<"$(cpprun "auto$r")"
+  cpp_runs="${cpp_runs:+$cpp_runs, }$(printf %.2f "$c")"
+  if [ -z "$cpp" ] || awk -v r="$c" -v b="$cpp" 'BEGIN {exit !(r > b)}'; then cpp=$c cpp_wait=$w; fi
+done
 read -r cpp32 cpp32_wait <<<"$(cpprun fp32 --set trainer.precision=fp32 --set trainer.channels_last=false)"
 # The trainer's log line: "trainer: bf16 forward, channels-last on cpu (auto: ...)".
-precision="$(sed -n 's/.*trainer: \(.*\)$/\1/p' "$tmp/log_auto.txt" | head -1)"
+precision="$(sed -n 's/.*trainer: \(.*\)$/\1/p' "$tmp/log_auto1.txt" | head -1)"
 loader="$("$build/airtrack" --threads "$threads" --log-level warn train detect \
   --config "$root/configs/detect/default.json" --data "$data" --set crops.width=512 \
   --set crops.height=512 --set batch_size=8 --loader-only $((2 * steps)) |
@@ -89,7 +96,7 @@ bf16_flag="$(grep -o -m1 -w 'avx512_bf16\|amx_bf16' /proc/cpuinfo | sort -u | tr
 table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait" -v ld="$loader" \
   -v pb="$python_best" -v pcl="$python_cl" -v p="$python_default" -v pg="$python_glibc" \
   -v pba="$python_best_alloc" -v pcla="$python_cl_alloc" -v pa="$python_default_alloc" \
-  -v bw="$best_w" -v sweep="$workers_sweep" \
+  -v bw="$best_w" -v sweep="$workers_sweep" -v cruns="$cpp_runs" \
   -v nbc="$net_bf_cl" -v nba="$net_bf_aten" -v nb="$net_bf" -v nt="$net_tuned" -v ncl="$net_cl" -v nd="$net_default" \
   -v g="$gflop" -v peak="$peak" -v peakb="$peak_bf16" -v t="$threads" -v s="$steps" -v cpu="$cpu" -v n="$(nproc)" \
   -v l0="$load_before" -v l1="$load_after" -v pr="$precision" -v bf="$bf16_flag" 'BEGIN {
@@ -112,6 +119,7 @@ table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait"
   printf "\nThe fused batch norm kernel alone (network only, bf16 + channels-last, with it / with ATen'"'"'s): **%.2fx**.\n", nbc / nba;
   printf "\nPython rows: the better of tcmalloc and tuned jemalloc preloaded (bench/lib/python_best.sh),\n";
   printf "with the DataLoader worker count that was fastest for bf16 + channels-last: %s.\n", sweep;
+  printf "airtrack default: the fastest of 3 runs (%s crops/s), as Python'"'"'s best is the fastest of its 6.\n", cruns;
   printf "\nForward: %.1f GFLOP per batch of 8 512x512 crops (torch.profiler); training at %.2f crops/s\n", g, c;
   printf "achieves about %.0f GFLOP/s (3x forward): %.0f %% of this CPU'"'"'s measured bf16 3x3-conv forward peak\n", achieved, 100 * achieved / peakb;
   printf "of %.0f GFLOP/s (channels-last; fp32 NCHW: %.0f GFLOP/s, 64->64 channels, 8x128x128, the fastest of 8 forwards, %d threads);\n", peakb, peak, t;

@@ -125,7 +125,7 @@ table="$(awk -v c="$cpp" -v cw="$cpp_wait" -v c32="$cpp32" -v c32w="$cpp32_wait"
   printf "of %.0f GFLOP/s (channels-last; fp32 NCHW: %.0f GFLOP/s, 64->64 channels, 8x128x128, the fastest of 8 forwards, %d threads);\n", peakb, peak, t;
   printf "airtrack fp32 at %.2f crops/s: %.0f GFLOP/s, %.0f %% of the fp32 peak.\n", c32, 3 * g / 8 * c32, 100 * 3 * g / 8 * c32 / peak;
   printf "\nHRNet-W18-small-v2 + five heads, 4.64 M parameters, batch 8, 512x512, SGD; %d threads;\n", t;
-  printf "%d warm-up + %d timed steps each (network only: 1 + 2). The default run resolved %s\n", s, s, pr;
+  printf "%d warm-up + %d timed steps each (network only: 2 + 4). The default run resolved %s\n", s, s, pr;
   printf "(this CPU: %s). Waiting for data: the share of the timed window the step spent in the\n", bf;
   printf "prefetcher (`data_wait_fraction` in metrics.jsonl). Machine: %s, %d cores; load %s before, %s after.\n", cpu, n, l0, l1;
 }')"

@@ -101,21 +101,15 @@ torch::Tensor FoldableBatchNorm2dImpl::forward_conv(torch::nn::Conv2dImpl& conv,
   if (!folded_ || !packed_ || !PackedConv::applies(conv, x))
     return normalise(conv.forward(x), residual, relu);
   if (!residual.defined()) return packed_->run(conv, x, relu);
-  const torch::Tensor y = packed_->run(conv, x, /*relu=*/false);
-  if (!affine_act_cpu_applies(y, residual)) {
-    const torch::Tensor sum = y + residual;
-    return relu ? torch::relu(sum) : sum;
-  }
-  const std::int64_t c = y.size(1);
-  return affine_act_cpu(y, torch::ones({c}), torch::zeros({c}), residual, relu);
+  return normalise(packed_->run(conv, x, /*relu=*/false), residual, relu);
 }
 
 torch::Tensor FoldableBatchNorm2dImpl::normalise(const torch::Tensor& x,
                                                  const torch::Tensor& residual, bool relu) {
   TORCH_CHECK(x.dim() == 4, "FoldableBatchNorm2d: expected a 4-D input, got ", x.sizes());
   // Eval mode on the CPU without gradients (validation during training; inference unfolded):
-  // the running statistics' affine map, add and ReLU in one pass. Once folded, ATen's add and
-  // ReLU are as fast in bf16 (bench/inference_bench --batch-norm aten).
+  // the running statistics' affine map, add and ReLU in one pass. Once folded, a residual's add
+  // and ReLU are that pass with the identity map (one pass instead of ATen's two).
   if (!folded_ && !is_training() && options.track_running_stats() &&
       affine_act_cpu_applies(x, residual)) {
     torch::Tensor scale = (running_var.to(torch::kDouble) + options.eps()).rsqrt();
@@ -126,6 +120,10 @@ torch::Tensor FoldableBatchNorm2dImpl::normalise(const torch::Tensor& x,
   }
   torch::Tensor y;
   if (folded_) {
+    if (residual.defined() && affine_act_cpu_applies(x, residual)) {
+      const std::int64_t c = x.size(1);
+      return affine_act_cpu(x, torch::ones({c}), torch::zeros({c}), residual, relu);
+    }
     y = x;
   } else {
     // As torch::nn::BatchNorm2d: the momentum, or a cumulative average when it is unset.

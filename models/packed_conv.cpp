@@ -26,7 +26,6 @@ std::vector<std::int64_t> vec(const torch::ExpandingArray<2>& a) { return {a->be
 }  // namespace
 
 void set_packed_conv_cpu_enabled(bool on) { enabled = on; }
-bool packed_conv_cpu_enabled() { return enabled; }
 std::int64_t packed_conv_cpu_packs() { return packs; }
 
 bool PackedConv::applies(const torch::nn::Conv2dImpl& conv, const torch::Tensor& x) {

@@ -27,9 +27,8 @@
 namespace airtrack::models {
 
 /// Turns the fused path on (the default) or off for the process; off, forward_conv runs
-/// conv->forward and ATen's ReLU (bench/inference_bench --packed-conv off compares the two).
+/// conv->forward and ATen's ReLU (bench/inference_bench modes chain and chain_aten compare them).
 void set_packed_conv_cpu_enabled(bool enabled);
-bool packed_conv_cpu_enabled();
 
 /// How many primitives have been packed in this process (each cache miss packs one).
 std::int64_t packed_conv_cpu_packs();

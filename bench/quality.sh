@@ -125,6 +125,9 @@ fi
 # 240 x 25: more, shorter flights give more skies and intruders for the same frames).
 if [ -n "${TRAIN_FLIGHTS:-}" ]; then data_flags+=(--set flights="$TRAIN_FLIGHTS"); fi
 if [ -n "${TRAIN_FRAMES:-}" ]; then data_flags+=(--set frames_per_flight="$TRAIN_FRAMES"); fi
+# TRAIN_SETS="KEY=VALUE ...": more overrides of the training set's generator config (e.g.
+# intruders.min_range_m=150).
+for kv in ${TRAIN_SETS:-}; do data_flags+=(--set "$kv"); done
 stage generate "$data/ImageSets/groundtruth.json" \
   $bin generate --config configs/generate/default.json --out "$data" "${data_flags[@]}"
 align_flags=()

@@ -6,8 +6,8 @@
 Run on val (the `eval thresholds` run's folder: bench/quality.sh's val set of 100-frame
 flights, configs/generate/val.json), never a test set, at the score thresholds chosen there.
 
-1. Association (offset tracker): every combination of kappa, kappa_size, max_age, min_hits and
-   prefer. Rule: the lowest SC-on IDSPI among the candidates whose SC-on recall and precision
+1. Association (offset tracker): every combination of kappa, kappa_size, max_age, coast,
+   min_hits and prefer. Rule: the lowest SC-on IDSPI among the candidates whose SC-on recall and precision
    are within --tolerance of the current settings' (ties: the higher recall), and only when the
    val flights hold at least --min-id-switches ID switches with the current settings: with
    fewer, IDSPI cannot rank the candidates and the tie-break alone would pick one (on the
@@ -22,9 +22,11 @@ Writes OUT/track.json (the base track config with the chosen settings: `airtrack
 --config OUT/track.json`), OUT/tuning.json (every candidate's figures) and prints both tables.
     bench/tune_tracker.py --bin build/airtrack --run RUN_DIR --data DATA --out OUT
         [--base configs/track/default.json] [--tolerance 0.005] [--min-id-switches 10]
-        [--min-are-gain 0.03]
+        [--min-are-gain 0.03] [--jobs N]
+Candidates replay --jobs at a time (default: the CPU count; each replay is one process).
 """
 import argparse
+import concurrent.futures
 import itertools
 import json
 import os
@@ -34,7 +36,8 @@ import sys
 ASSOCIATION = {
     "kappa": [10.0, 20.0, 40.0],
     "kappa_size": [0.25, 0.5, 1.0],
-    "max_age": [2, 5, 10],
+    "max_age": [2, 5, 10, 20],
+    "coast": [False, True],
     "min_hits": [2, 3, 4],
     "prefer": ["nearest", "established"],
 }
@@ -80,17 +83,27 @@ def main():
     ap.add_argument("--tolerance", type=float, default=0.005)
     ap.add_argument("--min-id-switches", type=int, default=10)
     ap.add_argument("--min-are-gain", type=float, default=0.03)
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
     base = json.load(open(args.base))
     os.makedirs(args.out, exist_ok=True)
 
+    pool = concurrent.futures.ThreadPoolExecutor(max(1, args.jobs))
+
+    def replay_all(grid, section, prefix, tracker=None):
+        """Every combination of grid's values in cfg[section], replayed; rows in grid order."""
+        jobs = []
+        for values in itertools.product(*grid.values()):
+            settings = dict(zip(grid, values))
+            cfg = json.loads(json.dumps(base))
+            if tracker is not None:
+                cfg["tracker"] = tracker
+            cfg[section].update(settings)
+            jobs.append((settings, pool.submit(replay, args, cfg, prefix + label(settings))))
+        return [{"settings": s, **figures(job.result())} for s, job in jobs]
+
     current = figures(replay(args, base, "base"))
-    rows = []
-    for values in itertools.product(*ASSOCIATION.values()):
-        settings = dict(zip(ASSOCIATION, values))
-        cfg = json.loads(json.dumps(base))
-        cfg["tracker"].update(settings)
-        rows.append({"settings": settings, **figures(replay(args, cfg, "a_" + label(settings)))})
+    rows = replay_all(ASSOCIATION, "tracker", "a_")
     ok = [r for r in rows if r["recall"] is not None and r["precision"] is not None
           and r["recall"] >= current["recall"] - args.tolerance
           and r["precision"] >= current["precision"] - args.tolerance]
@@ -102,13 +115,7 @@ def main():
         chosen_a = None
     tracker = dict(base["tracker"], **(chosen_a["settings"] if chosen_a else {}))
 
-    rows_i = []
-    for values in itertools.product(*INTRUDER.values()):
-        settings = dict(zip(INTRUDER, values))
-        cfg = json.loads(json.dumps(base))
-        cfg["tracker"] = tracker
-        cfg["intruder"].update(settings)
-        rows_i.append({"settings": settings, **figures(replay(args, cfg, "i_" + label(settings)))})
+    rows_i = replay_all(INTRUDER, "intruder", "i_", tracker)
     finite = [r for r in rows_i if r["are_deg_s"] is not None]
     chosen_i = min(finite, key=lambda r: r["are_deg_s"]) if finite else None
     reference = next((r for r in rows_i if r["settings"] == {k: base["intruder"][k]

@@ -8,6 +8,7 @@
 #include <unordered_map>
 
 #include "core/error.hpp"
+#include "data/camera.hpp"
 
 namespace airtrack::eval {
 namespace {
@@ -119,6 +120,11 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
   std::map<int, const data::FrameTruth*> truth_frames;
   if (truth)
     for (const auto& ft : truth->frames) truth_frames[ft.frame] = &ft;
+  data::CameraConfig camera;
+  camera.width = flight.width;
+  camera.hfov_deg = params_.hfov_deg;
+  const double deg_per_px =
+      params_.deg_per_px > 0 ? params_.deg_per_px : data::PinholeCamera(camera).deg_per_px();
   auto true_rate = [&](std::size_t i, const data::Object& o) -> double {
     if (truth) {
       auto it = truth_frames.find(flight.frames[i].index);
@@ -137,8 +143,7 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
     for (const auto& p : prev.objects)
       if (p.id == o.id && p.box.area() > 0) {
         are_boxes_ = true;
-        return params_.deg_per_px * std::hypot(o.box.cx() - p.box.cx(), o.box.cy() - p.box.cy()) /
-               dt;
+        return deg_per_px * std::hypot(o.box.cx() - p.box.cx(), o.box.cy() - p.box.cy()) / dt;
       }
     return kNaN;
   };

@@ -125,9 +125,11 @@ struct TrackMetricsParams {
   double edr_range_m = 609.6;  ///< 2000 ft
   /// Bin edges (m, strictly ascending) of P(track) and range error vs range: [b_i, b_i+1).
   std::vector<double> range_bins_m = {0, 200, 400, 700, 1000, 1500, 2000, 3000};
-  /// deg/px of the ARE's fallback truth (box motion) for flights without a sidecar; the AOT
-  /// camera's at the image centre (pipeline::IntruderStateParams::deg_per_px).
-  double deg_per_px = 0.0156625;
+  /// deg/px of the ARE's fallback truth (box motion) for flights without a sidecar; 0: the
+  /// pinhole camera's for the flight's frame width and hfov_deg
+  /// (pipeline::IntruderStateParams::deg_per_px).
+  double deg_per_px = 0;
+  double hfov_deg = 37.0;  ///< deg: the camera's horizontal field of view (AOT: 37)
   /// Draws of the flight bootstrap intervals of P, R and FPPI (eval/interval.hpp); 0: none.
   int bootstrap_resamples = 2000;
   AotEncounterParams aot;
@@ -141,7 +143,8 @@ struct TrackMetricsParams {
     v("edr_seconds", edr_seconds, config::at_least(0.0));
     v("edr_range_m", edr_range_m, config::at_least(0.0));
     v("range_bins_m", range_bins_m, config::at_least(0.0));
-    v("deg_per_px", deg_per_px, config::in_range(1e-9, 180.0));
+    v("deg_per_px", deg_per_px, config::in_range(0.0, 180.0));
+    v("hfov_deg", hfov_deg, config::in_range(1e-6, 179.0));
     v("bootstrap_resamples", bootstrap_resamples, config::in_range(0, 1000000));
     v("aot", aot);
   }

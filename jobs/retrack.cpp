@@ -122,6 +122,8 @@ RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& input
     flight.frames.clear();
     off.reset();
     on.reset();
+    off.set_frame_width(full.width);
+    on.set_frame_width(full.width);
     std::vector<std::vector<Detection>> per_frame_off, per_frame_on;
     std::vector<pipeline::IntruderEstimate> estimates;
     std::ptrdiff_t last = -1;  // the stored frames' indices in `full` increase

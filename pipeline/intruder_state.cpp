@@ -5,6 +5,7 @@
 #include <string>
 
 #include "core/error.hpp"
+#include "data/camera.hpp"
 
 namespace airtrack::pipeline {
 
@@ -14,6 +15,14 @@ double tcpa(double t_i, double a_i, double t_j, double a_j) {
     return nan;
   if (!(t_j > t_i) || !(a_i > 0) || !(a_j > a_i)) return nan;
   return (t_j - t_i) / (-1.0 + std::sqrt(a_j / a_i));
+}
+
+double IntruderStateParams::deg_per_px_at(int width) const {
+  if (deg_per_px > 0) return deg_per_px;
+  data::CameraConfig camera;
+  camera.width = width;
+  camera.hfov_deg = hfov_deg;
+  return data::PinholeCamera(camera).deg_per_px();
 }
 
 IntruderState::IntruderState(IntruderStateParams params) : params_(params) {
@@ -29,6 +38,16 @@ IntruderState::IntruderState(IntruderStateParams params) : params_(params) {
   if (!(params_.range_alpha >= 0 && params_.range_alpha <= 1))
     config_error("intruder state: range_alpha must be in [0, 1], got " +
                  std::to_string(params_.range_alpha));
+  if (!(params_.deg_per_px >= 0) || !(params_.hfov_deg > 0 && params_.hfov_deg < 180))
+    config_error("intruder state: deg_per_px must be >= 0 and hfov_deg in (0, 180), got " +
+                 std::to_string(params_.deg_per_px) + " and " + std::to_string(params_.hfov_deg));
+  set_frame_width(2448);
+}
+
+void IntruderState::set_frame_width(int width) {
+  if (width < 1)
+    usage_error("intruder state: frame width must be >= 1, got " + std::to_string(width));
+  deg_per_px_ = params_.deg_per_px_at(width);
 }
 
 void IntruderState::predict(TrackState& s, double dt) const {
@@ -115,7 +134,7 @@ std::vector<IntruderEstimate> IntruderState::update(double t,
     e.position = {s.x(0), s.x(1)};
     e.velocity = {s.x(2), s.x(3)};
     e.acceleration = {s.x(4), s.x(5)};
-    e.angular_rate_deg_s = params_.deg_per_px * std::hypot(s.x(2), s.x(3));
+    e.angular_rate_deg_s = deg_per_px_ * std::hypot(s.x(2), s.x(3));
     if (s.samples.size() >= 2) {
       const Sample &i = s.samples.front(), &j = s.samples.back();
       e.tcpa_s = tcpa(i.t, i.area, j.t, j.area);

@@ -34,9 +34,11 @@ struct IntruderStateParams {
   /// axis gains Q = q [dt^5/20 dt^4/8 dt^3/6; dt^4/8 dt^3/3 dt^2/2; dt^3/6 dt^2/2 dt], which adds
   /// up consistently when a step is split, so irregular timestamps need no re-tuning.
   double acceleration_noise = 5.0;
-  /// deg / px: the paper's theta; the default is the AOT camera's (2448 px wide, 37 deg HFOV) at
-  /// the image centre, atan(1 / fx) (data::PinholeCamera::deg_per_px).
-  double deg_per_px = 0.0156625;
+  /// deg / px: the paper's theta; 0: the pinhole camera's at the image centre for the frames'
+  /// width, atan(1 / fx) with fx = (width / 2) / tan(hfov_deg / 2) (data::PinholeCamera), so a
+  /// frame downscaled 2x gets twice the AOT camera's 0.0156625 at 2448 px.
+  double deg_per_px = 0;
+  double hfov_deg = 37.0;    ///< deg: the camera's horizontal field of view (AOT: 37)
   int tcpa_window = 10;      ///< frames (update calls) between samples i and j for tCPA
   double range_alpha = 0.3;  ///< weight of a new range in its exponential smoothing
   double initial_velocity_sigma = 100.0;      ///< px/s: prior std of a new track's velocity (0)
@@ -47,13 +49,16 @@ struct IntruderStateParams {
   void fields(V& v) {
     v("measurement_sigma_px", measurement_sigma_px, config::in_range(1e-6, 1e6));
     v("acceleration_noise", acceleration_noise, config::in_range(0.0, 1e12));
-    v("deg_per_px", deg_per_px, config::in_range(1e-9, 180.0));
+    v("deg_per_px", deg_per_px, config::in_range(0.0, 180.0));
+    v("hfov_deg", hfov_deg, config::in_range(1e-6, 179.0));
     v("tcpa_window", tcpa_window, config::in_range(1, 1000000));
     v("range_alpha", range_alpha, config::in_range(0.0, 1.0));
     v("initial_velocity_sigma", initial_velocity_sigma, config::in_range(1e-6, 1e12));
     v("initial_acceleration_sigma", initial_acceleration_sigma, config::in_range(1e-6, 1e12));
     v("max_missed", max_missed, config::in_range(0, 1000000));
   }
+  /// deg / px for frames `width` px wide: deg_per_px when > 0, else from hfov_deg (above).
+  double deg_per_px_at(int width) const;
 };
 
 /// One track's state after the update at time t.
@@ -91,6 +96,10 @@ class IntruderState {
   /// max_missed frames are dropped. Returns one estimate per tracked detection, in their order.
   std::vector<IntruderEstimate> update(double t, const std::vector<Detection>& tracked);
 
+  /// The width (px) of the frames to come, which sets deg / px when Params::deg_per_px is 0;
+  /// until called, the AOT camera's 2448.
+  void set_frame_width(int width);
+
   /// Forgets a track (no-op for an unknown id).
   void drop(std::int64_t id);
   /// Forgets every track, the frame count and the last time.
@@ -121,6 +130,7 @@ class IntruderState {
   void correct(TrackState& s, const Eigen::Vector2d& z) const;
 
   Params params_;
+  double deg_per_px_;  // params_.deg_per_px_at(the frame width)
   std::map<std::int64_t, TrackState> tracks_;
   std::int64_t frame_ = 0;  // update calls so far
   double last_t_ = -std::numeric_limits<double>::infinity();

@@ -33,6 +33,9 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
     return cv::Point2d(p[0] / p[2], p[1] / p[2]);
   };
   for (Track& tr : tracks_) {
+    const cv::Point2d seen = warp(tr.seen);
+    if (params_.coast) tr.velocity = warp(tr.seen + tr.velocity) - seen;
+    tr.seen = seen;
     tr.centre = warp(tr.centre);
     tr.carried = warp(tr.carried);
   }
@@ -72,7 +75,8 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
     if (best < n_old) {
       tr = &tracks_[best];
       matched[best] = true;
-      tr->centre = centre;
+      if (params_.coast) tr->velocity = (centre - tr->seen) / double(tr->age + 1);
+      tr->centre = tr->seen = centre;
       tr->age = 0;
       ++tr->hits;
       tr->max_stray = std::max(tr->max_stray, cv::norm(centre - tr->first));
@@ -82,7 +86,8 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
     } else {
       tr = &tracks_.emplace_back();
       tr->id = next_id_++;
-      tr->centre = tr->first = tr->carried = centre;
+      tr->centre = tr->seen = tr->first = tr->carried = centre;
+      if (params_.coast) tr->velocity = -cv::Point2d(d.track_dx, d.track_dy);
       tr->hits = 1;
     }
     tr->score_sum += d.score;
@@ -101,7 +106,10 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
   live.reserve(tracks_.size());
   for (std::size_t i = 0; i < tracks_.size(); ++i) {
     Track tr = tracks_[i];
-    if (i < n_old && !matched[i]) ++tr.age;
+    if (i < n_old && !matched[i]) {
+      ++tr.age;
+      tr.centre += tr.velocity;  // zero without coast
+    }
     if (tr.age <= params_.max_age) live.push_back(tr);
   }
   tracks_ = std::move(live);

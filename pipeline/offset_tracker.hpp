@@ -19,6 +19,13 @@
 // reported. With a still camera (or identity warps) the carried point does not move and no track
 // is image-fixed.
 //
+// Coasting: an aircraft crossing the view moves tens of pixels a frame at a few hundred metres,
+// so after two or three missed frames its detection's previous centre lies beyond kappa of the
+// track's last centre and a new track (an ID switch) begins. With `coast` a track carries its
+// velocity (px per frame in the aligned sky: its last two matched centres, or the detector's
+// offset after one) and, while unmatched, moves on by it each frame; the velocity turns with
+// the alignment warp.
+//
 // Track score: an aircraft's detector score wavers from frame to frame (a few pixels, clouds,
 // range), a false positive's is a spike. With `score` "track_mean" every reported detection
 // carries the mean score of its track's detections so far (its own included; causal), so one
@@ -42,6 +49,10 @@ struct OffsetTrackerParams {
   /// 0: kappa alone (CenterTrack). A near aircraft's offset misses by more than kappa.
   double kappa_size = 0.5;
   int max_age = 5;  ///< frames a track survives unmatched; unmatched for more, it ends
+  /// Unmatched tracks move on at their velocity (top of this file); false: they stay where
+  /// they were last matched (CenterTrack). On the 48 val flights of docs/bench/quality_val48.md
+  /// it cut the ID switches 32 -> 22 at equal P and R.
+  bool coast = true;
   /// Which live track within kappa a detection takes: "nearest" (CenterTrack's rule) or
   /// "established": the one matched in the most frames, the nearest of those. A low-score
   /// duplicate peak beside an aircraft starts a track of its own; with "nearest" the aircraft's
@@ -64,6 +75,7 @@ struct OffsetTrackerParams {
     v("kappa", kappa, config::in_range(0.0, 1.0e6));
     v("kappa_size", kappa_size, config::in_range(0.0, 100.0));
     v("max_age", max_age, config::in_range(0, 1000000));
+    v("coast", coast);
     v("prefer", prefer, config::one_of({"nearest", "established"}));
     v("fixed_px", fixed_px, config::in_range(-1.0, 1.0e6));
     v("fixed_sky_px", fixed_sky_px, config::in_range(0.0, 1.0e6));
@@ -75,7 +87,11 @@ struct OffsetTrackerParams {
 /// One live track, in the coordinates of the last frame given to `update`.
 struct Track {
   std::int64_t id = -1;
-  cv::Point2d centre;      ///< px: centre of the last matched detection, warped into the last frame
+  /// px: centre of the last matched detection, warped into the last frame; with coast, moved
+  /// on by `velocity` for each frame since.
+  cv::Point2d centre;
+  cv::Point2d seen;        ///< px: centre of the last matched detection, warped into the last frame
+  cv::Point2d velocity;    ///< px per frame in the last frame's coordinates (kept with coast only)
   int age = 0;             ///< consecutive frames unmatched (0: matched in the last frame)
   int hits = 0;            ///< frames in which the track was matched, its first included
   cv::Point2d first;       ///< px: centre of its first detection, never warped
@@ -95,17 +111,19 @@ class OffsetTracker {
 
   /// One frame. `prev_to_cur`: the homography mapping frame t-1 px to frame t px (the aligner's
   /// affine as [A; 0 0 1]); the identity when the frames are not aligned.
-  ///  1. Every live track's centre c becomes prev_to_cur * c (homogeneous, divided by w).
+  ///  1. Every live track's centre c becomes prev_to_cur * c (homogeneous, divided by w); so
+  ///     do `seen` and `carried`, and the velocity v becomes warp(seen + v) - warp(seen).
   ///  2. Detections in descending score (ties: input order), each with previous centre
   ///     p = centre + (track_dx, track_dy), take a live track not yet matched this frame with
   ///     |c - p| <= kappa: the nearest (prefer "nearest"), or of those with the most hits the
   ///     nearest (prefer "established"); ties: lowest id. That track's id is set, its centre
-  ///     becomes the detection's centre, age 0, hits + 1. Only tracks alive before this frame
-  ///     match.
+  ///     and `seen` become the detection's centre, age 0, hits + 1; with coast its velocity
+  ///     becomes (centre - old seen) / (old age + 1). Only tracks alive before this frame match.
   ///  3. A detection without a match starts a track with the next id (0, 1, 2, ...; never
-  ///     reused), age 0, hits 1.
-  ///  4. Tracks not matched this frame age by one; those with age > max_age end. So a track
-  ///     missing for max_age frames can still be continued, one missing for max_age + 1 cannot.
+  ///     reused), age 0, hits 1; with coast, velocity -(track_dx, track_dy).
+  ///  4. Tracks not matched this frame age by one (with coast, centre += velocity); those with
+  ///     age > max_age end. So a track missing for max_age frames can still be continued, one
+  ///     missing for max_age + 1 cannot.
   /// Returns `detections` in their input order with track_id set and, with score "track_mean",
   /// score = the track's score_sum / hits after this frame's match; less those whose track has
   /// fewer than min_hits hits or is image-fixed (see the top of this file). Nothing else

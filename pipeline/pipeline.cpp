@@ -123,6 +123,8 @@ FrameOutput Pipeline::finish(PairedFrame a) {
   }
 
   t0 = Clock::now();
+  off_.set_frame_width(frame.cols);
+  on_.set_frame_width(frame.cols);
   out.sc_off = off_.update(a.t_s, out.detections, out.prev_to_cur, out.has_pair, out.estimates_off);
   out.held_off = off_.last_held();
   if (classifier_) {

@@ -67,6 +67,8 @@ class TrackingBranch {
   std::vector<Detection> update(double t_s, const std::vector<Detection>& dets,
                                 const cv::Matx33d& prev_to_cur, bool has_pair,
                                 std::vector<IntruderEstimate>& estimates);
+  /// The frames' width (px): the angular rate's deg / px (IntruderStateParams::deg_per_px).
+  void set_frame_width(int width) { intruder_.set_frame_width(width); }
   /// What the tracker held back at the last update.
   OffsetTracker::Held last_held() const { return tracker_.last_held(); }
   void reset();

@@ -90,6 +90,32 @@ TEST(IntruderState, AngularRateIsDegPerPxTimesSpeed) {
   EXPECT_NEAR(e.angular_rate_deg_s, 1.0, 0.01);
 }
 
+TEST(IntruderState, DegPerPxFollowsTheFrameWidth) {
+  // 37 deg across the frame: fx = (W / 2) / tan(18.5 deg), deg / px = atan(1 / fx): the AOT
+  // camera's 0.0156625 at 2448 px; at 1224 px the generator's sidecars say 0.0313250 (twice).
+  IntruderStateParams p;
+  EXPECT_EQ(p.deg_per_px, 0.0);
+  EXPECT_NEAR(p.deg_per_px_at(2448), 0.0156625, 1e-7);
+  EXPECT_NEAR(p.deg_per_px_at(1224), 0.031324996310770604, 1e-12);
+  p.hfov_deg = 74.0;  // fx = 1224 / tan(37 deg) = 1624.3: atan(1 / fx) = 0.0352740 deg
+  EXPECT_NEAR(p.deg_per_px_at(2448), 0.0352740, 1e-6);
+  p.deg_per_px = 0.02;  // given: whatever the width
+  EXPECT_EQ(p.deg_per_px_at(1224), 0.02);
+
+  // The rate of a track moving 30 px/s in x: deg / px of the width set, the AOT camera's before.
+  IntruderState state;
+  IntruderEstimate e;
+  for (int k = 0; k <= 40; ++k) e = state.update(0.1 * k, {tracked(0, 100 + 3 * k, 200)}).at(0);
+  EXPECT_DOUBLE_EQ(e.angular_rate_deg_s, IntruderStateParams{}.deg_per_px_at(2448) *
+                                             std::hypot(e.velocity.x, e.velocity.y));
+  state.set_frame_width(1224);
+  e = state.update(4.1, {tracked(0, 223, 200)}).at(0);
+  EXPECT_DOUBLE_EQ(e.angular_rate_deg_s,
+                   0.031324996310770604 * std::hypot(e.velocity.x, e.velocity.y));
+  EXPECT_NEAR(e.angular_rate_deg_s, 30 * 0.031325, 0.01);
+  EXPECT_THROW(state.set_frame_width(0), Error);
+}
+
 TEST(Tcpa, ExactForAreaGrowingAsInverseSquareOfTimeToGo) {
   // a(t) = c / (T - t)^2, so sqrt(a_j / a_i) = (T - t_i) / (T - t_j) and
   // tCPA = (t_j - t_i) / ((T - t_i) / (T - t_j) - 1) = (t_j - t_i) (T - t_j) / (t_j - t_i)

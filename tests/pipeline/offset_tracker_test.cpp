@@ -171,6 +171,54 @@ TEST(OffsetTracker, WarpIsAppliedToUnmatchedTracksToo) {
   EXPECT_EQ(tracker.update({det(160, 100)}, translation(30, 0))[0].track_id, 0);
 }
 
+// An aircraft crossing at 15 px a frame (its offset (-15, 0)), missed in frames 2 and 3.
+std::int64_t id_after_two_missed_frames(bool coast) {
+  OffsetTrackerParams p = every_hit();
+  p.coast = coast;
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100, -15, 0)});
+  tracker.update({det(115, 100, -15, 0)});
+  tracker.update({});
+  tracker.update({});
+  return tracker.update({det(160, 100, -15, 0)})[0].track_id;
+}
+
+TEST(OffsetTracker, CoastingKeepsAFastTrackThroughMissedFrames) {
+  // Without coast the track waits at (115, 100): frame 4's previous centre (145, 100) is 30 px
+  // away (> kappa 20), so a new track starts. With coast it moved on by (15, 0) in frames 2 and
+  // 3, to (145, 100): distance 0.
+  EXPECT_EQ(id_after_two_missed_frames(false), 1);
+  EXPECT_EQ(id_after_two_missed_frames(true), 0);
+}
+
+TEST(OffsetTracker, CoastingVelocityIsTheLastMatchesDisplacementPerFrame) {
+  OffsetTrackerParams p = every_hit();
+  p.coast = true;
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100, -12, 4)});  // a new track: velocity = -offset
+  EXPECT_EQ(tracker.tracks()[0].velocity, cv::Point2d(12, -4));
+  tracker.update({});
+  EXPECT_EQ(tracker.tracks()[0].centre, cv::Point2d(112, 96));
+  EXPECT_EQ(tracker.tracks()[0].seen, cv::Point2d(100, 100));
+  // Matched again 2 frames after (100, 100), at (130, 90): (30, -10) / 2.
+  tracker.update({det(130, 90, -12, 4)});
+  EXPECT_EQ(tracker.tracks()[0].velocity, cv::Point2d(15, -5));
+  EXPECT_EQ(tracker.tracks()[0].centre, cv::Point2d(130, 90));
+}
+
+TEST(OffsetTracker, CoastingVelocityTurnsWithTheWarp) {
+  // x doubled by the warp: the last centre (100, 100) goes to (200, 100) and the velocity
+  // (10, 0) to warp(110, 100) - warp(100, 100) = (20, 0); unmatched, the track moves on by it.
+  OffsetTrackerParams p = every_hit();
+  p.coast = true;
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100, -10, 0)});
+  tracker.update({}, cv::Matx33d(2, 0, 0, 0, 1, 0, 0, 0, 1));
+  EXPECT_EQ(tracker.tracks()[0].velocity, cv::Point2d(20, 0));
+  EXPECT_EQ(tracker.tracks()[0].seen, cv::Point2d(200, 100));
+  EXPECT_EQ(tracker.tracks()[0].centre, cv::Point2d(220, 100));
+}
+
 TEST(OffsetTracker, HigherScoreWinsAContestedTrack) {
   OffsetTracker tracker(every_hit());
   tracker.update({det(100, 100)});
@@ -328,8 +376,11 @@ TEST(OffsetTracker, ParamsAreValidated) {
   EXPECT_EQ(p.score, "track_mean");
   EXPECT_EQ(p.min_hits, 3);
   EXPECT_DOUBLE_EQ(p.kappa_size, 0.5);
+  EXPECT_TRUE(p.coast);
+  config::Reader::read_struct(Json::parse(R"({"coast": false})"), "t.json", "tracker", p);
+  EXPECT_FALSE(p.coast);
   for (const char* bad : {R"({"min_hits": 0})", R"({"score": "max"})", R"({"fixed_sky_px": -2})",
-                          R"({"prefer": "oldest"})", R"({"kappa_size": -0.5})"})
+                          R"({"prefer": "oldest"})", R"({"kappa_size": -0.5})", R"({"coast": 1})"})
     EXPECT_THROW(config::Reader::read_struct(Json::parse(bad), "t.json", "tracker", p), Error)
         << bad;
   p.max_age = -1;

@@ -29,7 +29,8 @@ Detection det_at(double cx, double cy, float range_m) {
 }
 
 TEST(Pipeline, RunsPairsTracksAndEstimates) {
-  // The intruder moves +2 px in x per 0.1 s: 20 px/s, so 20 x deg_per_px deg/s once the
+  // The intruder moves +2 px in x per 0.1 s: 20 px/s, so 20 x deg_per_px (at these 64 px wide
+  // frames) deg/s once the
   // Kalman filter has seen a few frames. The detector sees I_{t-1} warped by the given
   // translation (+3 px in x): the dot of frame t-1 at x = 10 + 3.
   std::vector<std::pair<cv::Mat, cv::Mat>> seen;
@@ -72,8 +73,8 @@ TEST(Pipeline, RunsPairsTracksAndEstimates) {
     o = chain.process(frame_with_dot(10 + 2 * k, 20), 0.1 * k, true, cv::Matx33d::eye());
   ASSERT_EQ(o.sc_off.size(), 1u);
   EXPECT_EQ(o.sc_off[0].track_id, 0);
-  EXPECT_NEAR(o.sc_off[0].angular_rate_deg_s, 20 * params.intruder.deg_per_px,
-              0.05 * 20 * params.intruder.deg_per_px);
+  EXPECT_NEAR(o.sc_off[0].angular_rate_deg_s, 20 * params.intruder.deg_per_px_at(64),
+              0.05 * 20 * params.intruder.deg_per_px_at(64));
   EXPECT_GT(chain.times().detect + chain.times().align + chain.times().tracking, 0);
 
   // A frame that does not continue (a gap): no detector call, the track ages but lives on.

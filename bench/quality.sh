@@ -11,7 +11,7 @@
 #   - `test_photos`: configs/generate/test_photos.json, the same kind of encounters drawn into the
 #     real photographs of the Debian package lomiri-wallpapers-16.04 (scripts/fetch-photos).
 # Thresholds come from data no test set shares: the chain's score thresholds (SC off, SC on) are
-# chosen by `airtrack eval thresholds` on the val set (configs/generate/val.json: 16 flights x 100
+# chosen by `airtrack eval thresholds` on the val set (configs/generate/val.json: 48 flights x 100
 # frames like the test sets', its own seed, never trained on; VAL_FLIGHTS=N flights instead,
 # VAL_PHOTOS="PKG[:FOLDER] ..." with VAL_PHOTO_FRACTION of them on those packages' images;
 # VAL=split: the detector run's val flights of the training set instead), by the track preset's
@@ -210,7 +210,8 @@ if [ "${VAL:-set}" = split ]; then
   val_data="$data" val_split=val
 else
   val_data="$work/val" val_split=all
-  # VAL_FLIGHTS: the val set's flights (val.json's 16). VAL_PHOTOS="PKG[:FOLDER] ...": a
+  # VAL_FLIGHTS: the val set's flights (val.json's 48: with 16 the ID switches were too few to tune the
+  # association on, docs/bench/quality_val48.md). VAL_PHOTOS="PKG[:FOLDER] ...": a
   # VAL_PHOTO_FRACTION share (default 0.25) of them drawn into those packages' images, so the
   # thresholds see real skies too; never a TRAIN_PHOTOS package, never lomiri-wallpapers*.
   val_flags=()

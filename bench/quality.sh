@@ -155,9 +155,13 @@ esac
 echo "== chain alignment: $chain_align"
 detect_steps=()
 if [ -n "${DETECT_STEPS:-}" ]; then detect_steps=(--set trainer.steps="$DETECT_STEPS"); fi
+# DETECT_SETS="KEY=VALUE ...": more overrides of the detector preset, for the first detector and
+# every mining retrain (e.g. DETECT_SETS="crops.positive=0.5 crops.random=0.25").
+detect_sets=()
+for kv in ${DETECT_SETS:-}; do detect_sets+=(--set "$kv"); done
 stage detect "$detector" \
   $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect" \
-  "${detect_steps[@]}"
+  "${detect_steps[@]}" "${detect_sets[@]}"
 bank=${BANK:-}
 if [ -z "${CLASSIFIER:-}" ]; then
   stage mine "$work/train.bank" \
@@ -172,7 +176,8 @@ if [ -z "${CLASSIFIER:-}" ]; then
   for ((r = 2; r <= ${MINE_ROUNDS:-3}; r++)); do
     stage "detect_r$r" "$work/detect_r$r/checkpoints/best.pt" \
       $bin train detect --config configs/detect/default.json --data "$data" --out "$work/detect_r$r" \
-      --init "$detector" --bank "$bank" --set trainer.steps="${RETRAIN_STEPS:-650}"
+      --init "$detector" --bank "$bank" --set trainer.steps="${RETRAIN_STEPS:-650}" \
+      "${detect_sets[@]}"
     detector="$work/detect_r$r/checkpoints/best.pt"
     bank="$work/train_r$r.bank"
     stage "mine_r$r" "$bank" \

@@ -58,6 +58,12 @@ class PinholeCamera {
   double fx_, cx_, cy_;
 };
 
+/// Degrees per pixel of frames `width` px wide, as the tracker and the metrics take it:
+/// `deg_per_px` when > 0 (a config's own value), else the pinhole camera's at the image centre
+/// for a horizontal field of view of `hfov_deg` at that width (AOT: 37 deg over 2448 px =
+/// 0.0156625).
+double deg_per_px_or_pinhole(double deg_per_px, int width, double hfov_deg);
+
 /// Body -> world rotation from yaw, pitch, roll (radians; aerospace Z-Y-X order).
 cv::Matx33d rotation_zyx(double yaw, double pitch, double roll);
 /// Camera axes -> body axes (the camera looks forward, image right = body right).

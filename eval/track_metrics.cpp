@@ -120,11 +120,8 @@ void TrackMetricsCounter::add_flight(const data::Flight& flight,
   std::map<int, const data::FrameTruth*> truth_frames;
   if (truth)
     for (const auto& ft : truth->frames) truth_frames[ft.frame] = &ft;
-  data::CameraConfig camera;
-  camera.width = flight.width;
-  camera.hfov_deg = params_.hfov_deg;
   const double deg_per_px =
-      params_.deg_per_px > 0 ? params_.deg_per_px : data::PinholeCamera(camera).deg_per_px();
+      data::deg_per_px_or_pinhole(params_.deg_per_px, flight.width, params_.hfov_deg);
   auto true_rate = [&](std::size_t i, const data::Object& o) -> double {
     if (truth) {
       auto it = truth_frames.find(flight.frames[i].index);

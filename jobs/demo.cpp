@@ -264,10 +264,9 @@ void validate(const DemoConfig& config) {
 void run_demo(DemoConfig config, const std::filesystem::path& out, bool overwrite,
               std::uint64_t seed, c10::Device device, bool quick) {
   if (config.generate.seed == -1) config.generate.seed = std::int64_t(seed);
-  // The tracker's angular rates and the ARE's fallback truth are in the generated camera's
-  // degrees per pixel, whatever its size.
-  const double deg_per_px = data::PinholeCamera(config.generate.camera).deg_per_px();
-  config.track.intruder.deg_per_px = config.track.metrics.deg_per_px = deg_per_px;
+  // The tracker's angular rates and the ARE's fallback truth take their degrees per pixel from
+  // the frames' width and the generated camera's field of view.
+  config.track.intruder.hfov_deg = config.track.metrics.hfov_deg = config.generate.camera.hfov_deg;
   validate(config);
   prepare_output_dir(out, overwrite);
   write_resolved_config(out, config::to_json(config));

@@ -18,11 +18,7 @@ double tcpa(double t_i, double a_i, double t_j, double a_j) {
 }
 
 double IntruderStateParams::deg_per_px_at(int width) const {
-  if (deg_per_px > 0) return deg_per_px;
-  data::CameraConfig camera;
-  camera.width = width;
-  camera.hfov_deg = hfov_deg;
-  return data::PinholeCamera(camera).deg_per_px();
+  return data::deg_per_px_or_pinhole(deg_per_px, width, hfov_deg);
 }
 
 IntruderState::IntruderState(IntruderStateParams params) : params_(params) {

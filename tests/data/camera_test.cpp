@@ -26,6 +26,14 @@ TEST(Camera, FocalLengthFromFov) {
   EXPECT_NEAR(cam.hfov_deg(), 37.0, 1e-9);
 }
 
+TEST(Camera, DegPerPxIsTheConfigsOwnOrThePinholesAtTheWidth) {
+  // 640 px at 37 deg: the camera above. 2448 px: fx = 1224 / tan(18.5 deg) = 3658.15, so
+  // atan(1 / fx) = 0.0156625 deg (the AOT camera).
+  EXPECT_NEAR(deg_per_px_or_pinhole(0, 640, 37.0), 0.059909, 1e-6);
+  EXPECT_NEAR(deg_per_px_or_pinhole(0, 2448, 37.0), 0.0156625, 1e-7);
+  EXPECT_EQ(deg_per_px_or_pinhole(0.02, 2448, 37.0), 0.02);
+}
+
 TEST(Camera, ProjectsWorldPointToHandComputedPixel) {
   // Camera 500 m up, facing east (yaw 90 deg), level. A point 1000 m east, 20 m north and
   // 100 m higher: camera x (right = south) = -20, y (down) = -100, z = 1000, so

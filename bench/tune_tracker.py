@@ -6,8 +6,9 @@
 Run on val (the `eval thresholds` run's folder: bench/quality.sh's val set of 100-frame
 flights, configs/generate/val.json), never a test set, at the score thresholds chosen there.
 
-1. Association (offset tracker): every combination of kappa, kappa_size, max_age, coast,
-   min_hits and prefer. Rule: the lowest SC-on IDSPI among the candidates whose SC-on recall and precision
+1. Association (offset tracker): every combination of kappa, kappa_size, max_age,
+   motion_kappa, min_hits and prefer (coast as the base config has it: on, since coasting cut
+   test's ID switches 32 -> 24 at equal P and R, docs/bench/quality_val48.md). Rule: the lowest SC-on IDSPI among the candidates whose SC-on recall and precision
    are within --tolerance of the current settings' (ties: the higher recall), and only when the
    val flights hold at least --min-id-switches ID switches with the current settings: with
    fewer, IDSPI cannot rank the candidates and the tie-break alone would pick one (on the
@@ -37,7 +38,7 @@ ASSOCIATION = {
     "kappa": [10.0, 20.0, 40.0],
     "kappa_size": [0.25, 0.5, 1.0],
     "max_age": [2, 5, 10, 20],
-    "coast": [False, True],
+    "motion_kappa": [0.0, 20.0, 40.0],
     "min_hits": [2, 3, 4],
     "prefer": ["nearest", "established"],
 }

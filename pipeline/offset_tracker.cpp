@@ -12,6 +12,9 @@ namespace airtrack::pipeline {
 OffsetTracker::OffsetTracker(OffsetTrackerParams params) : params_(params) {
   if (!(params_.kappa >= 0))
     config_error("offset tracker: kappa must be >= 0 px, got " + std::to_string(params_.kappa));
+  if (!(params_.motion_kappa >= 0))
+    config_error("offset tracker: motion_kappa must be >= 0 px, got " +
+                 std::to_string(params_.motion_kappa));
   if (params_.max_age < 0)
     config_error("offset tracker: max_age must be >= 0, got " + std::to_string(params_.max_age));
   if (!(params_.fixed_sky_px >= 0))
@@ -54,16 +57,14 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
   std::vector<Detection> out = detections;
   std::vector<bool> hidden(out.size(), false);  // image-fixed or not yet min_hits
   held_ = {};
-  for (std::size_t k : order) {
-    Detection& d = out[k];
-    const cv::Point2d centre(d.box.cx(), d.box.cy());
-    const cv::Point2d prev = centre + cv::Point2d(d.track_dx, d.track_dy);
-    const double radius = std::max(params_.kappa, params_.kappa_size * std::max(d.box.w, d.box.h));
+  // The live track within `radius` of `point` by `where(track)` that detection k takes: the
+  // nearest, or with "established" of those with the most hits the nearest; n_old if none.
+  const auto pick = [&](const cv::Point2d& point, double radius, auto where) {
     std::size_t best = n_old;
     double best_dist = 0;
     for (std::size_t i = 0; i < n_old; ++i) {  // ascending id: the lower id wins a tie
       if (matched[i]) continue;
-      const double dist = cv::norm(tracks_[i].centre - prev);
+      const double dist = cv::norm(where(tracks_[i]) - point);
       if (!(dist <= radius)) continue;
       const bool by_hits = established && best < n_old && tracks_[i].hits != tracks_[best].hits;
       if (best == n_old || (by_hits ? tracks_[i].hits > tracks_[best].hits : dist < best_dist)) {
@@ -71,10 +72,34 @@ std::vector<Detection> OffsetTracker::update(const std::vector<Detection>& detec
         best_dist = dist;
       }
     }
+    return best;
+  };
+  const auto side = [](const Detection& d) { return std::max(d.box.w, d.box.h); };
+  std::vector<std::size_t> track_of(out.size(), n_old);  // the old track each detection takes
+  for (std::size_t k : order) {                          // 2. by the detector's offsets
+    const Detection& d = out[k];
+    const cv::Point2d prev =
+        cv::Point2d(d.box.cx(), d.box.cy()) + cv::Point2d(d.track_dx, d.track_dy);
+    const double radius = std::max(params_.kappa, params_.kappa_size * side(d));
+    track_of[k] = pick(prev, radius, [](const Track& t) { return t.centre; });
+    if (track_of[k] < n_old) matched[track_of[k]] = true;
+  }
+  if (params_.motion_kappa > 0)
+    for (std::size_t k : order) {  // 2b. what the offsets left, by the tracks' own motion
+      if (track_of[k] < n_old) continue;
+      const Detection& d = out[k];
+      const double radius = std::max(params_.motion_kappa, params_.kappa_size * side(d));
+      track_of[k] = pick(cv::Point2d(d.box.cx(), d.box.cy()), radius,
+                         [](const Track& t) { return t.centre + t.velocity; });
+      if (track_of[k] < n_old) matched[track_of[k]] = true;
+    }
+
+  for (std::size_t k : order) {  // the matched tracks move on; 3. the rest start tracks
+    Detection& d = out[k];
+    const cv::Point2d centre(d.box.cx(), d.box.cy());
     Track* tr = nullptr;
-    if (best < n_old) {
-      tr = &tracks_[best];
-      matched[best] = true;
+    if (track_of[k] < n_old) {
+      tr = &tracks_[track_of[k]];
       if (params_.coast) tr->velocity = (centre - tr->seen) / double(tr->age + 1);
       tr->centre = tr->seen = centre;
       tr->age = 0;

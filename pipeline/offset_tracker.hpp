@@ -26,6 +26,13 @@
 // offset after one) and, while unmatched, moves on by it each frame; the velocity turns with
 // the alignment warp.
 //
+// Motion fallback: the offset of a fast crosser, or of an aircraft back after missed frames,
+// can miss its track by more than kappa while the track's own motion predicts it. With
+// `motion_kappa` > 0 a detection the offsets left unmatched takes an unmatched live track whose
+// predicted centre (its centre moved on by its velocity) lies within motion_kappa of the
+// detection's centre, before it would start a track of its own (SORT's association by the
+// track's prediction, after CenterTrack's by the offset).
+//
 // Track score: an aircraft's detector score wavers from frame to frame (a few pixels, clouds,
 // range), a false positive's is a spike. With `score` "track_mean" every reported detection
 // carries the mean score of its track's detections so far (its own included; causal), so one
@@ -49,6 +56,10 @@ struct OffsetTrackerParams {
   /// 0: kappa alone (CenterTrack). A near aircraft's offset misses by more than kappa.
   double kappa_size = 0.5;
   int max_age = 5;  ///< frames a track survives unmatched; unmatched for more, it ends
+  /// px: the motion fallback's radius (top of this file; grown by kappa_size like kappa's);
+  /// 0: off (CenterTrack: offsets alone). On /tmp/q20's 48 val flights (docs/bench/
+  /// quality_val48.md) 20 cut the ID switches 22 -> 17 and raised R 0.664 -> 0.693.
+  double motion_kappa = 20.0;
   /// Unmatched tracks move on at their velocity (top of this file); false: they stay where
   /// they were last matched (CenterTrack). On the 48 val flights of docs/bench/quality_val48.md
   /// it cut the ID switches 32 -> 22 at equal P and R.
@@ -75,6 +86,7 @@ struct OffsetTrackerParams {
     v("kappa", kappa, config::in_range(0.0, 1.0e6));
     v("kappa_size", kappa_size, config::in_range(0.0, 100.0));
     v("max_age", max_age, config::in_range(0, 1000000));
+    v("motion_kappa", motion_kappa, config::in_range(0.0, 1.0e6));
     v("coast", coast);
     v("prefer", prefer, config::one_of({"nearest", "established"}));
     v("fixed_px", fixed_px, config::in_range(-1.0, 1.0e6));
@@ -116,9 +128,14 @@ class OffsetTracker {
   ///  2. Detections in descending score (ties: input order), each with previous centre
   ///     p = centre + (track_dx, track_dy), take a live track not yet matched this frame with
   ///     |c - p| <= kappa: the nearest (prefer "nearest"), or of those with the most hits the
-  ///     nearest (prefer "established"); ties: lowest id. That track's id is set, its centre
-  ///     and `seen` become the detection's centre, age 0, hits + 1; with coast its velocity
-  ///     becomes (centre - old seen) / (old age + 1). Only tracks alive before this frame match.
+  ///     nearest (prefer "established"); ties: lowest id. Only tracks alive before this frame
+  ///     match.
+  ///  2b. With motion_kappa > 0, the detections still unmatched, in the same order, take by the
+  ///     same rule an unmatched track with |(c + velocity) - centre| <= max(motion_kappa,
+  ///     kappa_size * the box's longer side).
+  ///     A matched track's id is set on its detection, its centre and `seen` become the
+  ///     detection's centre, age 0, hits + 1; with coast its velocity becomes
+  ///     (centre - old seen) / (old age + 1).
   ///  3. A detection without a match starts a track with the next id (0, 1, 2, ...; never
   ///     reused), age 0, hits 1; with coast, velocity -(track_dx, track_dy).
   ///  4. Tracks not matched this frame age by one (with coast, centre += velocity); those with

@@ -24,12 +24,14 @@ Detection det(double cx, double cy, double dx = 0, double dy = 0, float score = 
 
 cv::Matx33d translation(double tx, double ty) { return {1, 0, tx, 0, 1, ty, 0, 0, 1}; }
 
-/// Every detection reported from its track's first hit, with its own score: the matching rules
-/// alone (min_hits and the track score have tests of their own).
+/// Every detection reported from its track's first hit, with its own score, matched by the
+/// offsets alone: the offset rules (min_hits, the track score and the motion fallback have
+/// tests of their own).
 OffsetTrackerParams every_hit() {
   OffsetTrackerParams p;
   p.min_hits = 1;
   p.score = "detection";
+  p.motion_kappa = 0;
   return p;
 }
 
@@ -219,6 +221,38 @@ TEST(OffsetTracker, CoastingVelocityTurnsWithTheWarp) {
   EXPECT_EQ(tracker.tracks()[0].centre, cv::Point2d(220, 100));
 }
 
+// An aircraft crossing at 30 px a frame (offsets (-30, 0)); in frame 2 the detector's offset
+// misses (0, 0), so its previous centre (160, 100) lies 30 px from the track's (130, 100).
+std::int64_t id_when_the_offset_misses(double motion_kappa) {
+  OffsetTrackerParams p = every_hit();
+  p.motion_kappa = motion_kappa;
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100, -30, 0)});
+  tracker.update({det(130, 100, -30, 0)});
+  return tracker.update({det(160, 100)})[0].track_id;
+}
+
+TEST(OffsetTracker, MotionFallbackTakesTheTrackItsVelocityPredicts) {
+  // 30 > kappa 20: a new track without the fallback. With it, the track's predicted centre
+  // (130, 100) + (30, 0) is the detection's centre: distance 0 <= 10.
+  EXPECT_EQ(id_when_the_offset_misses(0), 1);
+  EXPECT_EQ(id_when_the_offset_misses(10), 0);
+}
+
+TEST(OffsetTracker, MotionFallbackTakesOnlyTracksTheOffsetsLeft) {
+  OffsetTrackerParams p = every_hit();
+  p.motion_kappa = 10;
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100, -30, 0)});
+  tracker.update({det(130, 100, -30, 0)});  // track 0 at (130, 100), velocity (30, 0)
+  // The higher-score detection at (162, 100) has a zero offset: 32 px from track 0 by offsets,
+  // 2 px from its prediction (160, 100). The other's offset matches track 0 exactly, and the
+  // offsets are matched first, so the first starts track 1.
+  const auto out = tracker.update({det(160, 100, -30, 0, 0.9f), det(162, 100, 0, 0, 0.95f)});
+  EXPECT_EQ(out[0].track_id, 0);
+  EXPECT_EQ(out[1].track_id, 1);
+}
+
 TEST(OffsetTracker, HigherScoreWinsAContestedTrack) {
   OffsetTracker tracker(every_hit());
   tracker.update({det(100, 100)});
@@ -377,10 +411,12 @@ TEST(OffsetTracker, ParamsAreValidated) {
   EXPECT_EQ(p.min_hits, 3);
   EXPECT_DOUBLE_EQ(p.kappa_size, 0.5);
   EXPECT_TRUE(p.coast);
+  EXPECT_DOUBLE_EQ(p.motion_kappa, 20.0);
   config::Reader::read_struct(Json::parse(R"({"coast": false})"), "t.json", "tracker", p);
   EXPECT_FALSE(p.coast);
   for (const char* bad : {R"({"min_hits": 0})", R"({"score": "max"})", R"({"fixed_sky_px": -2})",
-                          R"({"prefer": "oldest"})", R"({"kappa_size": -0.5})", R"({"coast": 1})"})
+                          R"({"prefer": "oldest"})", R"({"kappa_size": -0.5})", R"({"coast": 1})",
+                          R"({"motion_kappa": -1})"})
     EXPECT_THROW(config::Reader::read_struct(Json::parse(bad), "t.json", "tracker", p), Error)
         << bad;
   p.max_age = -1;

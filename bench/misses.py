@@ -24,21 +24,8 @@ import argparse
 import collections
 import json
 import math
-import sys
 
-
-def load(path, field=None):
-    """The JSON file PATH (its FIELD); exits with one line naming both when it cannot."""
-    try:
-        with open(path) as f:
-            data = json.load(f)
-        return data if field is None else data[field]
-    except OSError as e:
-        sys.exit(f"misses.py: {path}: {e.strerror}")
-    except ValueError as e:
-        sys.exit(f"misses.py: {path}: not JSON: {e}")
-    except (KeyError, TypeError):
-        sys.exit(f"misses.py: {path}: no field '{field}'")
+from peak_scores import load  # bench/ is the script's folder, so on sys.path
 
 
 def grown(box, min_area=100.0):

@@ -17,6 +17,7 @@ DATA: the AOT-layout dataset it read. Prints one row per bin (and side).
 import argparse
 import bisect
 import json
+import os
 import statistics
 import sys
 
@@ -24,17 +25,20 @@ BINS = {"range": [0, 400, 700, 1000, 1500, 3000], "size": [0, 16, 32, 64, 128, 1
 UNITS = {"range": "range (m)", "size": "longer side (px)"}
 
 
-def load(path, field):
-    """FIELD of the JSON file PATH; exits with one line naming both when it cannot."""
+def load(path, field=None):
+    """The JSON file PATH (its FIELD); exits with one line naming the script, the file and the
+    field when it cannot (bench/misses.py uses it too)."""
+    me = os.path.basename(sys.argv[0])
     try:
         with open(path) as f:
-            return json.load(f)[field]
+            data = json.load(f)
+        return data if field is None else data[field]
     except OSError as e:
-        sys.exit(f"peak_scores.py: {path}: {e.strerror}")
+        sys.exit(f"{me}: {path}: {e.strerror}")
     except ValueError as e:
-        sys.exit(f"peak_scores.py: {path}: not JSON: {e}")
+        sys.exit(f"{me}: {path}: not JSON: {e}")
     except (KeyError, TypeError):
-        sys.exit(f"peak_scores.py: {path}: no field '{field}'")
+        sys.exit(f"{me}: {path}: no field '{field}'")
 
 
 def main():

@@ -23,14 +23,6 @@ PinholeCamera::PinholeCamera(int width, int height, double fx, double cx, double
     : width_(width), height_(height), fx_(fx), cx_(cx), cy_(cy) {}
 
 double PinholeCamera::deg_per_px() const { return std::atan(1.0 / fx_) * 180.0 / kPi; }
-
-double deg_per_px_or_pinhole(double deg_per_px, int width, double hfov_deg) {
-  if (deg_per_px > 0) return deg_per_px;
-  CameraConfig camera;
-  camera.width = width;
-  camera.hfov_deg = hfov_deg;
-  return PinholeCamera(camera).deg_per_px();
-}
 double PinholeCamera::hfov_deg() const { return 2.0 * std::atan(width_ / 2.0 / fx_) * 180.0 / kPi; }
 
 cv::Matx33d PinholeCamera::K() const { return {fx_, 0, cx_, 0, fx_, cy_, 0, 0, 1}; }
@@ -44,6 +36,14 @@ cv::Point2d PinholeCamera::project(const cv::Vec3d& p) const {
 
 cv::Vec3d PinholeCamera::ray(const cv::Point2d& px) const {
   return cv::normalize(cv::Vec3d((px.x - cx_) / fx_, (px.y - cy_) / fx_, 1.0));
+}
+
+double deg_per_px_or_pinhole(double deg_per_px, int width, double hfov_deg) {
+  if (deg_per_px > 0) return deg_per_px;
+  CameraConfig camera;
+  camera.width = width;
+  camera.hfov_deg = hfov_deg;
+  return PinholeCamera(camera).deg_per_px();
 }
 
 cv::Matx33d rotation_zyx(double yaw, double pitch, double roll) {

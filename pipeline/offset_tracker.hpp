@@ -57,8 +57,8 @@ struct OffsetTrackerParams {
   double kappa_size = 0.5;
   int max_age = 5;  ///< frames a track survives unmatched; unmatched for more, it ends
   /// px: the motion fallback's radius (top of this file; grown by kappa_size like kappa's);
-  /// 0: off (CenterTrack: offsets alone). On /tmp/q20's 48 val flights (docs/bench/
-  /// quality_val48.md) 20 cut the ID switches 22 -> 17 and raised R 0.664 -> 0.692.
+  /// 0: off (CenterTrack: offsets alone). On the 48 val flights of docs/bench/quality_val48.md
+  /// 20 cut the ID switches 22 -> 17 and raised R 0.664 -> 0.692.
   double motion_kappa = 20.0;
   /// Unmatched tracks move on at their velocity (top of this file); false: they stay where
   /// they were last matched (CenterTrack). On the 48 val flights of docs/bench/quality_val48.md

@@ -173,16 +173,22 @@ TEST(OffsetTracker, WarpIsAppliedToUnmatchedTracksToo) {
   EXPECT_EQ(tracker.update({det(160, 100)}, translation(30, 0))[0].track_id, 0);
 }
 
-// An aircraft crossing at 15 px a frame (its offset (-15, 0)), missed in frames 2 and 3.
+// An aircraft crossing at `speed` px a frame from (100, 100), its offsets (-speed, 0), found in
+// frames 0 and 1, missed for `missed` frames, then found where it is with offset (last_dx, 0):
+// the id of that last detection (0: its track; 1: a new one).
+std::int64_t id_of_a_crosser(const OffsetTrackerParams& p, double speed, int missed,
+                             double last_dx) {
+  OffsetTracker tracker(p);
+  tracker.update({det(100, 100, -speed, 0)});
+  tracker.update({det(100 + speed, 100, -speed, 0)});
+  for (int i = 0; i < missed; ++i) tracker.update({});
+  return tracker.update({det(100 + speed * (missed + 2), 100, last_dx, 0)})[0].track_id;
+}
+
 std::int64_t id_after_two_missed_frames(bool coast) {
   OffsetTrackerParams p = every_hit();
   p.coast = coast;
-  OffsetTracker tracker(p);
-  tracker.update({det(100, 100, -15, 0)});
-  tracker.update({det(115, 100, -15, 0)});
-  tracker.update({});
-  tracker.update({});
-  return tracker.update({det(160, 100, -15, 0)})[0].track_id;
+  return id_of_a_crosser(p, 15, 2, -15);  // found again at (160, 100)
 }
 
 TEST(OffsetTracker, CoastingKeepsAFastTrackThroughMissedFrames) {
@@ -221,15 +227,12 @@ TEST(OffsetTracker, CoastingVelocityTurnsWithTheWarp) {
   EXPECT_EQ(tracker.tracks()[0].centre, cv::Point2d(220, 100));
 }
 
-// An aircraft crossing at 30 px a frame (offsets (-30, 0)); in frame 2 the detector's offset
-// misses (0, 0), so its previous centre (160, 100) lies 30 px from the track's (130, 100).
+// A crosser at 30 px a frame whose offset in frame 2 misses, (0, 0): its previous centre
+// (160, 100) lies 30 px from the track's (130, 100).
 std::int64_t id_when_the_offset_misses(double motion_kappa) {
   OffsetTrackerParams p = every_hit();
   p.motion_kappa = motion_kappa;
-  OffsetTracker tracker(p);
-  tracker.update({det(100, 100, -30, 0)});
-  tracker.update({det(130, 100, -30, 0)});
-  return tracker.update({det(160, 100)})[0].track_id;
+  return id_of_a_crosser(p, 30, 0, 0);
 }
 
 TEST(OffsetTracker, MotionFallbackTakesTheTrackItsVelocityPredicts) {

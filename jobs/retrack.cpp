@@ -6,9 +6,13 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "core/progress.hpp"
 #include "data/aot.hpp"
+#include "data/image.hpp"
 #include "data/sidecar.hpp"
+#include "jobs/chain.hpp"
 #include "jobs/eval_chain.hpp"
+#include "pipeline/warp.hpp"
 
 namespace airtrack::jobs {
 namespace {
@@ -81,18 +85,29 @@ Json tracker_input_frame(const data::Flight& flight, const data::Frame& frame, d
 
 RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& inputs_json,
                    const std::filesystem::path& data, const std::filesystem::path& out,
-                   bool overwrite) {
+                   bool overwrite, const std::optional<std::filesystem::path>& classifier_file,
+                   c10::Device device) {
   validate(config);
   const std::string name = inputs_json.string();
-  const Json inputs = read_json_input(inputs_json);
+  Json inputs = read_json_input(inputs_json);
   if (number(inputs, "version", name) != kTrackerInputsVersion)
     input_error(name + "/version: expected " + std::to_string(kTrackerInputsVersion) + ", got " +
                 inputs["version"].dump());
+  std::optional<pipeline::SecondaryFilter> classifier;
+  if (classifier_file)
+    classifier.emplace(load_secondary_filter(*classifier_file,
+                                             models::Inference::resolve(config.inference, device),
+                                             config.classifier_threshold));
   RetrackRun run;
-  run.has_sc = boolean(inputs, "has_sc", name);
-  const Json& flights = field(inputs, "flights", name);
+  run.has_sc = boolean(inputs, "has_sc", name) || classifier;
+  if (classifier) run.classifier_threshold = classifier->threshold();
+  field(inputs, "flights", name);
+  Json& flights = inputs["flights"];
   if (!flights.is_array())
     input_error(name + "/flights: expected a list, got " + flights.dump().substr(0, 80));
+  std::int64_t stored_frames = 0;
+  for (const Json& f : flights)
+    if (f.is_object() && f.contains("frames")) stored_frames += std::int64_t(f["frames"].size());
 
   data::ReaderConfig reader;
   reader.progress = false;
@@ -106,6 +121,11 @@ RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& input
   pipeline::TrackingBranch off(params), on(params);
   eval::TrackMetricsCounter off_counter(config.metrics), on_counter(sc_on_metrics(config));
   Json results_off = Json::array(), results_on = Json::array();
+  // With a classifier: the frames read again as the chain read them (a frame it ran was
+  // readable), each once: a frame's image is the next frame's previous one.
+  data::ImageLoader loader;
+  std::optional<Progress> progress;
+  if (classifier) progress.emplace("retrack", stored_frames, "frames");
   for (std::size_t fi = 0; fi < flights.size(); ++fi) {
     const std::string where = name + "/flights/" + std::to_string(fi);
     const Json& id = field(flights[fi], "id", where);
@@ -115,7 +135,8 @@ RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& input
     const data::Flight& full = dataset.flights[std::size_t(f)];
     std::map<std::string, std::size_t> index;
     for (std::size_t k = 0; k < full.frames.size(); ++k) index[image_key(full, full.frames[k])] = k;
-    const Json& frames = field(flights[fi], "frames", where);
+    field(flights[fi], "frames", where);
+    Json& frames = flights[fi]["frames"];
     if (!frames.is_array())
       input_error(where + "/frames: expected a list, got " + frames.dump().substr(0, 80));
     data::Flight flight = full;
@@ -127,9 +148,18 @@ RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& input
     std::vector<std::vector<Detection>> per_frame_off, per_frame_on;
     std::vector<pipeline::IntruderEstimate> estimates;
     std::ptrdiff_t last = -1;  // the stored frames' indices in `full` increase
+    std::ptrdiff_t read_index = -1;
+    cv::Mat read_image;
+    const auto image = [&](std::size_t i) {
+      if (std::ptrdiff_t(i) != read_index) {
+        read_image = loader.load(full, full.frames[i]);
+        read_index = std::ptrdiff_t(i);
+      }
+      return read_image;  // a header: stays valid when the next frame is read
+    };
     for (std::size_t k = 0; k < frames.size(); ++k) {
       const std::string at = where + "/frames/" + std::to_string(k);
-      const Json& fr = frames[k];
+      Json& fr = frames[k];
       const Json& img = field(fr, "img_name", at);
       const auto it = img.is_string() ? index.find(img.get<std::string>()) : index.end();
       if (it == index.end() || std::ptrdiff_t(it->second) <= last)
@@ -151,10 +181,28 @@ RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& input
         }
         const double t_s = number(fr, "t_s", at);
         const bool has_pair = boolean(fr, "has_pair", at);
-        tracked_off = off.update(t_s, detections(fr, "detections", at), warp, has_pair, estimates);
-        if (run.has_sc)
-          tracked_on = on.update(t_s, detections(fr, "classified", at), warp, has_pair, estimates);
+        const std::vector<Detection> dets = detections(fr, "detections", at);
+        std::vector<Detection> classified;
+        if (classifier && has_pair) {
+          if (it->second == 0)
+            input_error(at + "/has_pair: true on the first frame of flight " + full.id);
+          const cv::Mat prev = image(it->second - 1), cur = image(it->second);
+          const cv::Mat warped = classifier->frames() == 2
+                                     ? pipeline::warp_previous(prev, warp, cur.size())
+                                     : cv::Mat();
+          classified = classifier->filter(cur, warped, dets);
+          Json kept = Json::array();
+          for (const Detection& d : classified) kept.push_back(tracker_input_json(d));
+          fr["classified"] = std::move(kept);
+        } else if (classifier) {
+          fr["classified"] = Json::array();
+        } else if (run.has_sc) {
+          classified = detections(fr, "classified", at);
+        }
+        tracked_off = off.update(t_s, dets, warp, has_pair, estimates);
+        if (run.has_sc) tracked_on = on.update(t_s, classified, warp, has_pair, estimates);
       }
+      if (progress) progress->advance();
       results_off.push_back(results_entry(key, tracked_off));
       if (run.has_sc) results_on.push_back(results_entry(key, tracked_on));
       per_frame_off.push_back(std::move(tracked_off));
@@ -169,6 +217,11 @@ RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& input
   run.sc_off = off_counter.metrics();
   run.sc_on = run.has_sc ? on_counter.metrics() : run.sc_off;
 
+  if (progress) progress->finish();
+  if (classifier) {
+    inputs["has_sc"] = true;
+    write_json_atomic(out / kTrackerInputsFile, inputs);
+  }
   write_json_atomic(out / "results_sc_off.json", results_off);
   write_json_atomic(out / "results.json", run.has_sc ? results_on : results_off);
   write_json_atomic(out / "metrics.json",
@@ -176,12 +229,15 @@ RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& input
                      {"sc_on", run.has_sc ? eval::to_json(run.sc_on) : Json()}});
   std::vector<eval::ReportColumn> columns = {{"SC off", run.sc_off}};
   if (run.has_sc) columns.push_back({"SC on", run.sc_on});
-  eval::write_track_report(
-      out, "airtrack eval retrack",
-      {{"tracker inputs", name},
-       {"data", data.string()},
-       {"flights / frames", std::to_string(run.flights) + " / " + std::to_string(run.frames)}},
-      columns);
+  std::vector<std::pair<std::string, std::string>> header = {
+      {"tracker inputs", name},
+      {"data", data.string()},
+      {"flights / frames", std::to_string(run.flights) + " / " + std::to_string(run.frames)}};
+  if (classifier)
+    header.push_back({"classifier (run again on the stored detections)",
+                      classifier_file->string() + " (threshold " +
+                          std::to_string(run.classifier_threshold) + ")"});
+  eval::write_track_report(out, "airtrack eval retrack", header, columns);
   finish_output_dir(out);
   return run;
 }

@@ -9,6 +9,8 @@
 // other `tracker` / `intruder` settings gives exactly the results the whole chain would give
 // with them, in milliseconds a frame instead of the detector's second: the tracker is tuned on
 // val this way (the thresholds and the metrics are applied as `airtrack eval` applies them).
+// With another classifier the replay reads the frames again and runs only that classifier on
+// the stored detections: a classifier is compared on one detector's outputs in minutes.
 //
 // File: {"version": 1, "has_sc": bool, "flights": [{"id": flight id, "frames": [{"img_name":
 // "<flight>/<img>", "t_s", "run": false for a frame the reader skipped (no tracker update),
@@ -17,7 +19,10 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <optional>
 #include <vector>
+
+#include <c10/core/Device.h>
 
 #include "core/config.hpp"
 #include "core/types.hpp"
@@ -42,6 +47,7 @@ Json tracker_input_frame(const data::Flight& flight, const data::Frame& frame, d
 struct RetrackRun {
   std::int64_t flights = 0, frames = 0;
   bool has_sc = false;
+  double classifier_threshold = -1;  ///< with a classifier run again: its threshold
   eval::TrackMetrics sc_off, sc_on;  ///< sc_on equals sc_off without a classifier
 };
 
@@ -50,8 +56,19 @@ struct RetrackRun {
 /// sc_on_score_threshold) and writes results.json, results_sc_off.json, metrics.json,
 /// report.md with its plots and config.resolved.json into `out` (empty or new unless
 /// overwrite). Input errors name the file and the entry.
+///
+/// With `classifier` (a `train classify` checkpoint, at config.classifier_threshold: -1 = its
+/// run's operating threshold; under config.inference on `device`) SC on is fed what that
+/// classifier keeps of each frame's stored SC-off detections instead of the stored survivors:
+/// the frame and its predecessor are read again from `data` and the predecessor warped by the
+/// stored warp, so the classifier sees the chain's very crops and the result is what
+/// `airtrack eval` would give with it and the same detector (the detector, a second a frame,
+/// does not run: a classifier is compared in minutes). The inputs need not have had one. The
+/// inputs with the new survivors go to `out`/tracker_inputs.json, for `eval thresholds --inputs`.
 RetrackRun retrack(const TrackConfig& config, const std::filesystem::path& inputs_json,
                    const std::filesystem::path& data, const std::filesystem::path& out,
-                   bool overwrite = false);
+                   bool overwrite = false,
+                   const std::optional<std::filesystem::path>& classifier = std::nullopt,
+                   c10::Device device = c10::Device(c10::kCPU));
 
 }  // namespace airtrack::jobs

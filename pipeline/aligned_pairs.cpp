@@ -2,11 +2,10 @@
 
 #include <filesystem>
 
-#include <opencv2/imgproc.hpp>
-
 #include "core/error.hpp"
 #include "data/sidecar.hpp"
 #include "models/input.hpp"
+#include "pipeline/warp.hpp"
 
 namespace airtrack::pipeline {
 
@@ -59,8 +58,7 @@ AlignedFrame AlignedPairs::full(int p) {
   f.cur = cur;
   f.flight = pairs_[std::size_t(p)].flight;
   f.prev_to_cur = homography(p, prev, cur);
-  cv::warpPerspective(prev, f.warped, f.prev_to_cur, cur.size(), cv::INTER_LINEAR,
-                      cv::BORDER_CONSTANT, 0);
+  f.warped = warp_previous(prev, f.prev_to_cur, cur.size());
   return f;
 }
 

@@ -5,9 +5,8 @@
 #include <limits>
 #include <utility>
 
-#include <opencv2/imgproc.hpp>
-
 #include "core/error.hpp"
+#include "pipeline/warp.hpp"
 
 namespace airtrack::pipeline {
 namespace {
@@ -94,8 +93,7 @@ PairedFrame Pipeline::align(const cv::Mat& frame, double t_s, bool continues,
       a.prev_to_cur = {m(0, 0), m(0, 1), m(0, 2), m(1, 0), m(1, 1), m(1, 2), 0, 0, 1};
       a.align_method = method_name(r.method);
     }
-    cv::warpPerspective(prev_, a.warped_prev, a.prev_to_cur, frame.size(), cv::INTER_LINEAR,
-                        cv::BORDER_CONSTANT, 0);
+    a.warped_prev = warp_previous(prev_, a.prev_to_cur, frame.size());
     a.align_s = seconds_since(t0);
   }
   prev_ = frame;

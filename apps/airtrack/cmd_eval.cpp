@@ -2,6 +2,7 @@
 // `thresholds`.
 #include <filesystem>
 #include <iostream>
+#include <optional>
 
 #include "apps/airtrack/chain_args.hpp"
 #include "apps/airtrack/cli.hpp"
@@ -284,7 +285,7 @@ void add_eval_results(CLI::App& eval) {
 
 struct EvalRetrackArgs {
   ConfigArgs config;
-  std::string inputs, data, out, thresholds, json;
+  std::string inputs, data, out, thresholds, classifier, json;
   bool overwrite = false;
 };
 
@@ -294,12 +295,13 @@ void add_eval_retrack(CLI::App& eval) {
   CLI::App* cmd = eval.add_subcommand(
       "retrack",
       "replay the chain's trackers and intruder states from an eval's tracker_inputs.json with "
-      "other tracker / intruder settings (seconds, no network): for tuning them on val");
+      "other tracker / intruder settings (seconds, no network): for tuning them on val; "
+      "--classifier: with another classifier (minutes: no detector)");
   cmd->footer(
       "Detection and the classifier do not depend on the tracker, so the replay gives what "
       "`airtrack eval` would give with the same --config / --set. Writes into --out: "
       "results.json, results_sc_off.json, metrics.json, report.md and its plots, "
-      "config.resolved.json.");
+      "config.resolved.json (with --classifier also tracker_inputs.json).");
   args->config.add_to(*cmd, "configs/track/default.json");
   cmd->add_option("--inputs", args->inputs,
                   "tracker_inputs.json of an `airtrack eval` / `track` / `eval thresholds` run")
@@ -311,12 +313,20 @@ void add_eval_retrack(CLI::App& eval) {
                   "a thresholds.json of `airtrack eval thresholds` (its SC-off and SC-on score "
                   "thresholds, per size band or not, replace metrics.score_threshold, "
                   "metrics.size_thresholds and sc_on_*)");
+  cmd->add_option("--classifier", args->classifier,
+                  "a `train classify` checkpoint run again on the stored detections (their frames "
+                  "read from --data, the stored warps): SC on with another classifier, at "
+                  "classifier_threshold (-1: its run's); writes the new tracker_inputs.json "
+                  "into --out");
   cmd->add_option("--json", args->json, "also write the metrics as JSON to this file");
   on_run(*cmd, [args]() {
     jobs::TrackConfig config = args->config.load<jobs::TrackConfig>();
     if (!args->thresholds.empty()) jobs::apply_thresholds(args->thresholds, config);
+    std::optional<std::filesystem::path> classifier;
+    if (!args->classifier.empty()) classifier = args->classifier;
     const jobs::RetrackRun r =
-        jobs::retrack(config, args->inputs, args->data, args->out, args->overwrite);
+        jobs::retrack(config, args->inputs, args->data, args->out, args->overwrite, classifier,
+                      parse_device(runtime_options().device));
     std::vector<eval::ReportColumn> columns = {{"SC off", r.sc_off}};
     if (r.has_sc) columns.push_back({"SC on", r.sc_on});
     std::cout << eval::format_track_table(columns);

@@ -277,6 +277,69 @@ TEST_F(TrackJob, RetrackReplaysTheTrackersExactlyWithAnyTrackerSettings) {
   }
 }
 
+TEST_F(TrackJob, RetrackWithAClassifierGivesWhatTheChainGivesWithIt) {
+  // A classifier whose scores depend on the crops of both frames, replayed over the inputs of
+  // a run without one: SC on must equal the chain's with that classifier (the same frames, the
+  // same warp, the same crops), and the inputs it writes must replay to the same.
+  const fs::path crops = root_ / "by_crops.pt";
+  train::testing::write_constant_classifier(crops, 0.0, 0.1);
+  jobs::TrackConfig c = config();
+  jobs::track(c, inputs(), root_ / "rc_plain");
+  jobs::TrackInputs in = inputs();
+  in.classifier = crops;
+  const auto reported = [&](const char* file) {
+    std::size_t n = 0;
+    for (const Json& e : read(root_ / "rc_chain" / file)) n += e["detections"].size();
+    return n;
+  };
+  // The threshold at which the classifier keeps about half of the 18 detections, with scores
+  // on both sides close to it, so that a crop cut a pixel off would change which (its logits,
+  // w . features, are small and share a sign: the threshold is found by bisection, not
+  // assumed; what it keeps falls as the threshold rises).
+  std::size_t kept = 18;
+  double lo = 0, hi = 1;
+  for (int i = 0; i < 24 && kept != 9; ++i) {
+    c.classifier_threshold = (lo + hi) / 2;
+    jobs::track(c, in, root_ / "rc_chain", true);
+    kept = reported("results.json");
+    (kept > 9 ? lo : hi) = c.classifier_threshold;
+  }
+  EXPECT_EQ(reported("results_sc_off.json"), 18u);
+  ASSERT_GT(kept, 0u);
+  ASSERT_LT(kept, 18u);
+
+  const jobs::RetrackRun r = jobs::retrack(c, root_ / "rc_plain" / jobs::kTrackerInputsFile,
+                                           root_ / "data", root_ / "rc_replay", false, crops);
+  EXPECT_TRUE(r.has_sc);
+  EXPECT_EQ(r.classifier_threshold, c.classifier_threshold);
+  for (const char* f : {"results.json", "results_sc_off.json"})
+    EXPECT_EQ(read(root_ / "rc_replay" / f), read(root_ / "rc_chain" / f)) << f;
+  EXPECT_EQ(read(root_ / "rc_replay" / "metrics.json")["sc_on"],
+            read(root_ / "rc_chain" / "metrics.json")["sc_on"]);
+  const Json written = read(root_ / "rc_replay" / jobs::kTrackerInputsFile);
+  const Json stored = read(root_ / "rc_chain" / jobs::kTrackerInputsFile);
+  EXPECT_EQ(written["has_sc"], true);
+  for (std::size_t f = 0; f < 2; ++f)
+    for (std::size_t k = 0; k < 4; ++k)
+      EXPECT_EQ(written["flights"][f]["frames"][k]["classified"],
+                stored["flights"][f]["frames"][k]["classified"])
+          << f << "/" << k;
+  jobs::retrack(c, root_ / "rc_replay" / jobs::kTrackerInputsFile, root_ / "data",
+                root_ / "rc_again");
+  EXPECT_EQ(read(root_ / "rc_again" / "results.json"), read(root_ / "rc_chain" / "results.json"));
+
+  // A missing frame image is an input error naming it (the chain had read it).
+  const fs::path data = data_without_frame("data_reclassify");
+  try {
+    jobs::retrack(c, root_ / "rc_plain" / jobs::kTrackerInputsFile, data, root_ / "rc_missing",
+                  false, crops);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+    EXPECT_NE(std::string(e.what()).find(".png"), std::string::npos) << e.what();
+  }
+}
+
 TEST_F(TrackJob, ARejectingClassifierEmptiesScOnOnly) {
   jobs::TrackInputs in = inputs();
   in.classifier = root_ / "reject.pt";

@@ -67,14 +67,21 @@ inline void train_two_step_detector(const std::filesystem::path& data,
 
 /// A `train classify` checkpoint of a tiny classifier whose every crop scores sigmoid(bias)
 /// (fc weights 0); no stored operating threshold, so filters use validation.threshold 0.5.
-inline void write_constant_classifier(const std::filesystem::path& file, double bias) {
+/// With `weight_std` > 0 the fc weights are N(0, weight_std) instead: a classifier whose score
+/// depends on the crops (both frames), the same for every call (torch's seed 0 for the weights).
+inline void write_constant_classifier(const std::filesystem::path& file, double bias,
+                                      double weight_std = 0) {
   recipe::ClassifyConfig cc;
   cc.model.trunk.blocks = {1, 1, 1, 1};
   cc.model.trunk.widths = {4, 4, 4, 4};
   cc.model.trunk.stem_channels = 4;
+  torch::manual_seed(0);
   models::SecondaryClassifier cls(cc.model);
   torch::NoGradGuard no_grad;
-  cls->fc->weight.zero_();
+  if (weight_std > 0)
+    cls->fc->weight.normal_(0, weight_std);
+  else
+    cls->fc->weight.zero_();
   cls->fc->bias.fill_(bias);
   models::save_checkpoint_file(
       file, *cls, nullptr,

@@ -3,7 +3,8 @@
 // environment variable still overrides): those of PyTorch's CPU performance guide.
 // cmake/airtrack.cmake's airtrack_use_jemalloc adds this file and jemalloc when Debian's
 // libjemalloc2 is there. What it gives on this CPU:
-// docs/bench/pipeline.md.
+// docs/bench/pipeline.md. `airtrack train` then has idle pages given back after 5 s
+// (core/runtime.hpp's return_idle_malloc_pages; docs/bench/malloc.md).
 extern "C" {
 extern const char* malloc_conf;
 const char* malloc_conf =

@@ -5,6 +5,7 @@
 
 #include <map>
 #include <mutex>
+#include <string>
 #include <unordered_map>
 
 #include <thread>
@@ -19,6 +20,10 @@
 
 #include "core/error.hpp"
 #include "core/log.hpp"
+
+// jemalloc's control interface, when the process runs on jemalloc (weak: null otherwise).
+extern "C" int mallctl(const char* name, void* oldp, std::size_t* oldlenp, void* newp,
+                       std::size_t newlen) __attribute__((weak));
 
 namespace airtrack {
 
@@ -133,6 +138,27 @@ void configure_allocator() {
   mallopt(M_TRIM_THRESHOLD, 1 << 30);
   // Large blocks (activations): reuse them across steps.
   c10::SetCPUAllocator(&CachingCpuAllocator::instance(), /*priority=*/100);
+}
+
+bool return_idle_malloc_pages(int decay_ms) {
+  if (!mallctl) return false;
+  ssize_t ms = decay_ms;
+  // The default of arenas made later, then every arena made so far (an index not in use fails).
+  bool ok = mallctl("arenas.dirty_decay_ms", nullptr, nullptr, &ms, sizeof ms) == 0 &&
+            mallctl("arenas.muzzy_decay_ms", nullptr, nullptr, &ms, sizeof ms) == 0;
+  unsigned arenas = 0;
+  std::size_t len = sizeof arenas;
+  ok = ok && mallctl("arenas.narenas", &arenas, &len, nullptr, 0) == 0;
+  for (unsigned i = 0; ok && i < arenas; ++i)
+    for (const char* what : {"dirty_decay_ms", "muzzy_decay_ms"}) {
+      const std::string name = "arena." + std::to_string(i) + "." + what;
+      mallctl(name.c_str(), nullptr, nullptr, &ms, sizeof ms);
+    }
+  ssize_t now = 0;
+  len = sizeof now;
+  ok = ok && mallctl("arena.0.dirty_decay_ms", &now, &len, nullptr, 0) == 0 && now == ms;
+  if (ok) spdlog::debug("malloc: jemalloc gives idle pages back after {} ms", decay_ms);
+  return ok;
 }
 
 void apply_runtime(const RuntimeOptions& options) {

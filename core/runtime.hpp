@@ -29,6 +29,15 @@ void configure_allocator();
 
 void apply_runtime(const RuntimeOptions& options);
 
+/// Has jemalloc (the airtrack command's malloc: apps/jemalloc_conf.cpp) give pages back to the
+/// system once they have been idle about `decay_ms`, in every arena now and later; false, and
+/// nothing changes, when the process runs on another malloc. The command keeps freed pages for
+/// ever (PyTorch's CPU guide: no page fault when they are used again; the chain runs 1.26x faster
+/// with it), but kept for ever the pages a training run's loaders free grew a resumed detector
+/// run by 7.5 MB a step, to 23 GB; given back after 5 s it stays at 3.6 GB, no slower
+/// (docs/bench/malloc.md). `airtrack train` calls it.
+bool return_idle_malloc_pages(int decay_ms);
+
 /// The number of hardware threads (at least 1).
 int hardware_threads();
 

@@ -6,6 +6,7 @@
 
 #include "apps/airtrack/cli.hpp"
 #include "core/error.hpp"
+#include "core/runtime.hpp"
 #include "recipe/align.hpp"
 #include "recipe/classify.hpp"
 #include "recipe/detect.hpp"
@@ -15,6 +16,10 @@
 
 namespace airtrack::cli {
 namespace {
+
+/// Training gives freed pages back after they idle this long (core/runtime.hpp: kept for ever,
+/// a resumed detector run grew 7 MB a step).
+constexpr int kTrainingMallocDecayMs = 5000;
 
 /// The config of `cmd`, its seed replaced by a global --seed (logged).
 template <class Config>
@@ -65,6 +70,7 @@ void add_align_trainer(CLI::App& train) {
       add_train_args(train, "align", "train the ResNet-34 frame-alignment network (paper III-A)",
                      "configs/align/{smoke,default,paper}.json", *args);
   on_run(*cmd, [args]() {
+    return_idle_malloc_pages(kTrainingMallocDecayMs);
     const auto config = load_config<recipe::AlignConfig>(args->config);
     const auto s = train::train_align(config, args->data, args->out, args->resume,
                                       parse_device(runtime_options().device), args->init_path());
@@ -88,6 +94,7 @@ void add_detect_trainer(CLI::App& train) {
       ->excludes("--resume");
   cmd->get_option("--out")->required(false);
   on_run(*cmd, [args, loader_steps]() {
+    return_idle_malloc_pages(kTrainingMallocDecayMs);
     const auto config = load_config<recipe::DetectConfig>(args->config);
     if (*loader_steps > 0) {
       const train::LoaderProbe p = train::probe_detect_loader(
@@ -115,6 +122,7 @@ void add_classify_trainer(CLI::App& train) {
       train, "classify", "train the ResNet-18 secondary classifier on a mined bank (paper III-D)",
       "configs/classify/{smoke,default,paper}.json", *args, /*bank=*/true);
   on_run(*cmd, [args]() {
+    return_idle_malloc_pages(kTrainingMallocDecayMs);
     const auto config = load_config<recipe::ClassifyConfig>(args->config);
     const auto s = train::train_classify(config, args->bank, args->out, args->resume,
                                          args->init_path(), parse_device(runtime_options().device));

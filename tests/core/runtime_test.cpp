@@ -39,5 +39,12 @@ TEST(CachingAllocator, TensorsStayUsableThroughOps) {
   EXPECT_TRUE(torch::equal(y1, y2));
 }
 
+TEST(MallocDecay, WithoutJemallocNothingChanges) {
+  // The test binaries run on glibc's malloc (only the command and the benchmarks link
+  // jemalloc): no mallctl, so the call reports false and touches nothing.
+  EXPECT_FALSE(return_idle_malloc_pages(5000));
+  EXPECT_FALSE(return_idle_malloc_pages(0));
+}
+
 }  // namespace
 }  // namespace airtrack

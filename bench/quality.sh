@@ -16,7 +16,7 @@
 # VAL_PHOTOS="PKG[:FOLDER] ..." with VAL_PHOTO_FRACTION of them on those packages' images;
 # VAL=split: the detector run's val flights of the training set instead), by the track preset's
 # rule (the highest recall at val
-# precision >= 0.95, else the highest F1); the classifier's is its run's operating point on its
+# precision >= 0.99, else the highest F1); the classifier's is its run's operating point on its
 # own val flights. The tracker's association and its intruder state (Kalman filter) are then
 # tuned on the same val flights by replaying the
 # thresholds run's tracking branches (bench/tune_tracker.py over `airtrack eval retrack`;
@@ -275,6 +275,21 @@ for set in ${QUALITY_SETS:-test test_photos}; do
       --thresholds "$chain_thresholds" --out "$work/retrack_${set}_default" --overwrite \
       --json "$work/retrack_${set}_default.json"
   fi
+  # What the classifier itself does: SC off at SC on's thresholds, the same detections before
+  # and after it (the report's classifier row), replayed from the tracker inputs.
+  same_thresholds="$work/thresholds_sc_on_both.json"
+  /usr/bin/python3 -c '
+import json, os, sys
+t = json.load(open(sys.argv[1]))
+t["sc_off"] = t["sc_on"]
+json.dump(t, open(sys.argv[2] + ".tmp", "w"), indent=2)
+os.replace(sys.argv[2] + ".tmp", sys.argv[2])
+' "$chain_thresholds" "$same_thresholds"
+  stage "retrack_${set}_sc_on_thresholds" "$work/retrack_${set}_sc_on_thresholds/metrics.json" \
+    $bin eval retrack --config "$track_config" --inputs "$work/eval_$set/tracker_inputs.json" \
+    --data "$work/$set" --thresholds "$same_thresholds" \
+    --out "$work/retrack_${set}_sc_on_thresholds" --overwrite \
+    --json "$work/retrack_${set}_sc_on_thresholds.json"
   # With the cascade, the primary alone as well: what the secondary adds (or costs).
   if [ "${SECONDARY:-0}" = 1 ]; then
     stage "eval_${set}_primary" "$work/eval_${set}_primary/report.md" \
@@ -351,6 +366,10 @@ if note:
 evals = {name: json.load(open(f"{work}/eval_{name}.json"))
          for name in ("test", "test_primary", "test_photos", "test_photos_primary")
          if os.path.exists(f"{work}/eval_{name}.json")}
+for name, run in evals.items():
+    same = f"{work}/retrack_{name}_sc_on_thresholds.json"
+    if os.path.exists(same):
+        run["sc_off_at_sc_on"] = json.load(open(same))["sc_off"]
 def ratio(m, key):
     """'0.988 [0.980-0.994]': the flight bootstrap interval where the eval has one, else Wilson."""
     ci = m.get(f"{key}_ci_flights") or m.get(f"{key}_ci")
@@ -383,13 +402,21 @@ def figure(metric, run):
         return " / ".join(f"{x['median_range_error'] * 100:.0f} %" for x in b) + " (" + " / ".join(
             f"{x['lo']:g}-{x['hi']:g}" for x in b) + " m)", [x["median_range_error"] for x in b]
     if metric == "classifier":
+        # Judged on the same detections before and after it: SC off replayed at SC on's
+        # thresholds; each column at its own val-chosen threshold beside it.
         off, on = run["sc_off"], run["sc_on"]
         if on is None:
             return "- (SC off only)", None
-        cut = off["fppi"] / on["fppi"] if on["fppi"] > 0 else float("inf")
-        cost = off["recall"] - on["recall"]
-        return (f"FPPI {off['fppi']:.3f} -> {on['fppi']:.3f} ({cut:.1f}x), R {off['recall']:.3f} "
-                f"-> {on['recall']:.3f}"), (cut, cost)
+        same = run.get("sc_off_at_sc_on")
+        base = same or off
+        cut = base["fppi"] / on["fppi"] if on["fppi"] > 0 else float("inf")
+        cost = base["recall"] - on["recall"]
+        text = (f"FPPI {base['fppi']:.4f} -> {on['fppi']:.4f} ({cut:.1f}x), R {base['recall']:.3f} "
+                f"-> {on['recall']:.3f}")
+        if same:
+            text = (f"at SC on's threshold: {text}; each at its own: P {off['precision']:.3f} "
+                    f"R {off['recall']:.3f} -> P {on['precision']:.3f} R {on['recall']:.3f}")
+        return text, (cut, cost)
     if metric == "photos":
         return f"P {m['precision']:.3f}, R {m['recall']:.3f}", [m["precision"], m["recall"]]
     raise SystemExit(f"bench/quality_targets.json: unknown metric '{metric}'")

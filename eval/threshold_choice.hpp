@@ -43,7 +43,10 @@ namespace airtrack::eval {
 
 struct ThresholdRule {
   std::string rule = "min_precision";
-  double min_precision = 0.95;
+  /// The paper's operating point (Table II: P 0.9916). With 0.95 the val-chosen thresholds sat
+  /// where the classifier buys recall rather than cutting false positives (test FPPI 0.058 against
+  /// 0.006 at 0.99: docs/bench/quality_history.md).
+  double min_precision = 0.99;
   /// Candidates: every multiple of `step` from the decode threshold up to `max_threshold`. The
   /// tracker's track-mean score packs an aircraft's and a spike's scores close together (val:
   /// none above 0.8), so the grid is fine.

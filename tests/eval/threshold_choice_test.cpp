@@ -89,9 +89,10 @@ TEST(ThresholdChoice, MaxF1AndUndefinedRatios) {
 }
 
 TEST(ThresholdChoice, TheTableMarksTheChosenRow) {
+  // The default rule (P >= 0.99): only 0.7 meets it.
   const std::string table = format_sweep(choose_threshold(sweep(), ThresholdRule{}));
-  EXPECT_NE(table.find("*    0.50   0.960   0.400"), std::string::npos) << table;
-  EXPECT_NE(table.find("     0.30   0.800   0.500"), std::string::npos) << table;
+  EXPECT_NE(table.find("*    0.70   1.000   0.100"), std::string::npos) << table;
+  EXPECT_NE(table.find("     0.50   0.960   0.400"), std::string::npos) << table;
 }
 
 /// Overall P meets 0.95 from 0.3 up, the photo flights' own only from 0.5; at 0.6 the photo
@@ -102,7 +103,8 @@ TEST(ThresholdChoice, EachBackgroundHoldsThePrecisionOnEveryKindOfSky) {
   const double photo[] = {0.80, 0.94, 0.96, kNaN};
   for (std::size_t i = 0; i < s.size(); ++i)
     s[i].background_precision = {{"photo", photo[i]}, {"procedural", 0.99}};
-  ThresholdRule rule;  // min_precision 0.95
+  ThresholdRule rule;
+  rule.min_precision = 0.95;
   EXPECT_DOUBLE_EQ(choose_threshold(s, rule).threshold, 0.3);
   rule.each_background = true;
   const ThresholdChoice c = choose_threshold(s, rule);
@@ -137,7 +139,8 @@ ThresholdPoint banded_point(const std::vector<double>& t) {
 }
 
 TEST(ThresholdChoice, EachSizeBandTakesTheRuleOnItsOwnDetections) {
-  ThresholdRule rule;  // min_precision 0.95
+  ThresholdRule rule;
+  rule.min_precision = 0.95;
   rule.size_edges_px = {32, 64};
   const std::vector<double> candidates = {0.3, 0.4, 0.5};
   // One threshold: 0.3 P 70 / 120, 0.4 63 / 73 = 0.863, 0.5 50 / 51 = 0.980: 0.5, R 0.50.

@@ -87,9 +87,10 @@ cv::Matx33d homography_in_region(const cv::Matx33d& h, cv::Point origin) {
   return to_region * h * to_full;
 }
 
-std::optional<cv::Matx23d> lk_affine(const cv::Mat& prev, const cv::Mat& cur,
-                                     const LkParams& params, int* inliers) {
-  CV_Assert(prev.type() == CV_8UC1 && cur.type() == CV_8UC1 && prev.size() == cur.size());
+namespace {
+
+std::optional<cv::Matx23d> lk_once(const cv::Mat& prev, const cv::Mat& cur, const LkParams& params,
+                                   int* inliers) {
   if (inliers) *inliers = 0;
   std::vector<cv::Point2f> p0;
   cv::goodFeaturesToTrack(prev, p0, params.max_corners, params.quality, params.min_distance_px);
@@ -120,6 +121,19 @@ std::optional<cv::Matx23d> lk_affine(const cv::Mat& prev, const cv::Mat& cur,
   if (n < params.min_inliers || n < params.min_inlier_fraction * double(src.size()))
     return std::nullopt;
   return cv::Matx23d(a);
+}
+
+}  // namespace
+
+std::optional<cv::Matx23d> lk_affine(const cv::Mat& prev, const cv::Mat& cur,
+                                     const LkParams& params, int* inliers) {
+  CV_Assert(prev.type() == CV_8UC1 && cur.type() == CV_8UC1 && prev.size() == cur.size());
+  if (auto a = lk_once(prev, cur, params, inliers)) return a;
+  if (!params.median_retry) return std::nullopt;
+  cv::Mat prev_median, cur_median;
+  cv::medianBlur(prev, prev_median, 3);
+  cv::medianBlur(cur, cur_median, 3);
+  return lk_once(prev_median, cur_median, params, inliers);
 }
 
 AlignSampler::AlignSampler(AlignSampleParams params) : params_(std::move(params)) {

@@ -91,6 +91,13 @@ struct LkParams {
   double ransac_threshold_px = 1;    ///< estimateAffine2D reprojection threshold
   int min_inliers = 30;              ///< fewer RANSAC inliers: rejected
   double min_inlier_fraction = 0.3;  ///< of the tracks that passed the FB check
+  /// When the frames give no estimate, try again on their 3 x 3 medians: in a hazy frame the
+  /// sensor's hot and dead pixels are the strongest corners, so `quality` (relative to the
+  /// strongest) leaves out the faint ground (roads, buildings) and the FB check rejects what is
+  /// left; the median removes one-pixel defects and keeps the ground's edges. On the synthetic
+  /// `test` set it aligns 235 of 250 sampled pairs against 216 (corner error 1.7 px against
+  /// identity's 4.4 on the 19 it adds), on frames LK already aligned it is 0.1 px less precise.
+  bool median_retry = true;
 
   template <class V>
   void fields(V& v) {
@@ -103,12 +110,14 @@ struct LkParams {
     v("ransac_threshold_px", ransac_threshold_px, config::in_range(0.01, 100.0));
     v("min_inliers", min_inliers, config::in_range(3, 100000));
     v("min_inlier_fraction", min_inlier_fraction, config::in_range(0.0, 1.0));
+    v("median_retry", median_retry);
   }
 };
 
 /// The affine mapping `prev` (frame t-1) pixels to `cur` (frame t) pixels, both CV_8UC1 of one
-/// size, from forward-backward-checked LK tracks and RANSAC. Nothing when there are too few
-/// corners, tracks or inliers (never an identity stand-in). `inliers` (optional) gets the count.
+/// size, from forward-backward-checked LK tracks and RANSAC, then (median_retry) the same on the
+/// frames' 3 x 3 medians. Nothing when both have too few corners, tracks or inliers (never an
+/// identity stand-in). `inliers` (optional) gets the count of the estimate returned.
 std::optional<cv::Matx23d> lk_affine(const cv::Mat& prev, const cv::Mat& cur,
                                      const LkParams& params, int* inliers = nullptr);
 

@@ -145,6 +145,31 @@ TEST(AlignSampler, BlankPairIsRejectedAndCountedNeverIdentity) {
   EXPECT_FALSE(lk_affine(blank, blank, LkParams{}).has_value());
 }
 
+/// A hazy frame: faint ground texture (20 grey levels) and a dozen hot pixels that stay put.
+/// The hot pixels are its strongest corners, so `quality` keeps too few of the texture's and the
+/// raw frames give nothing; their 3 x 3 medians give the texture's shift.
+TEST(LkAffine, HotPixelsOfAHazyFrameAreMedianedAway) {
+  cv::Mat prev;
+  textured(320, 256, 7).convertTo(prev, CV_8UC1, 20.0 / 255.0, 170.0);
+  const cv::Matx23d shift(1, 0, 2.6, 0, 1, -1.4);
+  cv::Mat cur;
+  cv::warpAffine(prev, cur, shift, prev.size(), cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  LkParams raw;
+  raw.median_retry = false;
+  EXPECT_TRUE(lk_affine(prev, cur, raw).has_value());  // without the hot pixels
+  cv::RNG rng(3);
+  for (int k = 0; k < 12; ++k) {
+    const int x = rng.uniform(20, 300), y = rng.uniform(20, 236);
+    prev.at<uchar>(y, x) = cur.at<uchar>(y, x) = 255;
+  }
+  EXPECT_FALSE(lk_affine(prev, cur, raw).has_value());
+  int inliers = 0;
+  const std::optional<cv::Matx23d> a = lk_affine(prev, cur, LkParams{}, &inliers);
+  ASSERT_TRUE(a.has_value());
+  EXPECT_GE(inliers, 30);
+  EXPECT_LT(corner_error(*a, to_homography(shift), prev.size()), 0.2);
+}
+
 TEST(AlignSampler, RejectsPatchNotAMultipleOfTheCell) {
   AlignSampleParams params;
   params.patch_width = 100;

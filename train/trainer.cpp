@@ -117,6 +117,39 @@ std::string first_difference(const Json& a, const Json& b, const std::vector<std
   return difference(x, y, "");
 }
 
+namespace {
+
+void collect_added(const Json& before, const Json& now, const std::string& path,
+                   std::vector<std::string>& out) {
+  if (!before.is_object() || !now.is_object()) return;
+  for (const auto& [k, v] : now.items()) {
+    const std::string p = path.empty() ? k : path + "." + k;
+    if (!before.contains(k))
+      out.push_back(p);
+    else
+      collect_added(before[k], v, p, out);
+  }
+}
+
+/// `j` without the dotted key path `path` (present).
+void erase_path(Json& j, const std::string& path) {
+  Json* node = &j;
+  std::string rest = path;
+  for (std::size_t dot; (dot = rest.find('.')) != std::string::npos;) {
+    node = &(*node)[rest.substr(0, dot)];
+    rest = rest.substr(dot + 1);
+  }
+  node->erase(rest);
+}
+
+}  // namespace
+
+std::vector<std::string> keys_added(const Json& before, const Json& now) {
+  std::vector<std::string> out;
+  collect_added(before, now, "", out);
+  return out;
+}
+
 // ---- Loss plot ---------------------------------------------------------------------------
 
 std::string plot_loss_png(const std::vector<MetricPoint>& train,
@@ -379,9 +412,19 @@ void Trainer::resume() {
     config_error(file.string() + ": a '" + header.kind + "' checkpoint of config version " +
                  std::to_string(header.config_version) + ", this run is '" + kind_ + "' version " +
                  std::to_string(config_version_));
-  // Continuing with another config would not be the same run; only its length may change.
+  // Continuing with another config would not be the same run; only its length may change. A
+  // field this airtrack has and the run's lacks was added since: it takes its default, said so.
+  Json now = resolved_;
+  const std::vector<std::string> added = keys_added(header.config, resolved_);
+  for (const std::string& key : added) erase_path(now, key);
+  if (!added.empty()) {
+    std::string names;
+    for (const std::string& key : added) names += (names.empty() ? "" : ", ") + key;
+    spdlog::warn("--resume: {} predates these config fields, which take their defaults: {}",
+                 file.string(), names);
+  }
   const std::string diff = first_difference(
-      header.config, resolved_, {"trainer.steps", "trainer.progress", "trainer.distributed"});
+      header.config, now, {"trainer.steps", "trainer.progress", "trainer.distributed"});
   if (!diff.empty())
     config_error("--resume: " + diff + " differs from the run's config.resolved.json (" +
                  file.string() + "); resume with the same config, or start a new run with --init");

@@ -93,6 +93,10 @@ class LossScaler {
 /// top-level keys in `ignore`; empty when they agree.
 std::string first_difference(const Json& a, const Json& b, const std::vector<std::string>& ignore);
 
+/// The key paths of `now` that `before` lacks ("alignment.aligner.lk.median_retry"): fields a
+/// later airtrack added to a config, whose objects are compared key by key.
+std::vector<std::string> keys_added(const Json& before, const Json& now);
+
 class Trainer;
 struct TrainOutcome;
 

@@ -262,6 +262,35 @@ TEST(Trainer, FirstDifferenceNamesTheKeyPath) {
   EXPECT_EQ(first_difference(a, b, {}), "extra");
 }
 
+TEST(Trainer, KeysAddedAreThePathsOnlyTheNewConfigHas) {
+  const Json before{{"x", 1}, {"m", {{"w", 3}}}, {"list", {1, 2}}};
+  Json now = before;
+  EXPECT_TRUE(keys_added(before, now).empty());
+  now["m"]["lk"] = {{"retry", true}};
+  now["y"] = 2;
+  now["list"] = {1, 2, 3};  // a changed value, not an added key
+  EXPECT_EQ(keys_added(before, now), (std::vector<std::string>{"m.lk", "y"}));
+  EXPECT_TRUE(keys_added(now, before).empty());  // removed keys are first_difference's
+}
+
+/// A run saved by an airtrack whose config lacked a field resumes under one that has it (the
+/// field at its default, with a warning); a changed value is still refused.
+TEST(Trainer, ResumeAcceptsFieldsAddedSinceTheRun) {
+  const fs::path dir = temp_dir("added");
+  ToyTask ta;
+  {
+    Trainer t(toy_config(3), ta, dir, "toy", 1, Json{{"a", {{"b", 1}}}});
+    t.train();
+  }
+  ToyTask tb;
+  Trainer newer(toy_config(6), tb, dir, "toy", 1, Json{{"a", {{"b", 1}, {"c", true}}}});
+  EXPECT_NO_THROW(newer.resume());
+  ToyTask tc;
+  Trainer changed(toy_config(6), tc, dir, "toy", 1, Json{{"a", {{"b", 2}, {"c", true}}}});
+  EXPECT_THROW(changed.resume(), Error);
+  fs::remove_all(dir);
+}
+
 TEST(Trainer, InitFromLoadsWeightsOnlyAndChecksTheKind) {
   const fs::path src = temp_dir("init_src"), dst = temp_dir("init_dst");
   ToyTask ta;

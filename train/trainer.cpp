@@ -131,17 +131,6 @@ void collect_added(const Json& before, const Json& now, const std::string& path,
   }
 }
 
-/// `j` without the dotted key path `path` (present).
-void erase_path(Json& j, const std::string& path) {
-  Json* node = &j;
-  std::string rest = path;
-  for (std::size_t dot; (dot = rest.find('.')) != std::string::npos;) {
-    node = &(*node)[rest.substr(0, dot)];
-    rest = rest.substr(dot + 1);
-  }
-  node->erase(rest);
-}
-
 }  // namespace
 
 std::vector<std::string> keys_added(const Json& before, const Json& now) {
@@ -414,17 +403,16 @@ void Trainer::resume() {
                  std::to_string(config_version_));
   // Continuing with another config would not be the same run; only its length may change. A
   // field this airtrack has and the run's lacks was added since: it takes its default, said so.
-  Json now = resolved_;
   const std::vector<std::string> added = keys_added(header.config, resolved_);
-  for (const std::string& key : added) erase_path(now, key);
   if (!added.empty()) {
     std::string names;
     for (const std::string& key : added) names += (names.empty() ? "" : ", ") + key;
     spdlog::warn("--resume: {} predates these config fields, which take their defaults: {}",
                  file.string(), names);
   }
-  const std::string diff = first_difference(
-      header.config, now, {"trainer.steps", "trainer.progress", "trainer.distributed"});
+  std::vector<std::string> ignore = {"trainer.steps", "trainer.progress", "trainer.distributed"};
+  ignore.insert(ignore.end(), added.begin(), added.end());
+  const std::string diff = first_difference(header.config, resolved_, ignore);
   if (!diff.empty())
     config_error("--resume: " + diff + " differs from the run's config.resolved.json (" +
                  file.string() + "); resume with the same config, or start a new run with --init");

@@ -437,13 +437,17 @@ if evals:
              if n in evals]
     heads = {"test": "`test`", "test_primary": "`test`, primary alone",
              "test_photos": "`test_photos`", "test_photos_primary": "`test_photos`, primary alone"}
+    for n in ("test", "test_photos"):
+        if n + "_primary" in evals:
+            heads[n] += ", cascade"
     lines += [
         "## Targets (issue 21; SC on, the chain as configured)",
         "",
         "Each figure on each test set, its interval in brackets (over flights where the eval has "
         "them, else Wilson over frames), and whether it meets the target; the real-background row "
-        "is judged on `test_photos`, every other row on `test` (with the cascade: the cascade's; "
-        "the primary alone beside it). The last column (from "
+        "is judged on `test_photos`, every other row on `test`; with the cascade (off by default) "
+        "the verdict is the default chain's, the primary alone, and the cascade's follows it in "
+        "brackets. The last column (from "
         "bench/quality_targets.json) says what was tried and what the next lever is.",
         "",
         "| figure | target | " + " | ".join(heads[n] for n in names) + " | met | tried, next lever |",
@@ -456,6 +460,8 @@ if evals:
                  for n in names}
         judged = "test_photos" if t["metric"] == "photos" else "test"
         verdict = met(t, cells[judged][1]) if judged in cells else "-"
+        if judged + "_primary" in cells:
+            verdict = f"{met(t, cells[judged + '_primary'][1])} (cascade: {verdict})"
         lines.append(f"| {t['figure']} | {t['target']} | "
                      + " | ".join(cells[n][0] for n in names)
                      + f" | {verdict} | {t['lever']} |")

@@ -268,28 +268,7 @@ for set in ${QUALITY_SETS:-test test_photos}; do
     --classifier "$classifier" --thresholds "$chain_thresholds" --data "$work/$set" --split all \
     --out "$work/eval_$set" --overwrite --set annotate.every="${EVAL_FRAMES_EVERY:-200}" \
     --json "$work/eval_$set.json"
-  # The same chain with the default tracker settings, replayed from its tracker inputs.
-  if [ "$track_config" != configs/track/default.json ]; then
-    stage "retrack_${set}_default" "$work/retrack_${set}_default/metrics.json" \
-      $bin eval retrack --inputs "$work/eval_$set/tracker_inputs.json" --data "$work/$set" \
-      --thresholds "$chain_thresholds" --out "$work/retrack_${set}_default" --overwrite \
-      --json "$work/retrack_${set}_default.json"
-  fi
-  # What the classifier itself does: SC off at SC on's thresholds, the same detections before
-  # and after it (the report's classifier row), replayed from the tracker inputs.
-  same_thresholds="$work/thresholds_sc_on_both.json"
-  /usr/bin/python3 -c '
-import json, os, sys
-t = json.load(open(sys.argv[1]))
-t["sc_off"] = t["sc_on"]
-json.dump(t, open(sys.argv[2] + ".tmp", "w"), indent=2)
-os.replace(sys.argv[2] + ".tmp", sys.argv[2])
-' "$chain_thresholds" "$same_thresholds"
-  stage "retrack_${set}_sc_on_thresholds" "$work/retrack_${set}_sc_on_thresholds/metrics.json" \
-    $bin eval retrack --config "$track_config" --inputs "$work/eval_$set/tracker_inputs.json" \
-    --data "$work/$set" --thresholds "$same_thresholds" \
-    --out "$work/retrack_${set}_sc_on_thresholds" --overwrite \
-    --json "$work/retrack_${set}_sc_on_thresholds.json"
+  runs=("$set") runs_thresholds=("$chain_thresholds")
   # With the cascade, the primary alone as well: what the secondary adds (or costs).
   if [ "${SECONDARY:-0}" = 1 ]; then
     stage "eval_${set}_primary" "$work/eval_${set}_primary/report.md" \
@@ -297,7 +276,34 @@ os.replace(sys.argv[2] + ".tmp", sys.argv[2])
       --classifier "$classifier" --thresholds "$thresholds" --data "$work/$set" --split all \
       --out "$work/eval_${set}_primary" --overwrite --set annotate.every=0 \
       --json "$work/eval_${set}_primary.json"
+    runs+=("${set}_primary") runs_thresholds+=("$thresholds")
   fi
+  # Replays of each chain's tracker inputs (seconds each).
+  for i in "${!runs[@]}"; do
+    run=${runs[$i]} run_thresholds=${runs_thresholds[$i]}
+    # The same detections with the default tracker settings.
+    if [ "$track_config" != configs/track/default.json ]; then
+      stage "retrack_${run}_default" "$work/retrack_${run}_default/metrics.json" \
+        $bin eval retrack --inputs "$work/eval_$run/tracker_inputs.json" --data "$work/$set" \
+        --thresholds "$run_thresholds" --out "$work/retrack_${run}_default" --overwrite \
+        --json "$work/retrack_${run}_default.json"
+    fi
+    # What the classifier itself does: SC off at SC on's thresholds, the same detections before
+    # and after it (the report's classifier row).
+    same_thresholds="$work/thresholds_sc_on_both_$run.json"
+    /usr/bin/python3 -c '
+import json, os, sys
+t = json.load(open(sys.argv[1]))
+t["sc_off"] = t["sc_on"]
+json.dump(t, open(sys.argv[2] + ".tmp", "w"), indent=2)
+os.replace(sys.argv[2] + ".tmp", sys.argv[2])
+' "$run_thresholds" "$same_thresholds"
+    stage "retrack_${run}_sc_on_thresholds" "$work/retrack_${run}_sc_on_thresholds/metrics.json" \
+      $bin eval retrack --config "$track_config" --inputs "$work/eval_$run/tracker_inputs.json" \
+      --data "$work/$set" --thresholds "$same_thresholds" \
+      --out "$work/retrack_${run}_sc_on_thresholds" --overwrite \
+      --json "$work/retrack_${run}_sc_on_thresholds.json"
+  done
 done
 
 report=${QUALITY_REPORT:-quality}
@@ -549,12 +555,14 @@ if os.path.exists(tune_file):
     if tu["intruder_chosen"]:
         lines.append(val_row("val, association + intruder tuned", tu["intruder_chosen"]))
     lines.append("")
-    for name in ("test", "test_photos"):
+    for name in ("test", "test_primary", "test_photos", "test_photos_primary"):
         default = f"{work}/retrack_{name}_default.json"
         tuned = f"{work}/eval_{name}.json"
         if os.path.exists(default) and os.path.exists(tuned):
-            lines += [f"Test set `{name}` (SC on), the same detections tracked with each setting "
-                      "(the default by replay):", ""] + track_head
+            what = ", primary alone" if name.endswith("_primary") else (
+                ", cascade" if os.path.exists(f"{work}/eval_{name}_primary.json") else "")
+            lines += [f"Test set `{name.removesuffix('_primary')}`{what} (SC on), the same "
+                      "detections tracked with each setting (the default by replay):", ""] + track_head
             lines.append(track_row("default (configs/track/default.json)", json.load(open(default))))
             lines.append(track_row("tuned on val (the chain below)", json.load(open(tuned))))
             lines.append("")

@@ -389,7 +389,16 @@ def figure(metric, run):
         return ratio(m, metric), m[metric]
     if metric == "fppi":
         ci = m.get("fppi_ci_flights")
-        return f"{m['fppi']:.4f}" + (f" [{ci[0]:.4f}-{ci[1]:.4f}]" if ci else ""), m["fppi"]
+        text = f"{m['fppi']:.4f}" + (f" [{ci[0]:.4f}-{ci[1]:.4f}]" if ci else "")
+        # Beside it (not judged): the false positives on airborne objects the generator drew but
+        # did not label (too small or cut by the border) left unscored, as AOT, which labels every
+        # airborne object its annotators saw, would not count them.
+        airborne = sum(n for source, n in m.get("false_positives_by_source", {}).items()
+                       if source.startswith("unlabelled "))
+        if airborne and m["frames"]:
+            text += (f"; {(m['false_positives'] - airborne) / m['frames']:.4f} without the "
+                     f"{airborne} on unlabelled airborne objects")
+        return text, m["fppi"]
     if metric == "idspi":
         n = m["id_switches"]
         return f"{m['idspi']:.4f} ({n} ID switch{'' if n == 1 else 'es'})", m["idspi"]

@@ -618,7 +618,11 @@ for row in open(times):
     lines.append(f"| {name} | {t if t == 'reused' else str(int(t) // 60) + ' min ' + str(int(t) % 60) + ' s'} |")
 lines.append("")
 for name, title in (("test", "procedural skies"), ("test_photos", "real photographs")):
-    for suffix, what in (("", "the chain as configured"), ("_primary", "the primary detector alone")):
+    chains = [("", "the chain as configured")]
+    if secondary == "1":
+        chains = [("", "the cascade (SECONDARY=1)"),
+                  ("_primary", "the primary detector alone, the default chain")]
+    for suffix, what in chains:
         path = f"{work}/eval_{name}{suffix}"
         if not os.path.exists(f"{path}/report.md"):
             if not suffix:
